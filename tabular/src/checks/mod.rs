@@ -1,0 +1,156 @@
+//! The paper's claims as measurable checks on concrete MDPs.
+//!
+//! Each check is a function from a [`Case`] to a [`Measured`] error with a stated
+//! tolerance; `successrl verify` runs them all on random MDPs and the integration tests
+//! in `proofs-tests/` run each one (one file per theorem).
+
+pub mod affine;
+pub mod bayes;
+pub mod bellman;
+pub mod monte_carlo;
+pub mod optimality;
+pub mod solvers;
+
+use crate::mdp::{Mdp, Policy};
+use crate::random::{RandomSpec, random_case};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// An MDP, the policy to evaluate, and a seed for any sampling the check does.
+#[derive(Clone, Debug)]
+pub struct Case {
+    pub mdp: Mdp,
+    pub policy: Policy,
+    pub seed: u64,
+}
+
+impl Case {
+    /// A reproducible random number generator for this case.
+    pub fn rng(&self) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(self.seed)
+    }
+}
+
+/// The error a check measured on one case, where it was largest, and any qualitative
+/// violation (a claim that failed regardless of the numeric error).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Measured {
+    pub error: f64,
+    pub at: String,
+    pub violation: Option<String>,
+}
+
+impl Measured {
+    /// The largest of `(error, location)` pairs (`0` with no pairs).
+    pub fn worst(pairs: impl IntoIterator<Item = (f64, String)>) -> Self {
+        let mut out = Self {
+            error: 0.0,
+            at: String::new(),
+            violation: None,
+        };
+        for (error, at) in pairs {
+            // `!(e <= max)` also catches NaN, which must never pass.
+            if !(error <= out.error) {
+                out.error = error;
+                out.at = at;
+            }
+        }
+        out
+    }
+
+    /// The larger of two measurements (the first violation is kept).
+    pub fn max(self, other: Self) -> Self {
+        let violation = self.violation.clone().or(other.violation.clone());
+        let mut out = if !(other.error <= self.error) { other } else { self };
+        out.violation = violation;
+        out
+    }
+}
+
+/// A named claim with its tolerance.
+pub struct Check {
+    pub name: &'static str,
+    pub tolerance: f64,
+    pub measure: fn(&Case) -> Measured,
+}
+
+/// The outcome of one check over many cases.
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckResult {
+    pub name: String,
+    pub max_error: f64,
+    pub tolerance: f64,
+    pub passed: bool,
+    /// Where the error was largest, or the first violation.
+    pub worst: String,
+}
+
+/// Every check, in the order `successrl verify` prints them.
+pub fn all() -> Vec<Check> {
+    vec![
+        solvers::CHECK,
+        affine::THEOREM_4_2,
+        affine::THEOREM_4_4,
+        bellman::RECURSION_5,
+        bellman::N_STEP_TARGETS,
+        monte_carlo::CHECK,
+        optimality::OPTIMAL_POLICIES,
+        optimality::FULL_RANGE,
+        bayes::POSTERIOR,
+        bayes::NUMERICAL_OPTIMISER,
+        bayes::TEMPERATURE,
+    ]
+}
+
+/// `count` random cases (up to 60 states, 6 actions, `γ ≤ 0.999`) from `seed`.
+pub fn random_cases(count: usize, seed: u64) -> Vec<Case> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|i| {
+            let spec = RandomSpec::sample(&mut rng, 60, 6, 0.999);
+            let (mdp, policy) = random_case(spec, &mut rng);
+            Case {
+                mdp,
+                policy,
+                seed: seed.wrapping_mul(1_000_003).wrapping_add(i as u64),
+            }
+        })
+        .collect()
+}
+
+/// Runs one check on every case.
+pub fn run(check: &Check, cases: &[Case]) -> CheckResult {
+    let mut total = Measured::worst([]);
+    for (i, case) in cases.iter().enumerate() {
+        let mut m = (check.measure)(case);
+        let label = format!(
+            "case {i} ({} states, {} actions, γ={:.4})",
+            case.mdp.states(),
+            case.mdp.actions(),
+            case.mdp.gamma()
+        );
+        m.at = format!("{label}: {}", m.at);
+        if let Some(v) = &mut m.violation {
+            *v = format!("{label}: {v}");
+        }
+        total = total.max(m);
+    }
+    let passed = total.error <= check.tolerance && total.violation.is_none();
+    CheckResult {
+        name: check.name.to_string(),
+        max_error: total.error,
+        tolerance: check.tolerance,
+        passed,
+        worst: total.violation.unwrap_or(total.at),
+    }
+}
+
+/// `max_i |a_i − b_i|` with the index where it occurs.
+pub(crate) fn max_abs_diff(a: &[f64], b: &[f64]) -> (f64, usize) {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .enumerate()
+        .fold((0.0, 0), |acc, (i, d)| if !(d <= acc.0) { (d, i) } else { acc })
+}

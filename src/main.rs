@@ -1,1 +1,68 @@
-fn main(){}
+//! `successrl`: the command-line interface of the success-function toolkit.
+//!
+//! Exit status: 0 on success, 1 when `verify` finds a failing check, 2 on bad input
+//! (with a one-line `error:` message naming the file and the offending item).
+
+mod bench;
+mod error;
+mod solve;
+mod targets;
+mod verify;
+
+use clap::{Parser, Subcommand};
+use error::CliError;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "successrl", version, about = "Success functions for off-policy RL: exact theory, targets and benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Exact V^π, P^π(s⁺|·), Q^π, P^π(s⁺|·,·) of an MDP file and the Theorem 4.4 error.
+    Solve {
+        /// MDP JSON file (see README: "MDP file format").
+        mdp: PathBuf,
+        /// Print JSON instead of tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run every theorem check on random MDPs; exit 1 if any fails.
+    Verify {
+        /// Number of random MDPs.
+        #[arg(long, default_value_t = 200)]
+        mdps: usize,
+        /// Seed of the random MDPs (and of every Monte Carlo draw).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compute value-learning targets for the transitions of a CSV file.
+    Targets(targets::TargetsArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Solve { mdp, json } => solve::run(&mdp, json),
+        Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
+        Command::Targets(args) => targets::run(&args),
+        Command::Bench(cmd) => bench::run(&cmd),
+    };
+    match result {
+        Ok(code) => code,
+        Err(CliError(message)) => {
+            eprintln!("error: {message}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -19,15 +19,17 @@ impl Interval {
     pub fn contains(&self, x: f64) -> bool {
         self.lo <= x && x <= self.hi
     }
-    /// `|x − estimate|` in units of the half-width on `x`'s side (≤ 1 inside).
+    /// `|x − estimate|` in units of the half-width on `x`'s side (≤ 1 inside). A side
+    /// of zero width (all trials succeeded or failed) counts as `1e-12` wide, the
+    /// round-off level of exact probabilities, so `x` equal to the estimate up to
+    /// round-off stays inside.
     pub fn normalised_distance(&self, x: f64) -> f64 {
         let half = if x >= self.estimate {
             self.hi - self.estimate
         } else {
             self.estimate - self.lo
         };
-        let d = (x - self.estimate).abs();
-        if d == 0.0 { 0.0 } else { d / half }
+        (x - self.estimate).abs() / half.max(1e-12)
     }
 }
 

@@ -119,13 +119,39 @@ pub fn random_cases(count: usize, seed: u64) -> Vec<Case> {
         .collect()
 }
 
-/// Runs one check on every case.
+/// Runs one check on every case, spread over the available cores.
 pub fn run(check: &Check, cases: &[Case]) -> CheckResult {
+    let threads = std::thread::available_parallelism().map_or(1, usize::from);
+    let chunk = cases.len().div_ceil(threads).max(1);
+    let total = std::thread::scope(|scope| {
+        let workers: Vec<_> = cases
+            .chunks(chunk)
+            .enumerate()
+            .map(|(c, part)| scope.spawn(move || measure_all(check, part, c * chunk)))
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("a check panicked"))
+            .fold(Measured::worst([]), Measured::max)
+    });
+    let passed = total.error <= check.tolerance && total.violation.is_none();
+    CheckResult {
+        name: check.name.to_string(),
+        max_error: total.error,
+        tolerance: check.tolerance,
+        passed,
+        worst: total.violation.unwrap_or(total.at),
+    }
+}
+
+/// The worst measurement over `cases`, labelled with case indices from `first`.
+fn measure_all(check: &Check, cases: &[Case], first: usize) -> Measured {
     let mut total = Measured::worst([]);
     for (i, case) in cases.iter().enumerate() {
         let mut m = (check.measure)(case);
         let label = format!(
-            "case {i} ({} states, {} actions, γ={:.4})",
+            "case {} ({} states, {} actions, γ={:.4})",
+            first + i,
             case.mdp.states(),
             case.mdp.actions(),
             case.mdp.gamma()
@@ -136,14 +162,7 @@ pub fn run(check: &Check, cases: &[Case]) -> CheckResult {
         }
         total = total.max(m);
     }
-    let passed = total.error <= check.tolerance && total.violation.is_none();
-    CheckResult {
-        name: check.name.to_string(),
-        max_error: total.error,
-        tolerance: check.tolerance,
-        passed,
-        worst: total.violation.unwrap_or(total.at),
-    }
+    total
 }
 
 /// `max_i |a_i − b_i|` with the index where it occurs.

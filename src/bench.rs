@@ -70,15 +70,25 @@ fn random_system(n: usize, gamma: f64, rng: &mut impl Rng) -> (Vec<f64>, Vec<f64
 
 fn write_f64(path: &PathBuf, xs: &[f64]) -> Result<(), CliError> {
     let bytes: Vec<u8> = xs.iter().flat_map(|x| x.to_le_bytes()).collect();
-    std::fs::write(path, bytes).map_err(|e| CliError::new(format!("{}: cannot write: {e}", path.display())))
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::new(format!("{}: cannot write: {e}", path.display())))
 }
 
 fn default_python() -> PathBuf {
     let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-    if venv.exists() { venv } else { PathBuf::from("python3") }
+    if venv.exists() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    }
 }
 
-fn numpy_timing(python: &PathBuf, a: &[f64], b: &[f64], reps: usize) -> Result<(NumpyTiming, Vec<f64>), CliError> {
+fn numpy_timing(
+    python: &PathBuf,
+    a: &[f64],
+    b: &[f64],
+    reps: usize,
+) -> Result<(NumpyTiming, Vec<f64>), CliError> {
     let dir = std::env::temp_dir().join(format!("successrl-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| CliError::new(format!("{}: {e}", dir.display())))?;
     let (pa, pb, px) = (dir.join("a.f64"), dir.join("b.f64"), dir.join("x.f64"));
@@ -95,11 +105,19 @@ fn numpy_timing(python: &PathBuf, a: &[f64], b: &[f64], reps: usize) -> Result<(
         .env_remove("OPENBLAS_CORETYPE")
         .env_remove("OPENBLAS_L2_SIZE")
         .output()
-        .map_err(|e| CliError::new(format!("cannot run {}: {e} (use --python or --no-numpy)", python.display())))?;
+        .map_err(|e| {
+            CliError::new(format!(
+                "cannot run {}: {e} (use --python or --no-numpy)",
+                python.display()
+            ))
+        })?;
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
         let last = stderr.lines().last().unwrap_or("").to_string();
-        return Err(CliError::new(format!("{} failed: {last} (is numpy installed? `make bench-setup`)", script.display())));
+        return Err(CliError::new(format!(
+            "{} failed: {last} (is numpy installed? `make bench-setup`)",
+            script.display()
+        )));
     }
     let timing: NumpyTiming = serde_json::from_slice(&output.stdout)
         .map_err(|e| CliError::new(format!("{}: unexpected output: {e}", script.display())))?;
@@ -115,15 +133,26 @@ fn numpy_timing(python: &PathBuf, a: &[f64], b: &[f64], reps: usize) -> Result<(
 pub fn run(cmd: &BenchCommand) -> CliResult {
     let BenchCommand::Solve(args) = cmd;
     if args.reps == 0 || args.states.contains(&0) {
-        return Err(CliError::new("--reps and every --states entry must be positive"));
+        return Err(CliError::new(
+            "--reps and every --states entry must be positive",
+        ));
     }
     if !(0.0..1.0).contains(&args.gamma) {
-        return Err(CliError::new(format!("--gamma {} is outside [0, 1)", args.gamma)));
+        return Err(CliError::new(format!(
+            "--gamma {} is outside [0, 1)",
+            args.gamma
+        )));
     }
     let python = args.python.clone().unwrap_or_else(default_python);
     let threads = std::thread::available_parallelism().map_or(1, usize::from);
-    println!("dense policy evaluation, γ = {}, median of {} runs, {threads} threads", args.gamma, args.reps);
-    println!("{:>6} {:>12} {:>12} {:>12} {:>12}", "states", "faer s", "numpy s", "faer/numpy", "max |Δx|");
+    println!(
+        "dense policy evaluation, γ = {}, median of {} runs, {threads} threads",
+        args.gamma, args.reps
+    );
+    println!(
+        "{:>6} {:>12} {:>12} {:>12} {:>12}",
+        "states", "faer s", "numpy s", "faer/numpy", "max |Δx|"
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut backend = None;
     for &n in &args.states {
@@ -141,7 +170,11 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
             continue;
         }
         let (timing, x_np) = numpy_timing(&python, &a, &b, args.reps)?;
-        let dx = x.iter().zip(&x_np).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        let dx = x
+            .iter()
+            .zip(&x_np)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
         println!(
             "{n:>6} {faer_s:>12.5} {:>12.5} {:>12.3} {dx:>12.2e}",
             timing.median_s,

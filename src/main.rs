@@ -15,7 +15,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "successrl", version, about = "Success functions for off-policy RL: exact theory, targets and benchmarks")]
+#[command(
+    name = "successrl",
+    version,
+    about = "Success functions for off-policy RL: exact theory, targets and benchmarks"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -28,7 +28,11 @@ pub fn run(path: &Path, json: bool) -> CliResult {
     let (m, gamma, range) = (mdp.actions(), mdp.gamma(), mdp.range());
     let values = evaluate_value(&mdp, &policy, Solver::Faer);
     let success = evaluate_success(&SuccessMdp::asymmetric(&mdp), &policy, Solver::Faer);
-    let predict = |v: &[f64]| -> Vec<f64> { v.iter().map(|&x| range.value_to_success(x, gamma)).collect() };
+    let predict = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .map(|&x| range.value_to_success(x, gamma))
+            .collect()
+    };
     let affine_prediction = predict(&values.value);
     let error = success
         .success
@@ -49,7 +53,10 @@ pub fn run(path: &Path, json: bool) -> CliResult {
         theorem_4_4_max_error: error,
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&out).expect("plain numbers serialise"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("plain numbers serialise")
+        );
     } else {
         print_tables(path, &out);
     }
@@ -66,11 +73,23 @@ fn print_tables(path: &Path, s: &Solution) {
         s.reward_range[0],
         s.reward_range[1]
     );
-    println!("{:>6} {:>14} {:>14} {:>14}", "state", "V^π(s)", "P^π(s⁺|s)", "Thm 4.4 pred.");
-    for (i, ((v, p), a)) in s.value.iter().zip(&s.success).zip(&s.affine_prediction).enumerate() {
+    println!(
+        "{:>6} {:>14} {:>14} {:>14}",
+        "state", "V^π(s)", "P^π(s⁺|s)", "Thm 4.4 pred."
+    );
+    for (i, ((v, p), a)) in s
+        .value
+        .iter()
+        .zip(&s.success)
+        .zip(&s.affine_prediction)
+        .enumerate()
+    {
         println!("{i:>6} {v:>14.8} {p:>14.10} {a:>14.10}");
     }
-    println!("{:>6} {:>6} {:>14} {:>14}", "state", "action", "Q^π(s,a)", "P^π(s⁺|s,a)");
+    println!(
+        "{:>6} {:>6} {:>14} {:>14}",
+        "state", "action", "Q^π(s,a)", "P^π(s⁺|s,a)"
+    );
     for (i, (q, p)) in s.q_value.iter().zip(&s.q_success).enumerate() {
         for (a, (q, p)) in q.iter().zip(p).enumerate() {
             println!("{i:>6} {a:>6} {q:>14.8} {p:>14.10}");

@@ -9,7 +9,8 @@ use std::process::ExitCode;
 use successrl_tabular::RewardRange;
 use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
 use successrl_tabular::targets::{
-    BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project, psplus_target, td_target,
+    BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project, psplus_target,
+    td_target,
 };
 
 const RULES: &str = "td, psplus, hl-gauss, c51, beta";
@@ -67,7 +68,9 @@ impl Rule {
             Rule::Td | Rule::PsPlus(_) => vec!["target".into()],
             Rule::HlGauss(s, _) => (0..s.bins).map(|i| format!("p{i}")).collect(),
             Rule::C51(s) => (0..s.atoms).map(|i| format!("p{i}")).collect(),
-            Rule::Beta(..) => ["mean", "var", "nu", "alpha", "beta"].map(String::from).to_vec(),
+            Rule::Beta(..) => ["mean", "var", "nu", "alpha", "beta"]
+                .map(String::from)
+                .to_vec(),
         }
     }
 }
@@ -93,7 +96,10 @@ fn rule_from(args: &TargetsArgs) -> Result<(Rule, f64), CliError> {
         return Err(CliError::new(format!("--gamma {gamma} is outside [0, 1)")));
     }
     let range = || -> Result<RewardRange, CliError> {
-        let (lo, hi) = pair("--reward-range", &required(name, "--reward-range", &args.reward_range)?)?;
+        let (lo, hi) = pair(
+            "--reward-range",
+            &required(name, "--reward-range", &args.reward_range)?,
+        )?;
         RewardRange::new(lo, hi).map_err(|e| CliError::new(format!("--reward-range: {e}")))
     };
     let support = || -> Result<(f64, f64, usize), CliError> {
@@ -109,7 +115,10 @@ fn rule_from(args: &TargetsArgs) -> Result<(Rule, f64), CliError> {
             let sigma = s
                 .sigma(args.sigma_ratio.unwrap_or(DEFAULT_SIGMA_RATIO))
                 .map_err(CliError::new)?;
-            (Rule::HlGauss(s, sigma), &["--v-range", "--bins", "--sigma-ratio"])
+            (
+                Rule::HlGauss(s, sigma),
+                &["--v-range", "--bins", "--sigma-ratio"],
+            )
         }
         "c51" => {
             let (lo, hi, k) = support()?;
@@ -119,11 +128,20 @@ fn rule_from(args: &TargetsArgs) -> Result<(Rule, f64), CliError> {
         "beta" => {
             let floor = required(name, "--nu-floor", &args.nu_floor)?;
             if !(floor.is_finite() && floor >= 0.0) {
-                return Err(CliError::new(format!("--nu-floor {floor} must be a finite number ≥ 0")));
+                return Err(CliError::new(format!(
+                    "--nu-floor {floor} must be a finite number ≥ 0"
+                )));
             }
-            (Rule::Beta(range()?, floor), &["--reward-range", "--nu-floor"])
+            (
+                Rule::Beta(range()?, floor),
+                &["--reward-range", "--nu-floor"],
+            )
         }
-        other => return Err(CliError::new(format!("unknown rule '{other}' (expected one of: {RULES})"))),
+        other => {
+            return Err(CliError::new(format!(
+                "unknown rule '{other}' (expected one of: {RULES})"
+            )));
+        }
     };
     let given = [
         ("--reward-range", args.reward_range.is_some()),
@@ -132,8 +150,13 @@ fn rule_from(args: &TargetsArgs) -> Result<(Rule, f64), CliError> {
         ("--sigma-ratio", args.sigma_ratio.is_some()),
         ("--nu-floor", args.nu_floor.is_some()),
     ];
-    if let Some((flag, _)) = given.iter().find(|(flag, set)| *set && !used.contains(flag)) {
-        return Err(CliError::new(format!("{flag} does not apply to rule {name}")));
+    if let Some((flag, _)) = given
+        .iter()
+        .find(|(flag, set)| *set && !used.contains(flag))
+    {
+        return Err(CliError::new(format!(
+            "{flag} does not apply to rule {name}"
+        )));
     }
     Ok((rule, gamma))
 }
@@ -148,7 +171,8 @@ struct Row {
 
 fn read_rows(path: &Path, columns: &[String]) -> Result<Vec<Row>, CliError> {
     let file = path.display();
-    let mut reader = csv::Reader::from_path(path).map_err(|e| CliError::new(format!("{file}: cannot read: {e}")))?;
+    let mut reader = csv::Reader::from_path(path)
+        .map_err(|e| CliError::new(format!("{file}: cannot read: {e}")))?;
     let header = reader
         .headers()
         .map_err(|e| CliError::new(format!("{file}: {e}")))?
@@ -163,7 +187,10 @@ fn read_rows(path: &Path, columns: &[String]) -> Result<Vec<Row>, CliError> {
     };
     let reward_col = find("reward")?;
     let terminal_col = find("terminal")?;
-    let next_cols = columns.iter().map(|c| find(c)).collect::<Result<Vec<_>, _>>()?;
+    let next_cols = columns
+        .iter()
+        .map(|c| find(c))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut rows = Vec::new();
     for record in reader.records() {
         let record = record.map_err(|e| CliError::new(format!("{file}: {e}")))?;
@@ -173,7 +200,12 @@ fn read_rows(path: &Path, columns: &[String]) -> Result<Vec<Row>, CliError> {
             text.parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| CliError::new(format!("{file}: line {line}, column '{}': '{text}' is not a finite number", &header[col])))
+                .ok_or_else(|| {
+                    CliError::new(format!(
+                        "{file}: line {line}, column '{}': '{text}' is not a finite number",
+                        &header[col]
+                    ))
+                })
         };
         let terminal = match record.get(terminal_col).map(str::trim) {
             Some("0") => false,
@@ -189,7 +221,10 @@ fn read_rows(path: &Path, columns: &[String]) -> Result<Vec<Row>, CliError> {
             line,
             reward: number(reward_col)?,
             terminal,
-            next: next_cols.iter().map(|&c| number(c)).collect::<Result<_, _>>()?,
+            next: next_cols
+                .iter()
+                .map(|&c| number(c))
+                .collect::<Result<_, _>>()?,
         });
     }
     Ok(rows)
@@ -202,33 +237,55 @@ fn compute(rule: &Rule, gamma: f64, row: &Row, file: &str) -> Result<Vec<f64>, C
         Rule::Td => vec![td_target(row.reward, row.terminal, row.next[0], gamma)],
         Rule::PsPlus(range) => {
             if !range.contains(row.reward) {
-                return Err(bad(format!("reward {} is outside --reward-range [{}, {}]", row.reward, range.lo, range.hi)));
+                return Err(bad(format!(
+                    "reward {} is outside --reward-range [{}, {}]",
+                    row.reward, range.lo, range.hi
+                )));
             }
             if !(0.0..=1.0).contains(&row.next[0]) {
-                return Err(bad(format!("next = {} is not a success probability in [0, 1]", row.next[0])));
+                return Err(bad(format!(
+                    "next = {} is not a success probability in [0, 1]",
+                    row.next[0]
+                )));
             }
-            vec![psplus_target(row.reward, row.terminal, row.next[0], gamma, *range)]
+            vec![psplus_target(
+                row.reward,
+                row.terminal,
+                row.next[0],
+                gamma,
+                *range,
+            )]
         }
-        Rule::HlGauss(support, sigma) => {
-            hl_gauss_project(td_target(row.reward, row.terminal, row.next[0], gamma), *support, *sigma)
-        }
+        Rule::HlGauss(support, sigma) => hl_gauss_project(
+            td_target(row.reward, row.terminal, row.next[0], gamma),
+            *support,
+            *sigma,
+        ),
         Rule::C51(support) => {
             let sum: f64 = row.next.iter().sum();
             if let Some(i) = row.next.iter().position(|&p| p < 0.0) {
                 return Err(bad(format!("p{i} = {} is negative", row.next[i])));
             }
             if (sum - 1.0).abs() > 1e-6 {
-                return Err(bad(format!("p0..p{} sum to {sum}, not 1 (tolerance 1e-6)", support.atoms - 1)));
+                return Err(bad(format!(
+                    "p0..p{} sum to {sum}, not 1 (tolerance 1e-6)",
+                    support.atoms - 1
+                )));
             }
             c51_project(&[row.reward], row.terminal, &row.next, gamma, *support)
         }
         Rule::Beta(range, floor) => {
             if !range.contains(row.reward) {
-                return Err(bad(format!("reward {} is outside --reward-range [{}, {}]", row.reward, range.lo, range.hi)));
+                return Err(bad(format!(
+                    "reward {} is outside --reward-range [{}, {}]",
+                    row.reward, range.lo, range.hi
+                )));
             }
             let (a, b) = (row.next[0], row.next[1]);
             if !(a > 0.0 && b > 0.0) {
-                return Err(bad(format!("alpha = {a}, beta = {b}: both must be positive")));
+                return Err(bad(format!(
+                    "alpha = {a}, beta = {b}: both must be positive"
+                )));
             }
             let t = beta_target(row.reward, row.terminal, a, b, gamma, *range, *floor);
             vec![t.mean, t.var, t.nu, t.alpha, t.beta]

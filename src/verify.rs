@@ -32,10 +32,16 @@ pub fn run(mdps: usize, seed: u64, json: bool) -> CliResult {
             seed,
             checks: results,
         };
-        println!("{}", serde_json::to_string_pretty(&report).expect("plain data serialises"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).expect("plain data serialises")
+        );
     } else {
         println!("{mdps} random MDPs, seed {seed}");
-        println!("{:<34} {:>12} {:>10} {:>6}", "check", "max error", "tolerance", "pass");
+        println!(
+            "{:<34} {:>12} {:>10} {:>6}",
+            "check", "max error", "tolerance", "pass"
+        );
         for r in &results {
             println!(
                 "{:<34} {:>12.3e} {:>10.0e} {:>6}",
@@ -54,5 +60,9 @@ pub fn run(mdps: usize, seed: u64, json: bool) -> CliResult {
             println!("{failed} of {} checks FAILED", results.len());
         }
     }
-    Ok(if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

@@ -16,7 +16,10 @@ fn exact_success_function_is_a_fixed_point() {
 #[test]
 fn iterating_the_recursion_converges_to_the_exact_solution() {
     // Value iteration with the sampled-target rule in expectation (γ-contraction).
-    let case = cases(55).into_iter().find(|c| c.mdp.gamma() < 0.95).unwrap();
+    let case = cases(55)
+        .into_iter()
+        .find(|c| c.mdp.gamma() < 0.95)
+        .unwrap();
     let (mdp, pi): (_, &Policy) = (&case.mdp, &case.policy);
     let (n, m, gamma, range) = (mdp.states(), mdp.actions(), mdp.gamma(), mdp.range());
     let exact = evaluate_success(&SuccessMdp::asymmetric(mdp), pi, Solver::Faer).success;
@@ -33,7 +36,15 @@ fn iterating_the_recursion_converges_to_the_exact_solution() {
                             .next(s, a)
                             .iter()
                             .enumerate()
-                            .map(|(t, &q)| q * psplus_target(mdp.reward(s, a), mdp.is_terminal(t), p[t], gamma, range))
+                            .map(|(t, &q)| {
+                                q * psplus_target(
+                                    mdp.reward(s, a),
+                                    mdp.is_terminal(t),
+                                    p[t],
+                                    gamma,
+                                    range,
+                                )
+                            })
                             .sum();
                         pi.prob(s, a) * next
                     })

@@ -22,7 +22,14 @@ fn the_check_has_power_against_a_wrong_value() {
     // Negative control: one state looping with r = 0.5 in [−1, 1] has P = 0.75
     // (1/2 + r/(2R) at every step). 20 000 episodes at α = 1e-6 contain 0.75 and
     // exclude a value 0.03 away,.
-    let mdp = Mdp::new(0.5, &[vec![0.5]], &[vec![vec![1.0]]], None, Some((-1.0, 1.0))).unwrap();
+    let mdp = Mdp::new(
+        0.5,
+        &[vec![0.5]],
+        &[vec![vec![1.0]]],
+        None,
+        Some((-1.0, 1.0)),
+    )
+    .unwrap();
     let pi = Policy::uniform(&mdp);
     let chain = SuccessMdp::asymmetric(&mdp);
     let exact = evaluate_success(&chain, &pi, Solver::Faer).success[0];

@@ -16,7 +16,10 @@ fn two_armed_example_by_hand() {
     let mdp = Mdp::new(
         0.9,
         &[vec![1.0, 0.0], vec![2.0, 2.0]],
-        &[vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![vec![0.0, 1.0], vec![0.0, 1.0]]],
+        &[
+            vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+            vec![vec![0.0, 1.0], vec![0.0, 1.0]],
+        ],
         None,
         None,
     )

@@ -5,7 +5,11 @@
 #[test]
 fn exact_checks_use_the_1e_9_tolerance() {
     for check in successrl_tabular::checks::all() {
-        let approximate = ["monte_carlo_within_ci", "theorem_4_5_numerical_optimiser", "theorem_4_5_temperature"];
+        let approximate = [
+            "monte_carlo_within_ci",
+            "theorem_4_5_numerical_optimiser",
+            "theorem_4_5_temperature",
+        ];
         if !approximate.contains(&check.name) {
             assert_eq!(check.tolerance, 1e-9, "{}", check.name);
         }
@@ -19,19 +23,31 @@ use successrl_tabular::checks::{self, Case};
 use successrl_tabular::random::{RandomSpec, RangeKind, random_case};
 
 fn case_strategy() -> impl Strategy<Value = Case> {
-    (1usize..=60, 1usize..=6, 0.0f64..=0.999, any::<bool>(), 0u8..3, any::<u64>()).prop_map(
-        |(states, actions, gamma, terminals, kind, seed)| {
+    (
+        1usize..=60,
+        1usize..=6,
+        0.0f64..=0.999,
+        any::<bool>(),
+        0u8..3,
+        any::<u64>(),
+    )
+        .prop_map(|(states, actions, gamma, terminals, kind, seed)| {
             let range = match kind {
                 0 => RangeKind::Tight,
                 1 => RangeKind::Loose,
                 _ if terminals => RangeKind::Loose,
                 _ => RangeKind::ExcludesZero,
             };
-            let spec = RandomSpec { states, actions, gamma, terminals, range };
+            let spec = RandomSpec {
+                states,
+                actions,
+                gamma,
+                terminals,
+                range,
+            };
             let (mdp, policy) = random_case(spec, &mut ChaCha8Rng::seed_from_u64(seed));
             Case { mdp, policy, seed }
-        },
-    )
+        })
 }
 
 proptest! {

@@ -15,7 +15,13 @@ pub fn tempered_posterior(pi: &[f64], p: &[f64], temperature: f64) -> Vec<f64> {
     let w: Vec<f64> = pi
         .iter()
         .zip(p)
-        .map(|(&q, &x)| if q > 0.0 { q * x.powf(1.0 / temperature) } else { 0.0 })
+        .map(|(&q, &x)| {
+            if q > 0.0 {
+                q * x.powf(1.0 / temperature)
+            } else {
+                0.0
+            }
+        })
         .collect();
     let total: f64 = w.iter().sum();
     w.into_iter().map(|x| x / total).collect()
@@ -54,12 +60,17 @@ pub fn maximise_numerically(pi: &[f64], p: &[f64], temperature: f64) -> Vec<f64>
             let (mut up, mut down) = (mu.clone(), mu.clone());
             up[a] += h;
             down[a] -= h;
-            let grad = (objective(&up, pi, p, temperature) - objective(&down, pi, p, temperature)) / (2.0 * h);
+            let grad = (objective(&up, pi, p, temperature) - objective(&down, pi, p, temperature))
+                / (2.0 * h);
             next[a] = mu[a] * (step * grad).exp();
         }
         let total: f64 = next.iter().sum();
         next.iter_mut().for_each(|x| *x /= total);
-        let change = next.iter().zip(&mu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let change = next
+            .iter()
+            .zip(&mu)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         mu = next;
         if change < 1e-15 {
             break;

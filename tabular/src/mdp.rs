@@ -13,7 +13,9 @@ pub const PROBABILITY_TOLERANCE: f64 = 1e-9;
 /// What is wrong with an MDP or policy; every variant names the offending item.
 #[derive(Debug, Error, PartialEq)]
 pub enum MdpError {
-    #[error("the MDP needs at least one state and one action (got {states} states, {actions} actions)")]
+    #[error(
+        "the MDP needs at least one state and one action (got {states} states, {actions} actions)"
+    )]
     Empty { states: usize, actions: usize },
     #[error("gamma = {0} is outside [0, 1)")]
     Gamma(f64),
@@ -42,13 +44,17 @@ pub enum MdpError {
         at: String,
         sum: f64,
     },
-    #[error("state {state} is terminal but not absorbing under action {action}: P({state}|{state},{action}) = {stay}")]
+    #[error(
+        "state {state} is terminal but not absorbing under action {action}: P({state}|{state},{action}) = {stay}"
+    )]
     TerminalNotAbsorbing {
         state: usize,
         action: usize,
         stay: f64,
     },
-    #[error("state {state} is terminal but rewards[{state}][{action}] = {reward} (terminal rewards must be 0)")]
+    #[error(
+        "state {state} is terminal but rewards[{state}][{action}] = {reward} (terminal rewards must be 0)"
+    )]
     TerminalReward {
         state: usize,
         action: usize,
@@ -64,7 +70,9 @@ pub enum MdpError {
     },
     #[error("{0}; give a reward_range [lo, hi] with lo < hi")]
     Range(RangeError),
-    #[error("reward_range [{lo}, {hi}] excludes 0 while state {state} is terminal: R₋/(R₋+R₊) = {c} is not a probability")]
+    #[error(
+        "reward_range [{lo}, {hi}] excludes 0 while state {state} is terminal: R₋/(R₋+R₊) = {c} is not a probability"
+    )]
     RangeExcludesZero {
         lo: f64,
         hi: f64,
@@ -161,7 +169,12 @@ impl Mdp {
             });
         }
         check_len("rewards", " (flat)".into(), rewards.len(), n * m)?;
-        check_len("transitions", " (flat)".into(), transitions.len(), n * m * n)?;
+        check_len(
+            "transitions",
+            " (flat)".into(),
+            transitions.len(),
+            n * m * n,
+        )?;
         let mdp = Self {
             n,
             m,
@@ -178,6 +191,16 @@ impl Mdp {
     fn validate(&self) -> Result<(), MdpError> {
         if !(0.0..1.0).contains(&self.gamma) {
             return Err(MdpError::Gamma(self.gamma));
+        }
+        if let Some(state) = self.terminal.iter().position(|&t| t)
+            && !self.range.admits_terminals()
+        {
+            return Err(MdpError::RangeExcludesZero {
+                lo: self.range.lo,
+                hi: self.range.hi,
+                state,
+                c: self.range.terminal_success(),
+            });
         }
         for s in 0..self.n {
             for a in 0..self.m {
@@ -217,16 +240,6 @@ impl Mdp {
                     });
                 }
             }
-        }
-        if let Some(state) = self.terminal.iter().position(|&t| t)
-            && !self.range.admits_terminals()
-        {
-            return Err(MdpError::RangeExcludesZero {
-                lo: self.range.lo,
-                hi: self.range.hi,
-                state,
-                c: self.range.terminal_success(),
-            });
         }
         Ok(())
     }
@@ -281,7 +294,11 @@ impl Mdp {
     /// Smallest and largest reward over all `(s, a)`.
     pub fn reward_extremes(&self) -> (f64, f64) {
         let lo = self.rewards.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = self.rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let hi = self
+            .rewards
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
         (lo, hi)
     }
     /// Nested `rewards[s][a]` (for serialisation).

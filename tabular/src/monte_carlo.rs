@@ -40,12 +40,16 @@ pub fn clopper_pearson(successes: u64, trials: u64, alpha: f64) -> Interval {
     let lo = if successes == 0 {
         0.0
     } else {
-        Beta::new(k, n - k + 1.0).expect("positive shape").inverse_cdf(alpha / 2.0)
+        Beta::new(k, n - k + 1.0)
+            .expect("positive shape")
+            .inverse_cdf(alpha / 2.0)
     };
     let hi = if successes == trials {
         1.0
     } else {
-        Beta::new(k + 1.0, n - k).expect("positive shape").inverse_cdf(1.0 - alpha / 2.0)
+        Beta::new(k + 1.0, n - k)
+            .expect("positive shape")
+            .inverse_cdf(1.0 - alpha / 2.0)
     };
     Interval {
         estimate: k / n,

@@ -28,7 +28,12 @@ pub struct RandomSpec {
 impl RandomSpec {
     /// A random spec with at most `max_states` states, `max_actions` actions and
     /// `γ ≤ gamma_max`, mixing every feature the checks must cover.
-    pub fn sample(rng: &mut impl Rng, max_states: usize, max_actions: usize, gamma_max: f64) -> Self {
+    pub fn sample(
+        rng: &mut impl Rng,
+        max_states: usize,
+        max_actions: usize,
+        gamma_max: f64,
+    ) -> Self {
         let terminals = rng.random_bool(0.5);
         let range = match rng.random_range(0..3) {
             0 => RangeKind::Tight,
@@ -54,7 +59,9 @@ impl RandomSpec {
 
 /// Exponential weights normalised: a uniform draw from the simplex over `k` entries.
 fn simplex(rng: &mut impl Rng, k: usize) -> Vec<f64> {
-    let w: Vec<f64> = (0..k).map(|_| -(1.0 - rng.random::<f64>()).ln() + 1e-12).collect();
+    let w: Vec<f64> = (0..k)
+        .map(|_| -(1.0 - rng.random::<f64>()).ln() + 1e-12)
+        .collect();
     let total: f64 = w.iter().sum();
     w.into_iter().map(|x| x / total).collect()
 }
@@ -71,7 +78,11 @@ pub fn random_mdp(spec: RandomSpec, rng: &mut impl Rng) -> Mdp {
         RangeKind::ExcludesZero => {
             let lo = rng.random_range(0.1..3.0);
             let hi = lo + rng.random_range(0.1..3.0);
-            if rng.random_bool(0.5) { (lo, hi) } else { (-hi, -lo) }
+            if rng.random_bool(0.5) {
+                (lo, hi)
+            } else {
+                (-hi, -lo)
+            }
         }
         _ => (-rng.random_range(0.0..5.0), rng.random_range(0.01..5.0)),
     };
@@ -96,7 +107,9 @@ pub fn random_mdp(spec: RandomSpec, rng: &mut impl Rng) -> Mdp {
         .iter()
         .zip((0..n * m).map(|i| terminal[i / m]))
         .filter(|(_, t)| !*t)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), (&r, _)| (l.min(r), h.max(r)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), (&r, _)| {
+            (l.min(r), h.max(r))
+        });
     let range = match spec.range {
         RangeKind::Tight => RewardRange::new(lo.min(0.0), hi.max(0.0)),
         RangeKind::Loose => RewardRange::new(

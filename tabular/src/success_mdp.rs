@@ -123,7 +123,11 @@ mod tests {
         let mdp = Mdp::new(0.5, &[vec![3.0]], &[vec![vec![1.0]]], None, None).unwrap();
         assert!(matches!(
             SuccessMdp::symmetric(&mdp, 2.0),
-            Err(MdpError::RewardOutOfRange { state: 0, action: 0, .. })
+            Err(MdpError::RewardOutOfRange {
+                state: 0,
+                action: 0,
+                ..
+            })
         ));
         assert!(SuccessMdp::symmetric(&mdp, 3.0).is_ok());
     }

@@ -28,13 +28,20 @@ pub fn affine_error(mdp: &Mdp, chain: &SuccessMdp, policy: &Policy) -> Measured 
     let gamma = mdp.gamma();
     let values = evaluate_value(mdp, policy, Solver::Faer);
     let success = evaluate_success(chain, policy, Solver::Faer);
-    let predict = |v: &[f64]| -> Vec<f64> { v.iter().map(|&x| range.value_to_success(x, gamma)).collect() };
+    let predict = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .map(|&x| range.value_to_success(x, gamma))
+            .collect()
+    };
     let (ds, s) = max_abs_diff(&success.success, &predict(&values.value));
     let (dq, i) = max_abs_diff(&success.q_success, &predict(&values.q));
     let m = mdp.actions();
     Measured::worst([
         (ds, format!("P(s⁺|s) at state {s}")),
-        (dq, format!("P(s⁺|s,a) at state {}, action {}", i / m, i % m)),
+        (
+            dq,
+            format!("P(s⁺|s,a) at state {}, action {}", i / m, i % m),
+        ),
     ])
 }
 

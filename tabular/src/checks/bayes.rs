@@ -45,7 +45,11 @@ struct StateProblem {
 /// the support of `π(·|s)` (`1e-12` is treated as 0).
 fn problems(case: &Case) -> Vec<StateProblem> {
     let (n, m) = (case.mdp.states(), case.mdp.actions());
-    let exact = evaluate_success(&SuccessMdp::asymmetric(&case.mdp), &case.policy, Solver::Faer);
+    let exact = evaluate_success(
+        &SuccessMdp::asymmetric(&case.mdp),
+        &case.policy,
+        Solver::Faer,
+    );
     let stride = n.div_ceil(STATES_PER_CASE).max(1);
     (0..n)
         .step_by(stride)
@@ -67,7 +71,13 @@ fn problems(case: &Case) -> Vec<StateProblem> {
 fn random_distribution(pi: &[f64], rng: &mut impl Rng) -> Vec<f64> {
     let w: Vec<f64> = pi
         .iter()
-        .map(|&q| if q > 0.0 { -(1.0 - rng.random::<f64>()).ln() } else { 0.0 })
+        .map(|&q| {
+            if q > 0.0 {
+                -(1.0 - rng.random::<f64>()).ln()
+            } else {
+                0.0
+            }
+        })
         .collect();
     let total: f64 = w.iter().sum();
     w.into_iter().map(|x| x / total).collect()
@@ -81,14 +91,24 @@ pub fn posterior_is_maximal(case: &Case) -> Measured {
     for prob in problems(case) {
         let mu_star = posterior(&prob.pi, &prob.p);
         let best = objective(&mu_star, &prob.pi, &prob.p, 1.0);
-        pairs.push(((best - prob.marginal.ln()).abs(), format!("J_s(μ*) − log P(s⁺|s) at state {}", prob.state)));
+        pairs.push((
+            (best - prob.marginal.ln()).abs(),
+            format!("J_s(μ*) − log P(s⁺|s) at state {}", prob.state),
+        ));
         for k in 0..RANDOM_MU {
             let random = random_distribution(&prob.pi, &mut rng);
             // Every fourth draw is a perturbation of μ*, probing its neighbourhood.
             let eps = [1.0, 1e-2, 1e-4, 1.0][k % 4];
-            let mu: Vec<f64> = mu_star.iter().zip(&random).map(|(a, b)| (1.0 - eps) * a + eps * b).collect();
+            let mu: Vec<f64> = mu_star
+                .iter()
+                .zip(&random)
+                .map(|(a, b)| (1.0 - eps) * a + eps * b)
+                .collect();
             let excess = objective(&mu, &prob.pi, &prob.p, 1.0) - best;
-            pairs.push((excess.max(0.0), format!("random μ beats μ* at state {}", prob.state)));
+            pairs.push((
+                excess.max(0.0),
+                format!("random μ beats μ* at state {}", prob.state),
+            ));
         }
     }
     Measured::worst(pairs)
@@ -99,7 +119,11 @@ pub fn numerical_optimiser(case: &Case) -> Measured {
     Measured::worst(problems(case).into_iter().map(|prob| {
         let numeric = maximise_numerically(&prob.pi, &prob.p, 1.0);
         let exact = posterior(&prob.pi, &prob.p);
-        let d = numeric.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let d = numeric
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         (d, format!("state {}", prob.state))
     }))
 }
@@ -112,14 +136,25 @@ pub fn temperature(case: &Case) -> Measured {
     let mut violation = None;
     for prob in problems(case) {
         let mu_star = posterior(&prob.pi, &prob.p);
-        let on_support = prob.pi.iter().zip(&prob.p).filter(|(q, _)| **q > 0.0).map(|(_, &x)| x);
-        let spread = on_support.clone().fold(f64::NEG_INFINITY, f64::max) - on_support.fold(f64::INFINITY, f64::min);
+        let on_support = prob
+            .pi
+            .iter()
+            .zip(&prob.p)
+            .filter(|(q, _)| **q > 0.0)
+            .map(|(_, &x)| x);
+        let spread = on_support.clone().fold(f64::NEG_INFINITY, f64::max)
+            - on_support.fold(f64::INFINITY, f64::min);
         for t in TEMPERATURES {
             let numeric = maximise_numerically(&prob.pi, &prob.p, t);
             let closed = tempered_posterior(&prob.pi, &prob.p, t);
-            let d = numeric.iter().zip(&closed).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let d = numeric
+                .iter()
+                .zip(&closed)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             pairs.push((d, format!("T = {t}, state {}", prob.state)));
-            let gain = objective(&numeric, &prob.pi, &prob.p, t) - objective(&mu_star, &prob.pi, &prob.p, t);
+            let gain = objective(&numeric, &prob.pi, &prob.p, t)
+                - objective(&mu_star, &prob.pi, &prob.p, t);
             if spread > 1e-3 && gain <= 1e-13 && violation.is_none() {
                 violation = Some(format!(
                     "at T = {t}, state {} the posterior is still optimal (gain {gain:e})",

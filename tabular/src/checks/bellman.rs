@@ -38,7 +38,13 @@ pub fn recursion_5(case: &Case) -> Measured {
                     .iter()
                     .enumerate()
                     .map(|(t, &p)| {
-                        p * psplus_target(mdp.reward(s, a), mdp.is_terminal(t), exact.success[t], gamma, range)
+                        p * psplus_target(
+                            mdp.reward(s, a),
+                            mdp.is_terminal(t),
+                            exact.success[t],
+                            gamma,
+                            range,
+                        )
                     })
                     .sum()
             };
@@ -50,7 +56,10 @@ pub fn recursion_5(case: &Case) -> Measured {
     let (dq, i) = max_abs_diff(&exact.q_success, &q_rhs);
     let (dv, s) = max_abs_diff(&exact.success, &v_rhs);
     Measured::worst([
-        (dq, format!("P(s⁺|s,a) at state {}, action {}", i / m, i % m)),
+        (
+            dq,
+            format!("P(s⁺|s,a) at state {}, action {}", i / m, i % m),
+        ),
         (dv, format!("P(s⁺|s) at state {s}")),
     ])
 }
@@ -98,7 +107,15 @@ fn expected_n_step(
         }
         total
     }
-    walk(mdp, pi, start.0, Some(start.1), steps, &mut Vec::new(), target)
+    walk(
+        mdp,
+        pi,
+        start.0,
+        Some(start.1),
+        steps,
+        &mut Vec::new(),
+        target,
+    )
 }
 
 /// On a small random MDP drawn from the case's seed (at most 4 states, 3 actions, same
@@ -134,8 +151,14 @@ pub fn n_step_targets(case: &Case) -> Measured {
                     td_n_step(r, d, exact_v.value[t], gamma)
                 });
                 let at = format!("n = {steps}, state {s}, action {a}");
-                pairs.push(((ps - exact_p.q_success[s * m + a]).abs(), format!("Ps⁺ {at}")));
-                pairs.push((slope * (td - exact_v.q[s * m + a]).abs(), format!("TD {at}")));
+                pairs.push((
+                    (ps - exact_p.q_success[s * m + a]).abs(),
+                    format!("Ps⁺ {at}"),
+                ));
+                pairs.push((
+                    slope * (td - exact_v.q[s * m + a]).abs(),
+                    format!("TD {at}"),
+                ));
             }
         }
     }

@@ -62,7 +62,11 @@ impl Measured {
     /// The larger of two measurements (the first violation is kept).
     pub fn max(self, other: Self) -> Self {
         let violation = self.violation.clone().or(other.violation.clone());
-        let mut out = if !(other.error <= self.error) { other } else { self };
+        let mut out = if !(other.error <= self.error) {
+            other
+        } else {
+            self
+        };
         out.violation = violation;
         out
     }
@@ -171,5 +175,8 @@ pub(crate) fn max_abs_diff(a: &[f64], b: &[f64]) -> (f64, usize) {
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .enumerate()
-        .fold((0.0, 0), |acc, (i, d)| if !(d <= acc.0) { (d, i) } else { acc })
+        .fold(
+            (0.0, 0),
+            |acc, (i, d)| if !(d <= acc.0) { (d, i) } else { acc },
+        )
 }

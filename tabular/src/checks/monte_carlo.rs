@@ -11,7 +11,9 @@
 use super::{Case, Check, Measured};
 use crate::evaluation::{evaluate_success, evaluate_value};
 use crate::linalg::Solver;
-use crate::monte_carlo::{clopper_pearson, simulate_returns, simulate_success, t_interval, truncation_horizon};
+use crate::monte_carlo::{
+    clopper_pearson, simulate_returns, simulate_success, t_interval, truncation_horizon,
+};
 use crate::success_mdp::SuccessMdp;
 use rand::Rng;
 
@@ -53,12 +55,18 @@ pub fn measure(case: &Case) -> Measured {
         let s = rng.random_range(0..mdp.states());
         let wins = simulate_success(&chain, pi, s, EPISODES as u64, &mut rng);
         let ci = clopper_pearson(wins, EPISODES as u64, ALPHA);
-        pairs.push((ci.normalised_distance(exact_p[s]), format!("P(s⁺|s) at state {s}")));
+        pairs.push((
+            ci.normalised_distance(exact_p[s]),
+            format!("P(s⁺|s) at state {s}"),
+        ));
         let returns = simulate_returns(&mdp, pi, s, EPISODES, horizon, &mut rng);
         let ci = t_interval(&returns, ALPHA, bias);
         // All-equal returns (deterministic chain) give a zero-width interval widened by
         // the bias only; the estimate then equals V up to that bias.
-        pairs.push((ci.normalised_distance(exact_v[s]), format!("V(s) at state {s}")));
+        pairs.push((
+            ci.normalised_distance(exact_v[s]),
+            format!("V(s) at state {s}"),
+        ));
     }
     Measured::worst(pairs)
 }

@@ -36,8 +36,14 @@ pub fn optimal_policies(case: &Case) -> Measured {
     let slope = range.slope(gamma);
     let mut pairs = Vec::new();
     for s in 0..mdp.states() {
-        pairs.push((best_p.values[s] - p_of_pi_v[s], format!("π*_V suboptimal in the success MDP at state {s}")));
-        pairs.push((slope * (best_v.values[s] - v_of_pi_p[s]), format!("π*_P suboptimal in the original MDP at state {s}")));
+        pairs.push((
+            best_p.values[s] - p_of_pi_v[s],
+            format!("π*_V suboptimal in the success MDP at state {s}"),
+        ));
+        pairs.push((
+            slope * (best_v.values[s] - v_of_pi_p[s]),
+            format!("π*_P suboptimal in the original MDP at state {s}"),
+        ));
         pairs.push((
             (best_p.values[s] - range.value_to_success(best_v.values[s], gamma)).abs(),
             format!("P* vs affine V* at state {s}"),
@@ -57,7 +63,15 @@ pub fn with_extreme_states(mdp: &Mdp) -> Mdp {
     let mut transitions: Vec<Vec<Vec<f64>>> = mdp
         .transitions_nested()
         .into_iter()
-        .map(|per_action| per_action.into_iter().map(|mut row| { row.extend([0.0, 0.0]); row }).collect())
+        .map(|per_action| {
+            per_action
+                .into_iter()
+                .map(|mut row| {
+                    row.extend([0.0, 0.0]);
+                    row
+                })
+                .collect()
+        })
         .collect();
     for extreme in [n, n + 1] {
         let mut row = vec![0.0; n + 2];
@@ -66,8 +80,14 @@ pub fn with_extreme_states(mdp: &Mdp) -> Mdp {
     }
     let mut terminal = mdp.terminal().to_vec();
     terminal.extend([false, false]);
-    Mdp::new(mdp.gamma(), &rewards, &transitions, Some(&terminal), Some((range.lo, range.hi)))
-        .expect("the extreme rewards lie on the range's bounds")
+    Mdp::new(
+        mdp.gamma(),
+        &rewards,
+        &transitions,
+        Some(&terminal),
+        Some((range.lo, range.hi)),
+    )
+    .expect("the extreme rewards lie on the range's bounds")
 }
 
 /// `|P(best) − 1|` and `|P(worst)|`; a violation if any success probability leaves

@@ -68,7 +68,11 @@ mod tests {
         // Independent computation: E[X] and E[X²] of the mixture
         // {1 w.p. p₊, 0 w.p. p₋, Beta(α', β') w.p. γ}.
         let range = RewardRange::new(-1.0, 2.0).unwrap();
-        for (r, a, b, g) in [(0.5, 3.0, 2.0, 0.9), (-1.0, 0.5, 7.0, 0.99), (2.0, 40.0, 1.0, 0.3)] {
+        for (r, a, b, g) in [
+            (0.5, 3.0, 2.0, 0.9),
+            (-1.0, 0.5, 7.0, 0.99),
+            (2.0, 40.0, 1.0, 0.3),
+        ] {
             let t = beta_target(r, false, a, b, g, range, 0.0);
             let p_plus = (1.0 - g) * range.termination_success(r);
             let mu = a / (a + b);
@@ -89,7 +93,10 @@ mod tests {
         assert!((t.alpha / t.nu - t.mean).abs() < 1e-12);
         // A sharp next-state Beta gives a concentration above a low floor.
         let sharp = beta_target(0.5, false, 500.0, 500.0, 0.99, range, 1.0);
-        assert!(sharp.nu > 1.0 && (sharp.nu - (sharp.mean * (1.0 - sharp.mean) / sharp.var - 1.0)).abs() < 1e-9);
+        assert!(
+            sharp.nu > 1.0
+                && (sharp.nu - (sharp.mean * (1.0 - sharp.mean) / sharp.var - 1.0)).abs() < 1e-9
+        );
     }
 
     #[test]

@@ -114,7 +114,10 @@ mod tests {
 
     #[test]
     fn bad_supports_are_rejected() {
-        assert_eq!(BinSupport::new(0.0, 1.0, 1), Err(SupportError::TooFewBins(1)));
+        assert_eq!(
+            BinSupport::new(0.0, 1.0, 1),
+            Err(SupportError::TooFewBins(1))
+        );
         assert!(BinSupport::new(1.0, 1.0, 5).is_err());
         assert!(BinSupport::new(0.0, 1.0, 5).unwrap().sigma(0.0).is_err());
     }

@@ -1,0 +1,543 @@
+//! End-to-end tests of the `successrl` binary: the documented interfaces, and a
+//! one-line `error:` with exit status 2 for every kind of bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use successrl_tabular::RewardRange;
+use successrl_tabular::targets::{CategoricalSupport, beta_target, c51_project, psplus_target};
+
+fn successrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Runs the command, expects exit status 2 and exactly one stderr line starting with
+/// `error:` that contains every `needle`.
+fn assert_bad_input(args: &[&str], needles: &[&str]) {
+    let out = successrl(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert_eq!(
+        stderr.lines().count(),
+        1,
+        "{args:?}: not one line: {stderr}"
+    );
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for needle in needles {
+        assert!(
+            stderr.contains(needle),
+            "{args:?}: '{needle}' missing from: {stderr}"
+        );
+    }
+}
+
+const GOOD: &str = r#"{"gamma": 0.9, "rewards": [[1.0, -1.0], [0.0, 0.0]],
+  "transitions": [[[0.5, 0.5], [1.0, 0.0]], [[0.0, 1.0], [0.0, 1.0]]],
+  "terminal": [false, true]}"#;
+
+/// Every bad MDP file gets its own one-line error naming the file and the item.
+#[test]
+fn bad_mdp_files_are_rejected_with_the_offending_item() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "row_sum.json",
+            r#"{"gamma": 0.9, "rewards": [[1.0]], "transitions": [[[0.7]]]}"#,
+            &["transitions[0][0]", "sums to 0.7"],
+        ),
+        (
+            "negative.json",
+            r#"{"gamma": 0.9, "rewards": [[1.0], [0.0]], "transitions": [[[1.1, -0.1]], [[0.0, 1.0]]]}"#,
+            &["transitions[0][0][1] = -0.1", "negative"],
+        ),
+        (
+            "nan.json",
+            r#"{"gamma": 0.9, "rewards": [[NaN]], "transitions": [[[1.0]]]}"#,
+            &["invalid JSON", "line 1"],
+        ),
+        (
+            "gamma.json",
+            r#"{"gamma": 1.0, "rewards": [[1.0]], "transitions": [[[1.0]]]}"#,
+            &["gamma = 1", "[0, 1)"],
+        ),
+        (
+            "shape.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0, 2.0], [0.0, 0.0]], "transitions": [[[1.0, 0.0], [1.0, 0.0]], [[0.0, 1.0]]]}"#,
+            &["transitions[1] has 1 entries, expected 2"],
+        ),
+        (
+            "policy_shape.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0]], "transitions": [[[1.0]]], "policy": [[0.5, 0.5]]}"#,
+            &["policy[0] has 2 entries, expected 1"],
+        ),
+        (
+            "policy_sum.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0, 0.0]], "transitions": [[[1.0], [1.0]]], "policy": [[0.5, 0.6]]}"#,
+            &["policy[0] sums to 1.1"],
+        ),
+        (
+            "terminal_moves.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0], [0.0]], "transitions": [[[0.0, 1.0]], [[1.0, 0.0]]], "terminal": [false, true]}"#,
+            &["state 1 is terminal but not absorbing under action 0"],
+        ),
+        (
+            "terminal_reward.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0], [3.0]], "transitions": [[[0.0, 1.0]], [[0.0, 1.0]]], "terminal": [false, true]}"#,
+            &["state 1 is terminal", "rewards[1][0] = 3"],
+        ),
+        (
+            "outside_range.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0, 5.0]], "transitions": [[[1.0], [1.0]]], "reward_range": [-1.0, 1.0]}"#,
+            &["rewards[0][1] = 5 is outside reward_range [-1, 1]"],
+        ),
+        (
+            "empty_range.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0]], "transitions": [[[1.0]]], "reward_range": [1.0, 1.0]}"#,
+            &["reward_range [1, 1] needs lo < hi"],
+        ),
+        (
+            "all_zero.json",
+            r#"{"gamma": 0.5, "rewards": [[0.0]], "transitions": [[[1.0]]]}"#,
+            &["reward_range [0, 0]", "give a reward_range"],
+        ),
+        (
+            "excludes_zero.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0], [0.0]], "transitions": [[[0.0, 1.0]], [[0.0, 1.0]]], "terminal": [false, true], "reward_range": [0.5, 2.0]}"#,
+            &["excludes 0 while state 1 is terminal", "not a probability"],
+        ),
+        (
+            "truncated.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0]"#,
+            &["invalid JSON", "line 1"],
+        ),
+        (
+            "unknown_key.json",
+            r#"{"gama": 0.5, "rewards": [[1.0]], "transitions": [[[1.0]]]}"#,
+            &["unknown field `gama`"],
+        ),
+        (
+            "terminal_len.json",
+            r#"{"gamma": 0.5, "rewards": [[1.0]], "transitions": [[[1.0]]], "terminal": [false, true]}"#,
+            &["terminal has 2 entries, expected 1"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        let path = write(dir.path(), name, text);
+        let mut all = vec![*name];
+        all.extend_from_slice(needles);
+        assert_bad_input(&["solve", path.to_str().unwrap()], &all);
+    }
+    assert_bad_input(
+        &["solve", "/nonexistent/mdp.json"],
+        &["/nonexistent/mdp.json", "cannot read"],
+    );
+}
+
+#[test]
+fn solve_json_has_the_documented_keys_and_theorem_4_4_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "good.json", GOOD);
+    let out = successrl(&["solve", path.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "value",
+        "success",
+        "q_value",
+        "q_success",
+        "theorem_4_4_max_error",
+    ] {
+        assert!(json.get(key).is_some(), "missing {key}");
+    }
+    assert!(json["theorem_4_4_max_error"].as_f64().unwrap() < 1e-12);
+    // Terminal state: V = 0, P = R₋/(R₋+R₊) = 1/2 for the default range [−1, 1].
+    assert_eq!(json["value"][1].as_f64().unwrap(), 0.0);
+    assert!((json["success"][1].as_f64().unwrap() - 0.5).abs() < 1e-15);
+    assert_eq!(json["q_success"][0].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn verify_passes_and_reports_every_check_as_json() {
+    let out = successrl(&["verify", "--mdps", "8", "--seed", "3", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let checks = json["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), successrl_tabular::checks::all().len());
+    for c in checks {
+        assert!(c["passed"].as_bool().unwrap(), "{c}");
+        assert!(c["max_error"].as_f64().unwrap() <= c["tolerance"].as_f64().unwrap());
+        assert!(c["name"].is_string());
+    }
+}
+
+fn csv_rows(out: &Output) -> Vec<Vec<f64>> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn targets_command_applies_the_shared_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write(
+        dir.path(),
+        "t.csv",
+        "reward,terminal,next\n0.5,0,0.7\n-1,1,0.2\n",
+    );
+    let range = RewardRange::new(-1.0, 2.0).unwrap();
+    let rows = csv_rows(&successrl(&[
+        "targets",
+        "psplus",
+        "--input",
+        input.to_str().unwrap(),
+        "--gamma",
+        "0.9",
+        "--reward-range",
+        "-1,2",
+    ]));
+    assert_eq!(rows[0], vec![psplus_target(0.5, false, 0.7, 0.9, range)]);
+    assert_eq!(rows[1], vec![psplus_target(-1.0, true, 0.2, 0.9, range)]);
+
+    let td = csv_rows(&successrl(&[
+        "targets",
+        "td",
+        "--input",
+        input.to_str().unwrap(),
+        "--gamma",
+        "0.5",
+    ]));
+    assert_eq!(td, vec![vec![0.5 + 0.5 * 0.7], vec![-1.0]]);
+
+    let hl = csv_rows(&successrl(&[
+        "targets",
+        "hl-gauss",
+        "--input",
+        input.to_str().unwrap(),
+        "--gamma",
+        "0.5",
+        "--v-range",
+        "-2,2",
+        "--bins",
+        "8",
+    ]));
+    assert_eq!(hl[0].len(), 8);
+    assert!((hl[0].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+
+    let c51_in = write(
+        dir.path(),
+        "c.csv",
+        "reward,terminal,p0,p1,p2\n0.5,0,0.2,0.3,0.5\n",
+    );
+    let out = dir.path().join("out.csv");
+    let status = successrl(&[
+        "targets",
+        "c51",
+        "--input",
+        c51_in.to_str().unwrap(),
+        "--gamma",
+        "0.9",
+        "--v-range",
+        "-1,1",
+        "--bins",
+        "3",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(status.status.success());
+    let text = std::fs::read_to_string(&out).unwrap();
+    let got: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let support = CategoricalSupport::new(-1.0, 1.0, 3).unwrap();
+    assert_eq!(
+        got,
+        c51_project(&[0.5], false, &[0.2, 0.3, 0.5], 0.9, support)
+    );
+    assert!(text.starts_with("p0,p1,p2\n"));
+
+    let beta_in = write(
+        dir.path(),
+        "b.csv",
+        "reward,terminal,alpha,beta\n0.5,0,3,2\n",
+    );
+    let beta = csv_rows(&successrl(&[
+        "targets",
+        "beta",
+        "--input",
+        beta_in.to_str().unwrap(),
+        "--gamma",
+        "0.99",
+        "--reward-range",
+        "-1,2",
+        "--nu-floor",
+        "4",
+    ]));
+    let t = beta_target(0.5, false, 3.0, 2.0, 0.99, range, 4.0);
+    assert_eq!(beta[0], vec![t.mean, t.var, t.nu, t.alpha, t.beta]);
+}
+
+#[test]
+fn bad_target_inputs_are_rejected_with_the_offending_item() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = write(dir.path(), "good.csv", "reward,terminal,next\n0.5,0,0.7\n");
+    let g = good.to_str().unwrap();
+    assert_bad_input(
+        &["targets", "sarsa", "--input", g, "--gamma", "0.9"],
+        &["unknown rule 'sarsa'", "psplus"],
+    );
+    assert_bad_input(
+        &["targets", "psplus", "--input", g, "--gamma", "0.9"],
+        &["rule psplus needs --reward-range"],
+    );
+    assert_bad_input(&["targets", "td", "--input", g], &["rule td needs --gamma"]);
+    assert_bad_input(
+        &["targets", "td", "--input", g, "--gamma", "1.5"],
+        &["--gamma 1.5"],
+    );
+    assert_bad_input(
+        &[
+            "targets", "td", "--input", g, "--gamma", "0.9", "--bins", "5",
+        ],
+        &["--bins does not apply to rule td"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "c51",
+            "--input",
+            g,
+            "--gamma",
+            "0.9",
+            "--v-range",
+            "-1,1",
+        ],
+        &["rule c51 needs --bins"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "c51",
+            "--input",
+            g,
+            "--gamma",
+            "0.9",
+            "--v-range",
+            "-1,1",
+            "--bins",
+            "1",
+        ],
+        &["--bins must be at least 2"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "hl-gauss",
+            "--input",
+            g,
+            "--gamma",
+            "0.9",
+            "--v-range",
+            "1,-1",
+            "--bins",
+            "4",
+        ],
+        &["--v-range 1,-1"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "psplus",
+            "--input",
+            g,
+            "--gamma",
+            "0.9",
+            "--reward-range",
+            "2",
+        ],
+        &["--reward-range '2'", "LO,HI"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "beta",
+            "--input",
+            g,
+            "--gamma",
+            "0.9",
+            "--reward-range",
+            "-1,1",
+        ],
+        &["rule beta needs --nu-floor"],
+    );
+    let rows: &[(&str, &str, &[&str])] = &[
+        (
+            "word.csv",
+            "reward,terminal,next\n0.5,0,0.7\nabc,0,0.1\n",
+            &["word.csv", "line 3", "column 'reward'", "'abc'"],
+        ),
+        (
+            "nan.csv",
+            "reward,terminal,next\nnan,0,0.7\n",
+            &["line 2", "column 'reward'", "not a finite number"],
+        ),
+        (
+            "flag.csv",
+            "reward,terminal,next\n0.5,yes,0.7\n",
+            &["line 2", "column 'terminal'", "expected 0 or 1"],
+        ),
+        (
+            "column.csv",
+            "reward,done,next\n0.5,0,0.7\n",
+            &["missing column 'terminal'"],
+        ),
+        (
+            "ragged.csv",
+            "reward,terminal,next\n0.5,0\n",
+            &["ragged.csv"],
+        ),
+        (
+            "range.csv",
+            "reward,terminal,next\n9,0,0.7\n",
+            &["line 2", "reward 9 is outside --reward-range [-1, 1]"],
+        ),
+        (
+            "prob.csv",
+            "reward,terminal,next\n0.5,0,1.7\n",
+            &["line 2", "next = 1.7"],
+        ),
+    ];
+    for (name, text, needles) in rows {
+        let path = write(dir.path(), name, text);
+        let p = path.to_str().unwrap();
+        assert_bad_input(
+            &[
+                "targets",
+                "psplus",
+                "--input",
+                p,
+                "--gamma",
+                "0.9",
+                "--reward-range",
+                "-1,1",
+            ],
+            needles,
+        );
+    }
+    let c51 = write(
+        dir.path(),
+        "c51.csv",
+        "reward,terminal,p0,p1\n0.5,0,0.5,0.6\n",
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "c51",
+            "--input",
+            c51.to_str().unwrap(),
+            "--gamma",
+            "0.9",
+            "--v-range",
+            "-1,1",
+            "--bins",
+            "2",
+        ],
+        &["line 2", "sum to 1.1"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "c51",
+            "--input",
+            c51.to_str().unwrap(),
+            "--gamma",
+            "0.9",
+            "--v-range",
+            "-1,1",
+            "--bins",
+            "3",
+        ],
+        &["missing column 'p2'"],
+    );
+    let beta = write(
+        dir.path(),
+        "beta.csv",
+        "reward,terminal,alpha,beta\n0.5,0,0,2\n",
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "beta",
+            "--input",
+            beta.to_str().unwrap(),
+            "--gamma",
+            "0.9",
+            "--reward-range",
+            "-1,1",
+            "--nu-floor",
+            "4",
+        ],
+        &["line 2", "alpha = 0"],
+    );
+    assert_bad_input(
+        &[
+            "targets",
+            "td",
+            "--input",
+            "/nonexistent.csv",
+            "--gamma",
+            "0.9",
+        ],
+        &["/nonexistent.csv", "cannot read"],
+    );
+}
+
+#[test]
+fn bench_solve_runs_at_a_small_size() {
+    let out = successrl(&[
+        "bench",
+        "solve",
+        "--states",
+        "20,40",
+        "--reps",
+        "2",
+        "--no-numpy",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.lines().any(|l| l.trim_start().starts_with("40 ")),
+        "{text}"
+    );
+}

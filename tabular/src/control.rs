@@ -37,12 +37,12 @@ fn policy_iteration(
         let mut changed = false;
         for (s, current) in actions.iter_mut().enumerate() {
             let row = &q[s * m..(s + 1) * m];
-            let (best, best_q) = row
-                .iter()
-                .enumerate()
-                .fold((*current, row[*current]), |acc, (a, &v)| {
-                    if v > acc.1 { (a, v) } else { acc }
-                });
+            let (best, best_q) =
+                row.iter()
+                    .enumerate()
+                    .fold((*current, row[*current]), |acc, (a, &v)| {
+                        if v > acc.1 { (a, v) } else { acc }
+                    });
             if best_q > row[*current] + 1e-12 * scale && iterations < MAX_ITERATIONS {
                 *current = best;
                 changed = true;

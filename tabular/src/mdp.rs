@@ -161,7 +161,7 @@ impl Mdp {
         range: RewardRange,
     ) -> Result<Self, MdpError> {
         let n = terminal.len();
-        let m = if n == 0 { 0 } else { rewards.len() / n };
+        let m = rewards.len().checked_div(n).unwrap_or(0);
         if n == 0 || m == 0 {
             return Err(MdpError::Empty {
                 states: n,

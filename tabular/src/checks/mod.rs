@@ -50,8 +50,7 @@ impl Measured {
             violation: None,
         };
         for (error, at) in pairs {
-            // `!(e <= max)` also catches NaN, which must never pass.
-            if !(error <= out.error) {
+            if worse(error, out.error) {
                 out.error = error;
                 out.at = at;
             }
@@ -62,7 +61,7 @@ impl Measured {
     /// The larger of two measurements (the first violation is kept).
     pub fn max(self, other: Self) -> Self {
         let violation = self.violation.clone().or(other.violation.clone());
-        let mut out = if !(other.error <= self.error) {
+        let mut out = if worse(other.error, self.error) {
             other
         } else {
             self
@@ -70,6 +69,12 @@ impl Measured {
         out.violation = violation;
         out
     }
+}
+
+/// Whether `error` is worse than `current`; NaN is worse than anything, so a NaN error
+/// can never pass a check.
+fn worse(error: f64, current: f64) -> bool {
+    error > current || (error.is_nan() && !current.is_nan())
 }
 
 /// A named claim with its tolerance.
@@ -177,6 +182,22 @@ pub(crate) fn max_abs_diff(a: &[f64], b: &[f64]) -> (f64, usize) {
         .enumerate()
         .fold(
             (0.0, 0),
-            |acc, (i, d)| if !(d <= acc.0) { (d, i) } else { acc },
+            |acc, (i, d)| if worse(d, acc.0) { (d, i) } else { acc },
         )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_error_is_the_worst_and_fails() {
+        let m = Measured::worst([
+            (1e-12, "a".into()),
+            (f64::NAN, "b".into()),
+            (1.0, "c".into()),
+        ]);
+        assert!(m.error.is_nan() && m.at == "b");
+        assert!(!(m.error <= 1e-9));
+    }
 }

@@ -187,6 +187,15 @@ fn verify_passes_and_reports_every_check_as_json() {
     }
 }
 
+/// The acceptance run: every check passes on 200 random MDPs.
+#[test]
+fn verify_passes_on_200_random_mdps() {
+    let out = successrl(&["verify", "--mdps", "200"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("all 11 checks passed"), "{stdout}");
+}
+
 fn csv_rows(out: &Output) -> Vec<Vec<f64>> {
     assert!(
         out.status.success(),

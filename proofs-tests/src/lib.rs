@@ -19,3 +19,9 @@ pub fn assert_check(check: &Check, cases: &[Case]) {
         result.name, result.max_error, result.tolerance, result.worst
     );
 }
+
+/// The notebooks in `notebooks/`, executed as doctests by `cargo test`.
+pub mod notebooks {
+    #[doc = include_str!("../../notebooks/01-success-mdp-by-hand.md")]
+    pub mod success_mdp_by_hand {}
+}

@@ -77,6 +77,11 @@ fn worse(error: f64, current: f64) -> bool {
     error > current || (error.is_nan() && !current.is_nan())
 }
 
+/// Whether an error passes a tolerance (false for NaN).
+fn within(error: f64, tolerance: f64) -> bool {
+    error <= tolerance
+}
+
 /// A named claim with its tolerance.
 pub struct Check {
     pub name: &'static str,
@@ -143,7 +148,7 @@ pub fn run(check: &Check, cases: &[Case]) -> CheckResult {
             .map(|w| w.join().expect("a check panicked"))
             .fold(Measured::worst([]), Measured::max)
     });
-    let passed = total.error <= check.tolerance && total.violation.is_none();
+    let passed = within(total.error, check.tolerance) && total.violation.is_none();
     CheckResult {
         name: check.name.to_string(),
         max_error: total.error,
@@ -198,6 +203,6 @@ mod tests {
             (1.0, "c".into()),
         ]);
         assert!(m.error.is_nan() && m.at == "b");
-        assert!(!(m.error <= 1e-9));
+        assert!(!within(m.error, 1e-9));
     }
 }

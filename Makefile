@@ -1,0 +1,40 @@
+# successrl — common tasks. `make test` is the test command CI runs (.ci/run).
+
+CARGO ?= cargo
+VENV  ?= .venv
+PY    := $(VENV)/bin/python
+
+.PHONY: build test lint doc verify bench-setup bench clean
+
+build:
+	$(CARGO) build --release
+
+## The test command: unit tests, the theorem tests of proofs-tests/, the CLI and
+## bad-input tests (including `successrl verify --mdps 200`), and the notebook doctests.
+test:
+	$(CARGO) test --workspace
+
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --workspace --no-deps
+
+doc:
+	$(CARGO) doc --workspace --no-deps
+
+verify: build
+	./target/release/successrl verify --mdps 200
+
+$(PY): benches/requirements.txt
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet -r benches/requirements.txt
+	touch $(PY)
+
+bench-setup: $(PY)
+
+## faer vs numpy.linalg.solve on the same matrices, same run (see BENCHMARKS.md).
+bench: build bench-setup
+	./target/release/successrl bench solve --states 500,1000,2000 --reps 11 --python $(PY)
+
+clean:
+	$(CARGO) clean

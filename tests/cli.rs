@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use successrl_tabular::RewardRange;
-use successrl_tabular::targets::{CategoricalSupport, beta_target, c51_project, psplus_target};
+use successrl_tabular::targets::{BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target};
 
 fn successrl(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_successrl"))
@@ -309,7 +309,7 @@ fn targets_command_applies_the_shared_rules() {
         "--nu-floor",
         "4",
     ]));
-    let t = beta_target(0.5, false, 3.0, 2.0, 0.99, range, 4.0);
+    let t = beta_target(0.5, false, BetaMoments::of(3.0, 2.0), 0.99, range, 4.0);
     assert_eq!(beta[0], vec![t.mean, t.var, t.nu, t.alpha, t.beta]);
 }
 

@@ -11,13 +11,16 @@
 //!   the deep runner.
 //! - [`bayes`]: the Bayesian actor update of Theorem 4.5.
 //! - [`checks`]: every claim as a measured error; [`random`]: random MDPs to check on.
+//! - [`families`]: Garnet and grid-world MDPs; [`losses`]: the critic losses.
 
 pub mod bayes;
 pub mod checks;
 pub mod control;
 pub mod evaluation;
+pub mod families;
 pub mod io;
 pub mod linalg;
+pub mod losses;
 pub mod mdp;
 pub mod monte_carlo;
 pub mod random;

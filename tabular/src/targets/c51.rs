@@ -49,19 +49,34 @@ pub fn c51_project(
     if terminal {
         discount = 0.0;
     }
-    let (k, delta) = (support.atoms, support.delta());
-    let mut m = vec![0.0; k];
+    let mut m = vec![0.0; support.atoms];
     for (z, &p) in support.atoms().iter().zip(next_probs) {
-        let tz = (shift + discount * z).clamp(support.lo, support.hi);
-        let b = ((tz - support.lo) / delta).clamp(0.0, (k - 1) as f64);
-        let lower = (b.floor() as usize).min(k - 1);
-        let frac = b - lower as f64;
-        m[lower] += p * (1.0 - frac);
-        if frac > 0.0 {
-            m[lower + 1] += p * frac;
-        }
+        split_onto_atoms(shift + discount * z, p, support, &mut m);
     }
     m
+}
+
+/// Two-hot encoding of a scalar target (Farebrother et al. 2024): `y` clamped to the
+/// support and split between its two neighbouring atoms so that `Σ m_i z_i = y`
+/// exactly. It is the C51 projection of a point mass: binning without loss of precision.
+pub fn two_hot(y: f64, support: CategoricalSupport) -> Vec<f64> {
+    let mut m = vec![0.0; support.atoms];
+    split_onto_atoms(y, 1.0, support, &mut m);
+    m
+}
+
+/// Adds mass `p` at `clip(x)` to `m`, split linearly between the two nearest atoms,
+/// `m_i += p · clip(1 − |x − z_i|/Δz, 0, 1)`.
+fn split_onto_atoms(x: f64, p: f64, support: CategoricalSupport, m: &mut [f64]) {
+    let k = support.atoms;
+    let x = x.clamp(support.lo, support.hi);
+    let b = ((x - support.lo) / support.delta()).clamp(0.0, (k - 1) as f64);
+    let lower = (b.floor() as usize).min(k - 1);
+    let frac = b - lower as f64;
+    m[lower] += p * (1.0 - frac);
+    if frac > 0.0 {
+        m[lower + 1] += p * frac;
+    }
 }
 
 #[cfg(test)]
@@ -95,6 +110,18 @@ mod tests {
                 assert!((g - w).abs() < 1e-12, "{got:?} vs {want:?}");
             }
         }
+    }
+
+    #[test]
+    fn two_hot_represents_the_target_exactly() {
+        let s = CategoricalSupport::new(-1.0, 1.0, 5).unwrap();
+        for y in [-1.0, -0.3, 0.0, 0.49, 1.0] {
+            let m = two_hot(y, s);
+            assert!((m.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+            assert!((categorical_mean(&m, &s.atoms()) - y).abs() < 1e-15);
+            assert!(m.iter().filter(|&&x| x > 0.0).count() <= 2);
+        }
+        assert_eq!(two_hot(3.0, s), two_hot(1.0, s));
     }
 
     #[test]

@@ -14,8 +14,8 @@ pub mod psplus;
 pub mod readout;
 pub mod td;
 
-pub use beta::{BetaTarget, beta_target};
-pub use c51::{CategoricalSupport, c51_project};
+pub use beta::{BetaMoments, BetaTarget, beta_target};
+pub use c51::{CategoricalSupport, c51_project, two_hot};
 pub use hl_gauss::{BinSupport, hl_gauss_project};
 pub use psplus::{psplus_n_step, psplus_target};
 pub use td::{td_n_step, td_target};

@@ -19,6 +19,7 @@ pub mod control;
 pub mod evaluation;
 pub mod families;
 pub mod io;
+pub mod lab;
 pub mod learners;
 pub mod linalg;
 pub mod losses;

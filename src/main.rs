@@ -3,8 +3,11 @@
 //! Exit status: 0 on success, 1 when `verify` finds a failing check, 2 on bad input
 //! (with a one-line `error:` message naming the file and the offending item).
 
+mod ablate;
+mod ablate_plots;
 mod bench;
 mod error;
+mod plot;
 mod solve;
 mod targets;
 mod verify;
@@ -49,6 +52,17 @@ enum Command {
     },
     /// Compute value-learning targets for the transitions of a CSV file.
     Targets(targets::TargetsArgs),
+    /// Run a grid of tabular experiments from a TOML config (resumable).
+    Ablate {
+        /// Experiment config (see notebooks/ and configs/tabular/).
+        config: PathBuf,
+        /// Output folder (default figures/<name>/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -60,6 +74,7 @@ fn main() -> ExitCode {
         Command::Solve { mdp, json } => solve::run(&mdp, json),
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
         Command::Targets(args) => targets::run(&args),
+        Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

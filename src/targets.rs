@@ -9,8 +9,8 @@ use std::process::ExitCode;
 use successrl_tabular::RewardRange;
 use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
 use successrl_tabular::targets::{
-    BetaMoments, BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project, psplus_target,
-    td_target,
+    BetaMoments, BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project,
+    psplus_target, td_target,
 };
 
 const RULES: &str = "td, psplus, hl-gauss, c51, beta";
@@ -287,7 +287,14 @@ fn compute(rule: &Rule, gamma: f64, row: &Row, file: &str) -> Result<Vec<f64>, C
                     "alpha = {a}, beta = {b}: both must be positive"
                 )));
             }
-            let t = beta_target(row.reward, row.terminal, BetaMoments::of(a, b), gamma, *range, *floor);
+            let t = beta_target(
+                row.reward,
+                row.terminal,
+                BetaMoments::of(a, b),
+                gamma,
+                *range,
+                *floor,
+            );
             vec![t.mean, t.var, t.nu, t.alpha, t.beta]
         }
     })

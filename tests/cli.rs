@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use successrl_tabular::RewardRange;
-use successrl_tabular::targets::{BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target};
+use successrl_tabular::targets::{
+    BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target,
+};
 
 fn successrl(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_successrl"))

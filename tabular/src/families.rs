@@ -224,7 +224,7 @@ mod tests {
         assert_eq!(a.terminal().iter().filter(|&&t| t).count(), 2);
         for s in (0..20).filter(|&s| !a.is_terminal(s)) {
             let successors = a.next(s, 1).iter().filter(|&&p| p > 0.0).count();
-            assert!(successors <= 4 && successors >= 1);
+            assert!((1..=4).contains(&successors));
         }
     }
 

@@ -47,9 +47,10 @@ pub enum ActorKind {
     Bayes,
 }
 
-/// Everything about one run except the MDP, the rule and the seed.
+/// Everything about one run except the MDP, the rule and the seed. Every key has a
+/// default ([`RunSpec::default`]), so a config names only what it changes.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct RunSpec {
     pub mode: Mode,
     pub sampling: Sampling,
@@ -66,6 +67,23 @@ pub struct RunSpec {
     pub actor_lr: f64,
     /// Entropy bonus weight `α` of the gradient actor.
     pub entropy: f64,
+}
+
+impl Default for RunSpec {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Evaluation,
+            sampling: Sampling::Generative,
+            steps: 100_000,
+            checkpoints: 20,
+            lr: 0.1,
+            target_period: 1,
+            approximation: Approximation::Tabular,
+            actor: ActorKind::Gradient,
+            actor_lr: 1.0,
+            entropy: 0.0,
+        }
+    }
 }
 
 /// Metrics at one checkpoint.

@@ -2,7 +2,7 @@
 //! map of fixed random features, and a one-hidden-layer tanh MLP on the same features.
 //! All keep their parameters in one flat vector (so target copies are a Polyak lerp).
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixViewMut, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -151,11 +151,8 @@ impl Approximator for Linear {
     fn backward(&mut self, s: usize, a: usize, grad_out: &[f64], lr: f64) {
         let phi = self.phi.row(s * self.m + a);
         let (k, d) = (self.k, phi.len());
-        for j in 0..d {
-            for i in 0..k {
-                self.theta[j * k + i] -= lr * grad_out[i] * phi[j];
-            }
-        }
+        let g = DVector::from_column_slice(grad_out);
+        DMatrixViewMut::from_slice(&mut self.theta[..k * d], k, d).ger(-lr, &g, &phi, 1.0);
         for (b, g) in self.theta[k * d..].iter_mut().zip(grad_out) {
             *b -= lr * g;
         }
@@ -211,19 +208,11 @@ impl Approximator for Mlp {
         // Backpropagate through W₂ before changing it.
         let w2 = nalgebra::DMatrixView::from_slice(&self.theta[o..o + k * h], k, h);
         let dz = (w2.transpose() * &g).component_mul(&z.map(|x| 1.0 - x * x));
-        for j in 0..h {
-            for i in 0..k {
-                self.theta[o + j * k + i] -= lr * g[i] * z[j];
-            }
-        }
+        DMatrixViewMut::from_slice(&mut self.theta[o..o + k * h], k, h).ger(-lr, &g, &z, 1.0);
         for (b, gi) in self.theta[o + k * h..].iter_mut().zip(grad_out) {
             *b -= lr * gi;
         }
-        for j in 0..d {
-            for i in 0..h {
-                self.theta[j * h + i] -= lr * dz[i] * phi[j];
-            }
-        }
+        DMatrixViewMut::from_slice(&mut self.theta[..h * d], h, d).ger(-lr, &dz, &phi, 1.0);
         for (b, gi) in self.theta[h * d..h * d + h].iter_mut().zip(dz.iter()) {
             *b -= lr * gi;
         }

@@ -116,7 +116,7 @@ impl Critic {
         self.online.backward(s, a, &self.grad, lr);
         self.updates += 1;
         if let Some(t) = &mut self.target
-            && self.updates % self.target_period == 0
+            && self.updates.is_multiple_of(self.target_period)
         {
             t.params_mut().copy_from_slice(self.online.params());
         }

@@ -240,7 +240,11 @@ impl Rule {
             }
             (Rule::BetaKl { .. }, Target::Beta { alpha, beta, .. }) => {
                 let (a, b) = beta_params(out);
-                let (l, g) = beta_kl((*alpha, *beta), (a, b));
+                // A target with m* ∈ {0, 1} (e.g. a terminal next state with R₋ = 0 and
+                // reward 0) has α* or β* = 0, where the KL is undefined: clamp the target
+                // like the online parameters.
+                let t = (alpha.max(BETA_PARAM_MIN), beta.max(BETA_PARAM_MIN));
+                let (l, g) = beta_kl(t, (a, b));
                 // Through softplus (derivative σ(x)); zero where the clamp is active.
                 for (i, (x, p)) in out.iter().zip([a, b]).enumerate() {
                     if p > BETA_PARAM_MIN {

@@ -1,0 +1,408 @@
+//! `successrl ablate CONFIG.toml`: a grid of tabular experiments (family × rule ×
+//! hyper-parameters × seeds) run in parallel, resumable, written as a tidy CSV with one
+//! plot per metric.
+
+use crate::error::{CliError, CliResult};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use successrl_tabular::families::{Family, RewardOptions};
+use successrl_tabular::lab::{Checkpoint, RunSpec, Sampling, run};
+use successrl_tabular::learners::Rule;
+use successrl_tabular::random::random_policy;
+use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
+use successrl_tabular::targets::{BinSupport, CategoricalSupport};
+use successrl_tabular::{Mdp, Policy};
+
+/// The experiment file (TOML). Unknown keys are errors.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Names the output folder `figures/<name>/` (unless `--out`).
+    pub name: String,
+    /// Seeds `0..seeds`: seed `k` draws MDP instance `k` of each family and seeds the
+    /// learner.
+    #[serde(default = "three")]
+    pub seeds: u64,
+    /// Defaults for every run (see `RunSpec`).
+    #[serde(default)]
+    pub run: RunSpec,
+    pub families: Vec<FamilyConfig>,
+    pub grid: Grid,
+}
+
+fn three() -> u64 {
+    3
+}
+
+/// One MDP family of the grid.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FamilyConfig {
+    pub label: String,
+    pub gamma: f64,
+    pub mdp: Family,
+    #[serde(default)]
+    pub rewards: RewardOptions,
+    /// The evaluated policy: `uniform` or `random` (a seeded random stochastic policy).
+    #[serde(default = "uniform")]
+    pub policy: String,
+}
+
+fn uniform() -> String {
+    "uniform".into()
+}
+
+/// The swept values; every list left out takes the `run` default.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    pub rule: Vec<String>,
+    #[serde(default)]
+    pub lr: Vec<f64>,
+    #[serde(default)]
+    pub sampling: Vec<Sampling>,
+    /// Bins/atoms of hl-gauss, c51 and two-hot (default 51).
+    #[serde(default)]
+    pub bins: Vec<usize>,
+    /// HL-Gauss σ / bin width (default 0.75).
+    #[serde(default)]
+    pub sigma_ratio: Vec<f64>,
+    /// β-KL target concentration floor (default 4).
+    #[serde(default)]
+    pub nu_floor: Vec<f64>,
+    /// Value support of the categorical rules (default `[lo, hi]/(1−γ)` of the family).
+    pub v_range: Option<[f64; 2]>,
+}
+
+const RULES: [&str; 7] = [
+    "td",
+    "psplus",
+    "psplus-log",
+    "hl-gauss",
+    "c51",
+    "two-hot",
+    "psplus-beta",
+];
+
+/// One cell of the grid.
+#[derive(Clone, Debug)]
+struct Cell {
+    family: usize,
+    rule: String,
+    lr: f64,
+    sampling: Sampling,
+    bins: usize,
+    sigma_ratio: f64,
+    nu_floor: f64,
+    seed: u64,
+}
+
+impl Cell {
+    /// The hyper-parameters that matter for this rule, as a plot label.
+    fn label(&self) -> String {
+        let mut l = self.rule.clone();
+        match self.rule.as_str() {
+            "hl-gauss" => l += &format!(" K={} σ/w={}", self.bins, self.sigma_ratio),
+            "c51" | "two-hot" => l += &format!(" K={}", self.bins),
+            "psplus-beta" => l += &format!(" ν={}", self.nu_floor),
+            _ => {}
+        }
+        l + &format!(" lr={} {:?}", self.lr, self.sampling).to_lowercase()
+    }
+
+    fn id(&self, families: &[FamilyConfig]) -> String {
+        let raw = format!(
+            "{}_{}_seed{}",
+            families[self.family].label,
+            self.label(),
+            self.seed
+        );
+        raw.chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '.' || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect()
+    }
+}
+
+fn list<T: Copy>(values: &[T], default: T) -> Vec<T> {
+    if values.is_empty() {
+        vec![default]
+    } else {
+        values.to_vec()
+    }
+}
+
+/// Checks every value and expands the grid into cells.
+fn cells(config: &Config) -> Result<Vec<Cell>, String> {
+    let g = &config.grid;
+    if config.families.is_empty() {
+        return Err("families: the list is empty".into());
+    }
+    if g.rule.is_empty() {
+        return Err("grid.rule: the list is empty".into());
+    }
+    if let Some(r) = g.rule.iter().find(|r| !RULES.contains(&r.as_str())) {
+        return Err(format!(
+            "grid.rule: unknown rule '{r}' (expected one of: {})",
+            RULES.join(", ")
+        ));
+    }
+    let lrs = list(&g.lr, config.run.lr);
+    if let Some(lr) = lrs.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+        return Err(format!(
+            "grid.lr (or run.lr): step size {lr} must be positive"
+        ));
+    }
+    if let Some(k) = g.bins.iter().find(|&&k| k < 2) {
+        return Err(format!("grid.bins: {k} bins, need at least 2"));
+    }
+    if let Some(x) = g.sigma_ratio.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+        return Err(format!("grid.sigma_ratio: {x} must be positive"));
+    }
+    if let Some(x) = g.nu_floor.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+        return Err(format!("grid.nu_floor: {x} must be ≥ 0"));
+    }
+    if config.run.steps == 0 || config.run.checkpoints == 0 {
+        return Err("run.steps and run.checkpoints must be positive".into());
+    }
+    if config.seeds == 0 {
+        return Err("seeds: need at least one seed".into());
+    }
+    if let Some(f) = config
+        .families
+        .iter()
+        .find(|f| f.policy != "uniform" && f.policy != "random")
+    {
+        return Err(format!(
+            "families.policy: '{}' is neither 'uniform' nor 'random'",
+            f.policy
+        ));
+    }
+    let mut out = Vec::new();
+    for family in 0..config.families.len() {
+        for rule in &g.rule {
+            let bins = if matches!(rule.as_str(), "hl-gauss" | "c51" | "two-hot") {
+                list(&g.bins, 51)
+            } else {
+                vec![0]
+            };
+            let sigmas = if rule == "hl-gauss" {
+                list(&g.sigma_ratio, DEFAULT_SIGMA_RATIO)
+            } else {
+                vec![0.0]
+            };
+            let floors = if rule == "psplus-beta" {
+                list(&g.nu_floor, 4.0)
+            } else {
+                vec![0.0]
+            };
+            for &lr in &lrs {
+                for &sampling in &list(&g.sampling, config.run.sampling) {
+                    for &k in &bins {
+                        for &sigma_ratio in &sigmas {
+                            for &nu_floor in &floors {
+                                for seed in 0..config.seeds {
+                                    out.push(Cell {
+                                        family,
+                                        rule: rule.clone(),
+                                        lr,
+                                        sampling,
+                                        bins: k,
+                                        sigma_ratio,
+                                        nu_floor,
+                                        seed,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn make_rule(cell: &Cell, mdp: &Mdp, v_range: Option<[f64; 2]>) -> Result<Rule, String> {
+    let r = mdp.range();
+    let [lo, hi] = v_range.unwrap_or([r.lo / (1.0 - mdp.gamma()), r.hi / (1.0 - mdp.gamma())]);
+    let err = |e: successrl_tabular::targets::hl_gauss::SupportError| format!("grid: {e}");
+    Ok(match cell.rule.as_str() {
+        "td" => Rule::Td,
+        "psplus" => Rule::PsPlus,
+        "psplus-log" => Rule::PsPlusLog,
+        "hl-gauss" => {
+            let support = BinSupport::new(lo, hi, cell.bins).map_err(err)?;
+            Rule::HlGauss {
+                support,
+                sigma: support.sigma(cell.sigma_ratio).map_err(err)?,
+            }
+        }
+        "c51" => Rule::C51 {
+            support: CategoricalSupport::new(lo, hi, cell.bins).map_err(err)?,
+        },
+        "two-hot" => Rule::TwoHot {
+            support: CategoricalSupport::new(lo, hi, cell.bins).map_err(err)?,
+        },
+        _ => Rule::BetaKl {
+            nu_floor: cell.nu_floor,
+        },
+    })
+}
+
+const COLUMNS: &str = "family,rule,label,lr,sampling,bins,sigma_ratio,nu_floor,mode,approximation,seed,\
+step,value_error,calibration_error,regret,loss,floor_fraction,wall_s";
+
+fn rows(config: &Config, cell: &Cell, checkpoints: &[Checkpoint]) -> String {
+    let f = &config.families[cell.family];
+    let approx = format!("{:?}", config.run.approximation)
+        .to_lowercase()
+        .replace([' ', '{', '}', ','], "");
+    checkpoints
+        .iter()
+        .map(|c| {
+            format!(
+                "{},{},{},{},{:?},{},{},{},{:?},{},{},{},{},{},{},{},{},{}\n",
+                f.label,
+                cell.rule,
+                cell.label(),
+                cell.lr,
+                cell.sampling,
+                cell.bins,
+                cell.sigma_ratio,
+                cell.nu_floor,
+                config.run.mode,
+                approx.replace(':', "="),
+                cell.seed,
+                c.step,
+                c.value_error,
+                c.calibration_error,
+                c.regret,
+                c.loss,
+                c.floor_fraction,
+                c.wall_s
+            )
+            .to_lowercase()
+        })
+        .collect()
+}
+
+/// Runs one cell and writes its rows atomically (temporary file, then rename), so a
+/// killed run never leaves a half-written cell that resuming would trust.
+fn run_cell(config: &Config, cell: &Cell, dir: &Path) -> Result<(), String> {
+    let family = &config.families[cell.family];
+    let mdp = family
+        .mdp
+        .generate(family.gamma, family.rewards, cell.seed)
+        .map_err(|e| format!("families '{}': {e}", family.label))?;
+    let policy = if family.policy == "random" {
+        random_policy(
+            &mdp,
+            &mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(cell.seed),
+        )
+    } else {
+        Policy::uniform(&mdp)
+    };
+    let rule = make_rule(cell, &mdp, config.grid.v_range)?;
+    let spec = RunSpec {
+        lr: cell.lr,
+        sampling: cell.sampling,
+        ..config.run.clone()
+    };
+    let checkpoints = run(&mdp, &policy, rule, &spec, cell.seed);
+    let id = cell.id(&config.families);
+    let tmp = dir.join(format!("{id}.csv.tmp"));
+    let done = dir.join(format!("{id}.csv"));
+    std::fs::write(&tmp, rows(config, cell, &checkpoints))
+        .map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &done).map_err(|e| format!("{}: {e}", done.display()))
+}
+
+pub fn load(path: &Path) -> Result<Config, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::new(format!("{}: cannot read: {e}", path.display())))?;
+    toml::from_str(&text).map_err(|e| {
+        let one_line = e
+            .to_string()
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .collect::<Vec<_>>()
+            .join(" ");
+        CliError::new(format!("{}: {one_line}", path.display()))
+    })
+}
+
+pub fn run_ablation(path: &Path, out: Option<PathBuf>, jobs: Option<usize>) -> CliResult {
+    let config = load(path)?;
+    let cells = cells(&config).map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+    let out = out.unwrap_or_else(|| PathBuf::from("figures").join(&config.name));
+    let dir = out.join("cells");
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::new(format!("{}: {e}", dir.display())))?;
+    let todo: Vec<&Cell> = cells
+        .iter()
+        .filter(|c| !dir.join(format!("{}.csv", c.id(&config.families))).exists())
+        .collect();
+    let jobs = jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
+        .max(1);
+    eprintln!(
+        "{}: {} cells ({} already done), {jobs} threads → {}",
+        config.name,
+        cells.len(),
+        cells.len() - todo.len(),
+        out.display()
+    );
+    let bar = ProgressBar::new(todo.len() as u64).with_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} cells, {elapsed} elapsed, eta {eta} {msg}",
+        )
+        .expect("valid template"),
+    );
+    let next = AtomicUsize::new(0);
+    let failure = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                while let Some(cell) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    if let Err(e) = run_cell(&config, cell, &dir) {
+                        failure
+                            .lock()
+                            .expect("no panics while holding the lock")
+                            .get_or_insert(e);
+                        return;
+                    }
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish();
+    if let Some(e) = failure.into_inner().expect("threads joined") {
+        return Err(CliError::new(e));
+    }
+    let mut csv = format!("{COLUMNS}\n");
+    for cell in &cells {
+        let p = dir.join(format!("{}.csv", cell.id(&config.families)));
+        csv += &std::fs::read_to_string(&p)
+            .map_err(|e| CliError::new(format!("{}: {e}", p.display())))?;
+    }
+    let results = out.join("results.csv");
+    std::fs::write(&results, &csv)
+        .map_err(|e| CliError::new(format!("{}: {e}", results.display())))?;
+    let figures = crate::ablate_plots::plot_results(&csv, &out).map_err(CliError::new)?;
+    eprintln!(
+        "wrote {} and {} figures (PNG + SVG)",
+        results.display(),
+        figures.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}

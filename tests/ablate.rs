@@ -1,0 +1,151 @@
+//! `successrl ablate`: a small grid end to end (CSV, figures, resume without redoing
+//! finished cells) and a clear one-line error for each kind of bad config.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn successrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+const SMALL: &str = r#"
+name = "small"
+seeds = 2
+[run]
+steps = 2000
+checkpoints = 4
+[[families]]
+label = "garnet"
+gamma = 0.8
+mdp = { kind = "garnet", states = 6, actions = 2, branching = 2 }
+[[families]]
+label = "grid"
+gamma = 0.9
+mdp = { kind = "grid", width = 3, height = 3, slip = 0.1, reward = "sparse", goal_terminal = true }
+[grid]
+rule = ["td", "psplus", "hl-gauss", "c51", "two-hot", "psplus-beta"]
+bins = [11]
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_small_grid_runs_writes_results_and_figures_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write(dir.path(), "small.toml", SMALL);
+    let out = dir.path().join("out");
+    let run = successrl(&[
+        "ablate",
+        &config,
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    // 2 families × 6 rules × 2 seeds × 4 checkpoints, plus the header.
+    assert_eq!(csv.lines().count(), 1 + 2 * 6 * 2 * 4);
+    for metric in [
+        "value_error",
+        "calibration_error",
+        "regret",
+        "loss",
+        "floor_fraction",
+    ] {
+        assert!(
+            out.join(format!("garnet-{metric}.png")).exists(),
+            "{metric}"
+        );
+        assert!(out.join(format!("grid-{metric}.svg")).exists(), "{metric}");
+    }
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for column in ["value_error", "calibration_error", "regret", "loss"] {
+        let i = header.iter().position(|c| *c == column).unwrap();
+        for line in csv.lines().skip(1) {
+            let x: f64 = line.split(',').nth(i).unwrap().parse().unwrap();
+            assert!(x.is_finite(), "{column} not finite in: {line}");
+        }
+    }
+
+    // Resume: delete one finished cell; only that cell is redone, the others are kept.
+    let cells = out.join("cells");
+    let mut files: Vec<_> = std::fs::read_dir(&cells)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let kept = std::fs::metadata(&files[1]).unwrap().modified().unwrap();
+    std::fs::remove_file(&files[0]).unwrap();
+    let again = successrl(&["ablate", &config, "--out", out.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{stderr}");
+    assert!(stderr.contains("24 cells (23 already done)"), "{stderr}");
+    assert!(files[0].exists());
+    assert_eq!(
+        std::fs::metadata(&files[1]).unwrap().modified().unwrap(),
+        kept
+    );
+    // Same seeds, same numbers: only the wall-clock column may differ.
+    let without_wall = |text: &str| -> Vec<String> {
+        text.lines()
+            .map(|l| l.rsplit_once(',').map_or(l, |(head, _)| head).to_string())
+            .collect()
+    };
+    assert_eq!(
+        without_wall(&std::fs::read_to_string(out.join("results.csv")).unwrap()),
+        without_wall(&csv)
+    );
+}
+
+#[test]
+fn bad_configs_name_the_offending_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&str, &str, &str)] = &[
+        ("rule.toml", "\"td\", \"psplus\",", "\"td\", \"sarsa\","),
+        ("bins.toml", "bins = [11]", "bins = [1]"),
+        ("lr.toml", "bins = [11]", "bins = [11]\nlr = [-0.1]"),
+        (
+            "empty.toml",
+            "rule = [\"td\", \"psplus\", \"hl-gauss\", \"c51\", \"two-hot\", \"psplus-beta\"]",
+            "rule = []",
+        ),
+        ("key.toml", "steps = 2000", "steps = 2000\nstpes = 5"),
+    ];
+    let expected = [
+        "grid.rule: unknown rule 'sarsa'",
+        "grid.bins: 1 bins",
+        "grid.lr (or run.lr): step size -0.1",
+        "grid.rule: the list is empty",
+        "unknown field `stpes`",
+    ];
+    for ((name, from, to), want) in cases.iter().zip(expected) {
+        let text = SMALL.replace(from, to);
+        assert_ne!(text, SMALL, "{name}: the replacement must apply");
+        let path = write(dir.path(), name, &text);
+        let out = successrl(&[
+            "ablate",
+            &path,
+            "--out",
+            dir.path().join("x").to_str().unwrap(),
+        ]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{name}: {stderr}");
+        assert!(
+            stderr.contains(want) && stderr.contains(name),
+            "{name}: {stderr}"
+        );
+    }
+}

@@ -11,7 +11,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use successrl_tabular::families::{Family, RewardOptions};
 use successrl_tabular::lab::{Checkpoint, RunSpec, Sampling, run};
-use successrl_tabular::learners::Rule;
+use successrl_tabular::learners::{Approximation, Rule};
 use successrl_tabular::random::random_policy;
 use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
 use successrl_tabular::targets::{BinSupport, CategoricalSupport};
@@ -76,6 +76,9 @@ pub struct Grid {
     pub nu_floor: Vec<f64>,
     /// Value support of the categorical rules (default `[lo, hi]/(1−γ)` of the family).
     pub v_range: Option<[f64; 2]>,
+    /// Function approximators (default `run.approximation`).
+    #[serde(default)]
+    pub approximation: Vec<Approximation>,
 }
 
 const RULES: [&str; 7] = [
@@ -98,6 +101,7 @@ struct Cell {
     bins: usize,
     sigma_ratio: f64,
     nu_floor: f64,
+    approximation: Approximation,
     seed: u64,
 }
 
@@ -111,7 +115,12 @@ impl Cell {
             "psplus-beta" => l += &format!(" ν={}", self.nu_floor),
             _ => {}
         }
-        l + &format!(" lr={} {:?}", self.lr, self.sampling).to_lowercase()
+        l += &format!(" lr={} {:?}", self.lr, self.sampling).to_lowercase();
+        match self.approximation {
+            Approximation::Tabular => l,
+            Approximation::Linear { features } => l + &format!(" linear d={features}"),
+            Approximation::Mlp { features, hidden } => l + &format!(" mlp d={features} h={hidden}"),
+        }
     }
 
     fn id(&self, families: &[FamilyConfig]) -> String {
@@ -171,6 +180,21 @@ fn cells(config: &Config) -> Result<Vec<Cell>, String> {
     if let Some(x) = g.nu_floor.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
         return Err(format!("grid.nu_floor: {x} must be ≥ 0"));
     }
+    let bad_approx = |a: &Approximation| match a {
+        Approximation::Tabular => false,
+        Approximation::Linear { features } => *features == 0,
+        Approximation::Mlp { features, hidden } => *features == 0 || *hidden == 0,
+    };
+    if let Some(a) = g
+        .approximation
+        .iter()
+        .chain([&config.run.approximation])
+        .find(|a| bad_approx(a))
+    {
+        return Err(format!(
+            "approximation {a:?}: features and hidden must be at least 1"
+        ));
+    }
     if config.run.steps == 0 || config.run.checkpoints == 0 {
         return Err("run.steps and run.checkpoints must be positive".into());
     }
@@ -190,46 +214,60 @@ fn cells(config: &Config) -> Result<Vec<Cell>, String> {
     let mut out = Vec::new();
     for family in 0..config.families.len() {
         for rule in &g.rule {
-            let bins = if matches!(rule.as_str(), "hl-gauss" | "c51" | "two-hot") {
-                list(&g.bins, 51)
-            } else {
-                vec![0]
+            let base = Cell {
+                family,
+                rule: rule.clone(),
+                lr: config.run.lr,
+                sampling: config.run.sampling,
+                bins: 0,
+                sigma_ratio: 0.0,
+                nu_floor: 0.0,
+                approximation: config.run.approximation,
+                seed: 0,
             };
-            let sigmas = if rule == "hl-gauss" {
-                list(&g.sigma_ratio, DEFAULT_SIGMA_RATIO)
-            } else {
-                vec![0.0]
-            };
-            let floors = if rule == "psplus-beta" {
-                list(&g.nu_floor, 4.0)
-            } else {
-                vec![0.0]
-            };
-            for &lr in &lrs {
-                for &sampling in &list(&g.sampling, config.run.sampling) {
-                    for &k in &bins {
-                        for &sigma_ratio in &sigmas {
-                            for &nu_floor in &floors {
-                                for seed in 0..config.seeds {
-                                    out.push(Cell {
-                                        family,
-                                        rule: rule.clone(),
-                                        lr,
-                                        sampling,
-                                        bins: k,
-                                        sigma_ratio,
-                                        nu_floor,
-                                        seed,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
+            let mut cells = expand(
+                vec![base],
+                &list(&g.approximation, config.run.approximation),
+                |c, v| c.approximation = v,
+            );
+            cells = expand(cells, &lrs, |c, v| c.lr = v);
+            cells = expand(cells, &list(&g.sampling, config.run.sampling), |c, v| {
+                c.sampling = v
+            });
+            // Head parameters vary only for the rules that have them.
+            if matches!(rule.as_str(), "hl-gauss" | "c51" | "two-hot") {
+                cells = expand(cells, &list(&g.bins, 51), |c, v| c.bins = v);
             }
+            if rule == "hl-gauss" {
+                cells = expand(cells, &list(&g.sigma_ratio, DEFAULT_SIGMA_RATIO), |c, v| {
+                    c.sigma_ratio = v
+                });
+            }
+            if rule == "psplus-beta" {
+                cells = expand(cells, &list(&g.nu_floor, 4.0), |c, v| c.nu_floor = v);
+            }
+            let seeds: Vec<u64> = (0..config.seeds).collect();
+            out.extend(expand(cells, &seeds, |c, v| c.seed = v));
         }
     }
     Ok(out)
+}
+
+/// Every cell of `cells` once per value, with `set` applied.
+fn expand<T: Copy>(cells: Vec<Cell>, values: &[T], set: impl Fn(&mut Cell, T)) -> Vec<Cell> {
+    cells
+        .into_iter()
+        .flat_map(|c| {
+            values
+                .iter()
+                .map(|&v| {
+                    let mut c = c.clone();
+                    set(&mut c, v);
+                    c
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
 }
 
 fn make_rule(cell: &Cell, mdp: &Mdp, v_range: Option<[f64; 2]>) -> Result<Rule, String> {

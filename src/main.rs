@@ -6,6 +6,7 @@
 mod ablate;
 mod ablate_plots;
 mod bench;
+mod beta_plot;
 mod error;
 mod plot;
 mod solve;
@@ -56,16 +57,25 @@ enum Command {
     Ablate {
         /// Experiment config (see notebooks/ and configs/tabular/).
         config: PathBuf,
-        /// Output folder (default figures/<name>/).
+        /// Output folder (default `figures/<name>/`).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Worker threads (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Figures that need no run.
+    #[command(subcommand)]
+    Plot(PlotCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+}
+
+#[derive(Subcommand)]
+enum PlotCommand {
+    /// The β-KL target's mean, variance and ν* over reward × next-state mean.
+    BetaTargets(beta_plot::BetaTargetsArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +85,7 @@ fn main() -> ExitCode {
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
+        Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

@@ -2,7 +2,6 @@
 //!
 //! The font is embedded so that text renders the same on a bare CI machine as on a
 //! laptop: nothing here reads system fonts.
-#![allow(dead_code)] // used by the ablation runner (issue 3)
 
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
@@ -56,7 +55,7 @@ pub struct LinePlot<'a> {
     pub series: &'a [Series],
 }
 
-/// A heatmap over a grid: values[i][j] at (xs[j], ys[i]), with a colour bar; cells where
+/// A heatmap over a grid: `values[i][j]` at `(xs[j], ys[i])`, with a colour bar; cells where
 /// `mask[i][j]` is true are hatched and outlined (e.g. "ν* at the floor").
 pub struct Heatmap<'a> {
     pub title: &'a str,

@@ -149,3 +149,50 @@ fn bad_configs_name_the_offending_key() {
         );
     }
 }
+
+#[test]
+fn beta_targets_plot_reports_the_floor_region() {
+    let dir = tempfile::tempdir().unwrap();
+    let stem = dir.path().join("beta");
+    let at_floor = successrl(&[
+        "plot",
+        "beta-targets",
+        "--resolution",
+        "20",
+        "--out",
+        stem.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&at_floor.stdout);
+    assert!(
+        at_floor.status.success(),
+        "{}",
+        String::from_utf8_lossy(&at_floor.stderr)
+    );
+    // Bootstrapping from a Beta at the floor always gives ν* below it (see beta_plot.rs).
+    assert!(
+        text.contains("at the floor in 100.0% of the grid"),
+        "{text}"
+    );
+    assert!(stem.with_extension("png").exists() && stem.with_extension("svg").exists());
+    let sharp = successrl(&[
+        "plot",
+        "beta-targets",
+        "--resolution",
+        "20",
+        "--next-nu",
+        "100",
+        "--out",
+        stem.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&sharp.stdout);
+    assert!(!text.contains("in 100.0%"), "{text}");
+    let bad = successrl(&[
+        "plot",
+        "beta-targets",
+        "--gamma",
+        "1.2",
+        "--out",
+        stem.to_str().unwrap(),
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+}

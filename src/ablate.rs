@@ -116,11 +116,7 @@ impl Cell {
             _ => {}
         }
         l += &format!(" lr={} {:?}", self.lr, self.sampling).to_lowercase();
-        match self.approximation {
-            Approximation::Tabular => l,
-            Approximation::Linear { features } => l + &format!(" linear d={features}"),
-            Approximation::Mlp { features, hidden } => l + &format!(" mlp d={features} h={hidden}"),
-        }
+        l + " " + &approximation_name(self.approximation)
     }
 
     fn id(&self, families: &[FamilyConfig]) -> String {
@@ -139,6 +135,15 @@ impl Cell {
                 }
             })
             .collect()
+    }
+}
+
+/// `tabular`, `linear-d16`, `mlp-d16-h32`: the approximator in labels and the CSV.
+fn approximation_name(a: Approximation) -> String {
+    match a {
+        Approximation::Tabular => "tabular".into(),
+        Approximation::Linear { features } => format!("linear-d{features}"),
+        Approximation::Mlp { features, hidden } => format!("mlp-d{features}-h{hidden}"),
     }
 }
 
@@ -302,9 +307,7 @@ step,value_error,calibration_error,regret,loss,floor_fraction,wall_s";
 
 fn rows(config: &Config, cell: &Cell, checkpoints: &[Checkpoint]) -> String {
     let f = &config.families[cell.family];
-    let approx = format!("{:?}", config.run.approximation)
-        .to_lowercase()
-        .replace([' ', '{', '}', ','], "");
+    let approx = approximation_name(cell.approximation);
     checkpoints
         .iter()
         .map(|c| {
@@ -319,7 +322,7 @@ fn rows(config: &Config, cell: &Cell, checkpoints: &[Checkpoint]) -> String {
                 cell.sigma_ratio,
                 cell.nu_floor,
                 config.run.mode,
-                approx.replace(':', "="),
+                approx,
                 cell.seed,
                 c.step,
                 c.value_error,
@@ -354,6 +357,7 @@ fn run_cell(config: &Config, cell: &Cell, dir: &Path) -> Result<(), String> {
     let spec = RunSpec {
         lr: cell.lr,
         sampling: cell.sampling,
+        approximation: cell.approximation,
         ..config.run.clone()
     };
     let checkpoints = run(&mdp, &policy, rule, &spec, cell.seed);

@@ -196,3 +196,55 @@ fn beta_targets_plot_reports_the_floor_region() {
     ]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// Every grid axis reaches the runs: the same rule with another approximator, step size
+/// or sampling gives other numbers.
+#[test]
+fn grid_axes_change_the_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SMALL
+        .replace("\"td\", \"psplus\", \"hl-gauss\", \"c51\", \"two-hot\", \"psplus-beta\"", "\"td\"")
+        .replace(
+            "bins = [11]",
+            "lr = [0.1, 0.5]\nsampling = [\"generative\", \"behaviour\"]\napproximation = [{ kind = \"tabular\" }, { kind = \"linear\", features = 4 }, { kind = \"mlp\", features = 4, hidden = 8 }]",
+        );
+    let config = write(dir.path(), "axes.toml", &text);
+    let out = dir.path().join("out");
+    let run = successrl(&["ablate", &config, "--out", out.to_str().unwrap()]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let (label, step, seed, family, err) = ["label", "step", "seed", "family", "value_error"]
+        .map(|c| header.iter().position(|h| *h == c).unwrap())
+        .into();
+    let finals: Vec<(String, String)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r[step] == "2000" && r[seed] == "0" && r[family] == "garnet")
+        .map(|r| (r[label].to_string(), r[err].to_string()))
+        .collect();
+    assert_eq!(
+        finals.len(),
+        12,
+        "3 approximators × 2 step sizes × 2 samplings"
+    );
+    let approx = header.iter().position(|h| *h == "approximation").unwrap();
+    let kinds: std::collections::BTreeSet<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(approx).unwrap())
+        .collect();
+    assert_eq!(
+        kinds.into_iter().collect::<Vec<_>>(),
+        ["linear-d4", "mlp-d4-h8", "tabular"]
+    );
+    let mut errors: Vec<&String> = finals.iter().map(|(_, e)| e).collect();
+    errors.sort();
+    errors.dedup();
+    assert_eq!(errors.len(), 12, "every cell must differ: {finals:?}");
+}

@@ -24,4 +24,6 @@ pub fn assert_check(check: &Check, cases: &[Case]) {
 pub mod notebooks {
     #[doc = include_str!("../../notebooks/01-success-mdp-by-hand.md")]
     pub mod success_mdp_by_hand {}
+    #[doc = include_str!("../../notebooks/02-rules-compared.md")]
+    pub mod rules_compared {}
 }

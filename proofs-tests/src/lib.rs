@@ -26,4 +26,6 @@ pub mod notebooks {
     pub mod success_mdp_by_hand {}
     #[doc = include_str!("../../notebooks/02-rules-compared.md")]
     pub mod rules_compared {}
+    #[doc = include_str!("../../notebooks/03-hypotheses.md")]
+    pub mod hypotheses {}
 }

@@ -54,8 +54,9 @@ fn td_and_psplus_reach_the_exact_values() {
 #[test]
 fn c51_and_two_hot_approach_the_exact_values() {
     // Both fixed points preserve the mean exactly (the supports cover every return),
-    // but they put zero mass on some atoms, which a softmax reaches only
-    // asymptotically: measured 4.8e-3 (C51) and 5.0e-3 (two-hot) after 5000 sweeps.
+    // but they put zero mass on some atoms, which a softmax reaches only in the limit:
+    // measured 4.8e-3 (C51) and 5.0e-3 (two-hot) after 5000 sweeps; C51 keeps
+    // improving like 1/t, two-hot plateaus (notebooks/03-hypotheses.md).
     assert!(
         final_error(
             2,

@@ -28,4 +28,6 @@ pub mod notebooks {
     pub mod rules_compared {}
     #[doc = include_str!("../../notebooks/03-hypotheses.md")]
     pub mod hypotheses {}
+    #[doc = include_str!("../../notebooks/04-beta-floors.md")]
+    pub mod beta_floors {}
 }

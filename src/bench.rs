@@ -15,6 +15,8 @@ use successrl_tabular::linalg::{Solver, solve};
 pub enum BenchCommand {
     /// Dense policy evaluation `(I − γP^π) V = r^π`: faer LU vs numpy.linalg.solve.
     Solve(SolveBench),
+    /// Tabular critic updates per second per rule, against a hand-written TD loop.
+    Tabular(crate::bench_tabular::TabularBench),
 }
 
 #[derive(Args)]
@@ -131,7 +133,10 @@ fn numpy_timing(
 }
 
 pub fn run(cmd: &BenchCommand) -> CliResult {
-    let BenchCommand::Solve(args) = cmd;
+    let args = match cmd {
+        BenchCommand::Solve(args) => args,
+        BenchCommand::Tabular(args) => return crate::bench_tabular::run_bench(args),
+    };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(
             "--reps and every --states entry must be positive",

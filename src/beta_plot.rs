@@ -105,7 +105,8 @@ pub fn run(args: &BetaTargetsArgs) -> CliResult {
         panel(&titles[2], &nu, "ν*"),
     ];
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| CliError::new(format!("{}: {e}", parent.display())))?;
+        std::fs::create_dir_all(parent)
+            .map_err(|e| CliError::new(format!("{}: {e}", parent.display())))?;
     }
     heatmaps(&args.out, &panels).map_err(CliError::new)?;
     let worst = nu.iter().flatten().fold(0.0f64, |a, &b| a.max(b));

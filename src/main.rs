@@ -6,6 +6,7 @@
 mod ablate;
 mod ablate_plots;
 mod bench;
+mod bench_tabular;
 mod beta_plot;
 mod error;
 mod plot;

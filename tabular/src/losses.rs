@@ -13,12 +13,16 @@ pub fn mse(x: f64, y: f64) -> (f64, f64) {
 /// Binary cross-entropy on a logit with a soft target `y ∈ [0, 1]`:
 /// `−y log σ(z) − (1−y) log(1−σ(z)) = softplus(z) − y z`, gradient `σ(z) − y` (Ps⁺).
 pub fn bce_with_logit(z: f64, y: f64) -> (f64, f64) {
-    let softplus = if z > 0.0 {
-        z + (-z).exp().ln_1p()
+    // One exponential serves both: e = exp(−|z|), softplus(z) = max(z, 0) + ln(1 + e),
+    // σ(z) = 1/(1 + e) for z ≥ 0 and e/(1 + e) otherwise.
+    let e = (-z.abs()).exp();
+    let softplus = z.max(0.0) + e.ln_1p();
+    let sigma = if z >= 0.0 {
+        1.0 / (1.0 + e)
     } else {
-        z.exp().ln_1p()
+        e / (1.0 + e)
     };
-    (softplus - y * z, crate::targets::readout::sigmoid(z) - y)
+    (softplus - y * z, sigma - y)
 }
 
 /// Softmax of logits, shifted by the maximum for stability, written into `out`.

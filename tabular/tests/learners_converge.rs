@@ -109,3 +109,87 @@ fn sampled_td_and_psplus_get_close() {
     assert!(final_error(2, Rule::Td, Sampling::Generative, 200_000, 0.02) < 0.1);
     assert!(final_error(2, Rule::PsPlus, Sampling::Generative, 200_000, 0.4) < 0.1);
 }
+
+fn small_garnet() -> (successrl_tabular::Mdp, Policy) {
+    let family = Family::Garnet {
+        states: 8,
+        actions: 3,
+        branching: 2,
+        terminal_states: 1,
+    };
+    let mdp = family.generate(0.8, RewardOptions::default(), 5).unwrap();
+    let pi = Policy::uniform(&mdp);
+    (mdp, pi)
+}
+
+/// Control: the gradient actors reach a near-optimal policy and the Bayesian update of
+/// Theorem 4.5 an optimal one (regret = mean over states of V* − V^π).
+#[test]
+fn control_reaches_the_optimal_policy() {
+    let (mdp, pi) = small_garnet();
+    let regret = |rule: Rule, actor: ActorKind| {
+        let spec = RunSpec {
+            mode: Mode::Control,
+            actor,
+            actor_lr: 1.0,
+            entropy: 1e-3,
+            ..spec(Sampling::Expected, 24_000, 0.5)
+        };
+        let r = run(&mdp, &pi, rule, &spec, 2).pop().unwrap().regret;
+        println!("{} {actor:?}: regret {r:e}", rule.name());
+        r
+    };
+    assert!(regret(Rule::Td, ActorKind::Gradient) < 0.01);
+    assert!(regret(Rule::PsPlusLog, ActorKind::Gradient) < 0.05);
+    assert!(regret(Rule::PsPlus, ActorKind::Bayes) < 1e-9);
+}
+
+/// Function approximation: linear and MLP critics learn (TD's error falls to half
+/// that of the untrained critic or less; Ps⁺, which starts at P = 1/2 and hence close,
+/// ends within 1.5× of TD's error at the same approximation), and with as many random
+/// features as state-action pairs the linear critic approaches the exact values.
+#[test]
+fn function_approximation_learns() {
+    let (mdp, pi) = small_garnet();
+    for approximation in [
+        Approximation::Linear { features: 16 },
+        Approximation::Mlp {
+            features: 16,
+            hidden: 16,
+        },
+    ] {
+        // Step sizes per rule: Ps⁺ steps on a logit, whose value scale is (R₋+R₊)/(1−γ).
+        let final_error = |rule: Rule, lr: f64, steps: usize| {
+            let s = RunSpec {
+                approximation,
+                ..spec(Sampling::Generative, steps, lr)
+            };
+            run(&mdp, &pi, rule, &s, 3).pop().unwrap().value_error
+        };
+        let (td_first, td_last) = (
+            final_error(Rule::Td, 0.05, 1),
+            final_error(Rule::Td, 0.05, 40_000),
+        );
+        let ps_last = final_error(Rule::PsPlus, 1.0, 40_000);
+        println!("{approximation:?}: TD {td_first:e} → {td_last:e}, Ps⁺ {ps_last:e}");
+        assert!(
+            td_last < 0.5 * td_first,
+            "{approximation:?}: TD {td_first} → {td_last}"
+        );
+        assert!(
+            ps_last < 1.5 * td_last,
+            "{approximation:?}: Ps⁺ {ps_last} vs TD {td_last}"
+        );
+    }
+    let full = RunSpec {
+        approximation: Approximation::Linear { features: 24 },
+        ..spec(Sampling::Expected, 240_000, 0.5)
+    };
+    let e = run(&mdp, &pi, Rule::Td, &full, 3)
+        .pop()
+        .unwrap()
+        .value_error;
+    // Measured 7.0e-4: exact representation, but random features are ill-conditioned,
+    // so expected-update SGD converges slowly.
+    assert!(e < 5e-3, "{e}");
+}

@@ -3,7 +3,7 @@
 
 use crate::losses::{bce_with_logit, beta_kl, cross_entropy_logits, mse, softmax_into};
 use crate::reward_range::RewardRange;
-use crate::targets::readout::{categorical_mean, log_sigmoid, sigmoid};
+use crate::targets::readout::{log_sigmoid, sigmoid};
 use crate::targets::{
     BetaMoments, BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project,
     psplus_target, td_target, two_hot,
@@ -77,6 +77,18 @@ fn beta_params(out: &[f64]) -> (f64, f64) {
     )
 }
 
+/// `Σ_k softmax(z)_k · value(k)` without allocating (the categorical readout).
+fn softmax_mean(logits: &[f64], value: impl Fn(usize) -> f64) -> f64 {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (mut total, mut weighted) = (0.0, 0.0);
+    for (k, &z) in logits.iter().enumerate() {
+        let w = (z - max).exp();
+        total += w;
+        weighted += w * value(k);
+    }
+    weighted / total
+}
+
 impl Rule {
     /// The name used in configs, CSVs and plots.
     pub fn name(&self) -> &'static str {
@@ -109,15 +121,9 @@ impl Rule {
             Rule::PsPlus | Rule::PsPlusLog | Rule::BetaKl { .. } => ctx
                 .range
                 .success_to_value(self.success(out, ctx), ctx.gamma),
-            Rule::HlGauss { support, .. } => {
-                let mut p = vec![0.0; out.len()];
-                softmax_into(out, &mut p);
-                categorical_mean(&p, &support.centres())
-            }
+            Rule::HlGauss { support, .. } => softmax_mean(out, |k| support.centre(k)),
             Rule::C51 { support } | Rule::TwoHot { support } => {
-                let mut p = vec![0.0; out.len()];
-                softmax_into(out, &mut p);
-                categorical_mean(&p, &support.atoms())
+                softmax_mean(out, |k| support.atom(k))
             }
         }
     }

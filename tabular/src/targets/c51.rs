@@ -19,11 +19,13 @@ impl CategoricalSupport {
     pub fn delta(&self) -> f64 {
         (self.hi - self.lo) / (self.atoms - 1) as f64
     }
-    /// The atoms `z_i`, which are also the values the distribution reads out.
+    /// Atom `z_i`, also the value it reads out.
+    pub fn atom(&self, i: usize) -> f64 {
+        self.lo + i as f64 * self.delta()
+    }
+    /// All atoms.
     pub fn atoms(&self) -> Vec<f64> {
-        (0..self.atoms)
-            .map(|i| self.lo + i as f64 * self.delta())
-            .collect()
+        (0..self.atoms).map(|i| self.atom(i)).collect()
     }
 }
 
@@ -50,8 +52,8 @@ pub fn c51_project(
         discount = 0.0;
     }
     let mut m = vec![0.0; support.atoms];
-    for (z, &p) in support.atoms().iter().zip(next_probs) {
-        split_onto_atoms(shift + discount * z, p, support, &mut m);
+    for (i, &p) in next_probs.iter().enumerate().take(support.atoms) {
+        split_onto_atoms(shift + discount * support.atom(i), p, support, &mut m);
     }
     m
 }

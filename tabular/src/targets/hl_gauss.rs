@@ -38,11 +38,13 @@ impl BinSupport {
     pub fn edge(&self, k: usize) -> f64 {
         self.lo + k as f64 * self.width()
     }
-    /// Centres `c_k = (e_k + e_{k+1})/2`, the values the bins read out.
+    /// Centre `c_k = (e_k + e_{k+1})/2` of bin `k`, the value it reads out.
+    pub fn centre(&self, k: usize) -> f64 {
+        0.5 * (self.edge(k) + self.edge(k + 1))
+    }
+    /// All centres.
     pub fn centres(&self) -> Vec<f64> {
-        (0..self.bins)
-            .map(|k| 0.5 * (self.edge(k) + self.edge(k + 1)))
-            .collect()
+        (0..self.bins).map(|k| self.centre(k)).collect()
     }
     /// `σ = ratio × width`.
     pub fn sigma(&self, ratio: f64) -> Result<f64, SupportError> {

@@ -9,6 +9,7 @@ mod bench;
 mod bench_tabular;
 mod beta_plot;
 mod error;
+mod generate;
 mod plot;
 mod solve;
 mod targets;
@@ -65,6 +66,8 @@ enum Command {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Write a Garnet or grid-world MDP as MDP JSON.
+    Generate(generate::GenerateArgs),
     /// Figures that need no run.
     #[command(subcommand)]
     Plot(PlotCommand),
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
+        Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };

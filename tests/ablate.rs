@@ -248,3 +248,84 @@ fn grid_axes_change_the_runs() {
     errors.dedup();
     assert_eq!(errors.len(), 12, "every cell must differ: {finals:?}");
 }
+
+#[test]
+fn generated_families_round_trip_through_solve() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, args) in [
+        (
+            "garnet.json",
+            vec![
+                "generate",
+                "garnet",
+                "--states",
+                "7",
+                "--actions",
+                "3",
+                "--branching",
+                "2",
+                "--terminal-states",
+                "1",
+            ],
+        ),
+        (
+            "grid.json",
+            vec![
+                "generate",
+                "grid",
+                "--width",
+                "3",
+                "--height",
+                "2",
+                "--slip",
+                "0.1",
+                "--reward",
+                "sparse",
+                "--goal-terminal",
+            ],
+        ),
+        (
+            "scaled.json",
+            vec![
+                "generate",
+                "grid",
+                "--width",
+                "4",
+                "--height",
+                "1",
+                "--reward-scale",
+                "10",
+                "--reward-offset",
+                "-5",
+                "--range",
+                "symmetric",
+            ],
+        ),
+    ] {
+        let path = dir.path().join(name);
+        let mut full = args.clone();
+        full.extend(["--seed", "4", "--out", path.to_str().unwrap()]);
+        let out = successrl(&full);
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let solved = successrl(&["solve", path.to_str().unwrap(), "--json"]);
+        assert!(
+            solved.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&solved.stderr)
+        );
+        let json: serde_json::Value = serde_json::from_slice(&solved.stdout).unwrap();
+        assert!(
+            json["theorem_4_4_max_error"].as_f64().unwrap() < 1e-12,
+            "{name}"
+        );
+    }
+    let bad = successrl(&[
+        "generate", "grid", "--width", "3", "--height", "3", "--slip", "1.5",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--slip"));
+}

@@ -28,9 +28,16 @@ pub struct SuccessEvaluation {
     pub q_success: Vec<f64>,
 }
 
-/// `V^π` and `Q^π` by one LU solve of `(I − γ P^π) V = r^π`.
-pub fn evaluate_value(mdp: &Mdp, policy: &Policy, solver: Solver) -> ValueEvaluation {
-    let (n, m, gamma) = (mdp.states(), mdp.actions(), mdp.gamma());
+/// Solves `x = b^π + M^π x` on the `n` states, where each `(s, a)` contributes
+/// `(b(s, a), M(s, a, ·))` weighted by `π(a|s)`: the one linear system behind both
+/// evaluations.
+fn solve_policy_system<'a>(
+    n: usize,
+    m: usize,
+    policy: &Policy,
+    solver: Solver,
+    step: impl Fn(usize, usize) -> (f64, &'a [f64], f64),
+) -> Vec<f64> {
     let mut a = vec![0.0; n * n];
     let mut b = vec![0.0; n];
     for s in 0..n {
@@ -40,13 +47,22 @@ pub fn evaluate_value(mdp: &Mdp, policy: &Policy, solver: Solver) -> ValueEvalua
             if pi == 0.0 {
                 continue;
             }
-            b[s] += pi * mdp.reward(s, act);
-            for (j, &p) in mdp.next(s, act).iter().enumerate() {
-                a[s * n + j] -= gamma * pi * p;
+            let (immediate, row, scale) = step(s, act);
+            b[s] += pi * immediate;
+            for (j, &p) in row.iter().enumerate() {
+                a[s * n + j] -= scale * pi * p;
             }
         }
     }
-    let value = solve(solver, &a, &b);
+    solve(solver, &a, &b)
+}
+
+/// `V^π` and `Q^π` by one LU solve of `(I − γ P^π) V = r^π`.
+pub fn evaluate_value(mdp: &Mdp, policy: &Policy, solver: Solver) -> ValueEvaluation {
+    let (n, m, gamma) = (mdp.states(), mdp.actions(), mdp.gamma());
+    let value = solve_policy_system(n, m, policy, solver, |s, act| {
+        (mdp.reward(s, act), mdp.next(s, act), gamma)
+    });
     ValueEvaluation {
         q: q_from(n, m, |s, act| {
             mdp.reward(s, act) + gamma * dot(mdp.next(s, act), &value)
@@ -58,23 +74,10 @@ pub fn evaluate_value(mdp: &Mdp, policy: &Policy, solver: Solver) -> ValueEvalua
 /// `P^π(s⁺|·)` and `P^π(s⁺|·,·)` by one LU solve on the explicit success MDP.
 pub fn evaluate_success(chain: &SuccessMdp, policy: &Policy, solver: Solver) -> SuccessEvaluation {
     let (n, m, plus) = (chain.original_states(), chain.actions(), chain.success());
-    let mut a = vec![0.0; n * n];
-    let mut b = vec![0.0; n];
-    for s in 0..n {
-        a[s * n + s] = 1.0;
-        for act in 0..m {
-            let pi = policy.prob(s, act);
-            if pi == 0.0 {
-                continue;
-            }
-            let row = chain.next(s, act);
-            b[s] += pi * row[plus];
-            for (j, &t) in row[..n].iter().enumerate() {
-                a[s * n + j] -= pi * t;
-            }
-        }
-    }
-    let success = solve(solver, &a, &b);
+    let success = solve_policy_system(n, m, policy, solver, |s, act| {
+        let row = chain.next(s, act);
+        (row[plus], &row[..n], 1.0)
+    });
     SuccessEvaluation {
         q_success: q_from(n, m, |s, act| {
             let row = chain.next(s, act);

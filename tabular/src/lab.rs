@@ -9,6 +9,7 @@ use crate::learners::critic::{Branch, Critic};
 use crate::learners::rule::{Ctx, Rule};
 use crate::linalg::Solver;
 use crate::mdp::{Mdp, Policy};
+use crate::monte_carlo::sample_index;
 use crate::success_mdp::SuccessMdp;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -118,18 +119,6 @@ pub fn expected_calibration_error(predicted: &[f64], truth: &[f64], bins: usize)
     let n = predicted.len() as f64;
     // Σ_b (n_b/N)·|mean P̂_b − mean P_b| = Σ_b |Σ P̂_b − Σ P_b| / N.
     sums.iter().map(|&(p, t)| (p - t).abs() / n).sum()
-}
-
-fn sample_index(row: &[f64], rng: &mut impl Rng) -> usize {
-    let u: f64 = rng.random();
-    let mut acc = 0.0;
-    for (i, &p) in row.iter().enumerate() {
-        acc += p;
-        if u < acc {
-            return i;
-        }
-    }
-    row.iter().rposition(|&p| p > 0.0).unwrap_or(row.len() - 1)
 }
 
 /// Runs `rule` on `mdp` (evaluating `policy`, or controlling from the uniform policy),

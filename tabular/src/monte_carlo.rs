@@ -76,7 +76,7 @@ pub fn t_interval(samples: &[f64], alpha: f64, bias: f64) -> Interval {
 }
 
 /// Index drawn from a probability row by inversion of one uniform.
-fn sample_index(row: &[f64], rng: &mut impl Rng) -> usize {
+pub(crate) fn sample_index(row: &[f64], rng: &mut impl Rng) -> usize {
     let u: f64 = rng.random();
     let mut acc = 0.0;
     for (i, &p) in row.iter().enumerate() {

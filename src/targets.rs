@@ -10,10 +10,10 @@ use successrl_tabular::RewardRange;
 use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
 use successrl_tabular::targets::{
     BetaMoments, BinSupport, CategoricalSupport, beta_target, c51_project, hl_gauss_project,
-    psplus_target, td_target,
+    psplus_target, td_target, two_hot,
 };
 
-const RULES: &str = "td, psplus, hl-gauss, c51, beta";
+const RULES: &str = "td, psplus, hl-gauss, c51, two-hot, beta";
 
 #[derive(Args)]
 pub struct TargetsArgs {
@@ -51,6 +51,7 @@ enum Rule {
     PsPlus(RewardRange),
     HlGauss(BinSupport, f64),
     C51(CategoricalSupport),
+    TwoHot(CategoricalSupport),
     Beta(RewardRange, f64),
 }
 
@@ -58,7 +59,7 @@ impl Rule {
     /// Input columns after `reward,terminal`.
     fn inputs(&self) -> Vec<String> {
         match self {
-            Rule::Td | Rule::PsPlus(_) | Rule::HlGauss(..) => vec!["next".into()],
+            Rule::Td | Rule::PsPlus(_) | Rule::HlGauss(..) | Rule::TwoHot(_) => vec!["next".into()],
             Rule::C51(s) => (0..s.atoms).map(|i| format!("p{i}")).collect(),
             Rule::Beta(..) => vec!["alpha".into(), "beta".into()],
         }
@@ -67,7 +68,7 @@ impl Rule {
         match self {
             Rule::Td | Rule::PsPlus(_) => vec!["target".into()],
             Rule::HlGauss(s, _) => (0..s.bins).map(|i| format!("p{i}")).collect(),
-            Rule::C51(s) => (0..s.atoms).map(|i| format!("p{i}")).collect(),
+            Rule::C51(s) | Rule::TwoHot(s) => (0..s.atoms).map(|i| format!("p{i}")).collect(),
             Rule::Beta(..) => ["mean", "var", "nu", "alpha", "beta"]
                 .map(String::from)
                 .to_vec(),
@@ -124,6 +125,11 @@ fn rule_from(args: &TargetsArgs) -> Result<(Rule, f64), CliError> {
             let (lo, hi, k) = support()?;
             let s = CategoricalSupport::new(lo, hi, k).map_err(CliError::new)?;
             (Rule::C51(s), &["--v-range", "--bins"])
+        }
+        "two-hot" => {
+            let (lo, hi, k) = support()?;
+            let s = CategoricalSupport::new(lo, hi, k).map_err(CliError::new)?;
+            (Rule::TwoHot(s), &["--v-range", "--bins"])
         }
         "beta" => {
             let floor = required(name, "--nu-floor", &args.nu_floor)?;
@@ -260,6 +266,10 @@ fn compute(rule: &Rule, gamma: f64, row: &Row, file: &str) -> Result<Vec<f64>, C
             td_target(row.reward, row.terminal, row.next[0], gamma),
             *support,
             *sigma,
+        ),
+        Rule::TwoHot(support) => two_hot(
+            td_target(row.reward, row.terminal, row.next[0], gamma),
+            *support,
         ),
         Rule::C51(support) => {
             let sum: f64 = row.next.iter().sum();

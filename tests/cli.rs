@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use successrl_tabular::RewardRange;
 use successrl_tabular::targets::{
-    BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target,
+    BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target, two_hot,
 };
 
 fn successrl(args: &[&str]) -> Output {

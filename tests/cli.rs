@@ -294,6 +294,25 @@ fn targets_command_applies_the_shared_rules() {
     );
     assert!(text.starts_with("p0,p1,p2\n"));
 
+    let two = csv_rows(&successrl(&[
+        "targets",
+        "two-hot",
+        "--input",
+        input.to_str().unwrap(),
+        "--gamma",
+        "0.5",
+        "--v-range",
+        "-2,2",
+        "--bins",
+        "5",
+    ]));
+
+    let atoms = CategoricalSupport::new(-2.0, 2.0, 5).unwrap();
+
+    assert_eq!(two[0], two_hot(0.5 + 0.5 * 0.7, atoms));
+
+    assert_eq!(two[1], two_hot(-1.0, atoms));
+
     let beta_in = write(
         dir.path(),
         "b.csv",

@@ -138,11 +138,16 @@ impl Family {
 
 type Parts = (usize, usize, Vec<f64>, Vec<f64>, Vec<bool>);
 
-fn garnet(n: usize, m: usize, b: usize, terminals: usize, rng: &mut impl Rng) -> Parts {
-    let mut terminal = vec![false; n];
-    for s in sample(rng, n, terminals.min(n)) {
-        terminal[s] = true;
-    }
+/// Rewards `r(s, a)` and rows `P(·|s, a)` (flat, as [`Mdp::from_flat`] takes them): terminal
+/// states loop on themselves with reward 0 (Section 3); for the others `fill(s, a, row)`
+/// writes the row and returns the reward. `(s, a)` are visited in order, so seeded
+/// generators draw the same numbers whatever the family.
+pub(crate) fn rows(
+    n: usize,
+    m: usize,
+    terminal: &[bool],
+    mut fill: impl FnMut(usize, usize, &mut [f64]) -> f64,
+) -> (Vec<f64>, Vec<f64>) {
     let mut rewards = vec![0.0; n * m];
     let mut transitions = vec![0.0; n * m * n];
     for s in 0..n {
@@ -150,18 +155,30 @@ fn garnet(n: usize, m: usize, b: usize, terminals: usize, rng: &mut impl Rng) ->
             let row = &mut transitions[(s * m + a) * n..(s * m + a + 1) * n];
             if terminal[s] {
                 row[s] = 1.0;
-                continue;
-            }
-            rewards[s * m + a] = rng.random();
-            // Random partition of [0, 1] into b pieces (the classic Garnet weights).
-            let mut cuts: Vec<f64> = (0..b - 1).map(|_| rng.random()).collect();
-            cuts.extend([0.0, 1.0]);
-            cuts.sort_by(f64::total_cmp);
-            for (succ, w) in sample(rng, n, b).into_iter().zip(cuts.windows(2)) {
-                row[succ] = w[1] - w[0];
+            } else {
+                rewards[s * m + a] = fill(s, a, row);
             }
         }
     }
+    (rewards, transitions)
+}
+
+fn garnet(n: usize, m: usize, b: usize, terminals: usize, rng: &mut impl Rng) -> Parts {
+    let mut terminal = vec![false; n];
+    for s in sample(rng, n, terminals.min(n)) {
+        terminal[s] = true;
+    }
+    let (rewards, transitions) = rows(n, m, &terminal, |_, _, row| {
+        let reward = rng.random();
+        // Random partition of [0, 1] into b pieces (the classic Garnet weights).
+        let mut cuts: Vec<f64> = (0..b - 1).map(|_| rng.random()).collect();
+        cuts.extend([0.0, 1.0]);
+        cuts.sort_by(f64::total_cmp);
+        for (succ, w) in sample(rng, n, b).into_iter().zip(cuts.windows(2)) {
+            row[succ] = w[1] - w[0];
+        }
+        reward
+    });
     (n, m, rewards, transitions, terminal)
 }
 
@@ -183,26 +200,17 @@ fn grid(w: usize, h: usize, slip: f64, reward: GridReward, goal_terminal: bool) 
     terminal[goal] = goal_terminal;
     let scale = (w + h) as f64 / 4.0;
     let (gx, gy) = cell(goal);
-    let mut rewards = vec![0.0; n * m];
-    let mut transitions = vec![0.0; n * m * n];
-    for s in 0..n {
-        for a in 0..m {
-            let row = &mut transitions[(s * m + a) * n..(s * m + a + 1) * n];
-            if terminal[s] {
-                row[s] = 1.0;
-                continue;
-            }
-            for dir in 0..m {
-                let p = if dir == a { 1.0 - slip } else { 0.0 } + slip / m as f64;
-                row[step(s, dir)] += p;
-            }
-            let (x, y) = cell(s);
-            rewards[s * m + a] = match reward {
-                GridReward::Dense => (-((x.abs_diff(gx) + y.abs_diff(gy)) as f64) / scale).exp(),
-                GridReward::Sparse => row[goal],
-            };
+    let (rewards, transitions) = rows(n, m, &terminal, |s, a, row| {
+        for dir in 0..m {
+            let p = if dir == a { 1.0 - slip } else { 0.0 } + slip / m as f64;
+            row[step(s, dir)] += p;
         }
-    }
+        let (x, y) = cell(s);
+        match reward {
+            GridReward::Dense => (-((x.abs_diff(gx) + y.abs_diff(gy)) as f64) / scale).exp(),
+            GridReward::Sparse => row[goal],
+        }
+    });
     (n, m, rewards, transitions, terminal)
 }
 

@@ -1,5 +1,6 @@
 //! Seeded random MDPs for the checks, the property tests and the benchmarks.
 
+use crate::families::rows;
 use crate::mdp::{Mdp, Policy};
 use crate::reward_range::RewardRange;
 use rand::Rng;
@@ -86,23 +87,14 @@ pub fn random_mdp(spec: RandomSpec, rng: &mut impl Rng) -> Mdp {
         }
         _ => (-rng.random_range(0.0..5.0), rng.random_range(0.01..5.0)),
     };
-    let mut rewards = vec![0.0; n * m];
-    let mut transitions = vec![0.0; n * m * n];
-    for s in 0..n {
-        for a in 0..m {
-            let row = &mut transitions[(s * m + a) * n..(s * m + a + 1) * n];
-            if terminal[s] {
-                row[s] = 1.0;
-                continue;
-            }
-            rewards[s * m + a] = rng.random_range(r_lo..=r_hi);
-            let branching = rng.random_range(1..=n);
-            let weights = simplex(rng, branching);
-            for w in weights {
-                row[rng.random_range(0..n)] += w;
-            }
+    let (rewards, transitions) = rows(n, m, &terminal, |_, _, row| {
+        let reward = rng.random_range(r_lo..=r_hi);
+        let branching = rng.random_range(1..=n);
+        for w in simplex(rng, branching) {
+            row[rng.random_range(0..n)] += w;
         }
-    }
+        reward
+    });
     let (lo, hi) = rewards
         .iter()
         .zip((0..n * m).map(|i| terminal[i / m]))

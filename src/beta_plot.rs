@@ -42,16 +42,7 @@ pub fn run(args: &BetaTargetsArgs) -> CliResult {
     if !(0.0..1.0).contains(&args.gamma) {
         return Err(bad(format!("--gamma {} is outside [0, 1)", args.gamma)));
     }
-    let (lo, hi) = args
-        .reward_range
-        .split_once(',')
-        .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))
-        .ok_or_else(|| {
-            bad(format!(
-                "--reward-range '{}' is not of the form LO,HI",
-                args.reward_range
-            ))
-        })?;
+    let (lo, hi) = crate::targets::pair("--reward-range", &args.reward_range)?;
     let range = RewardRange::new(lo, hi).map_err(|e| bad(format!("--reward-range: {e}")))?;
     let next_nu = args.next_nu.unwrap_or(args.nu_floor);
     if !(args.nu_floor.is_finite() && args.nu_floor >= 0.0 && next_nu.is_finite() && next_nu > 0.0)

@@ -76,7 +76,8 @@ impl Rule {
     }
 }
 
-fn pair(flag: &str, text: &str) -> Result<(f64, f64), CliError> {
+/// Parses `LO,HI` given to `flag`.
+pub fn pair(flag: &str, text: &str) -> Result<(f64, f64), CliError> {
     let parsed = text
         .split_once(',')
         .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)));

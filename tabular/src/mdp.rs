@@ -291,16 +291,6 @@ impl Mdp {
         let start = (s * self.m + a) * self.n;
         &self.transitions[start..start + self.n]
     }
-    /// Smallest and largest reward over all `(s, a)`.
-    pub fn reward_extremes(&self) -> (f64, f64) {
-        let lo = self.rewards.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = self
-            .rewards
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max);
-        (lo, hi)
-    }
     /// Nested `rewards[s][a]` (for serialisation).
     pub fn rewards_nested(&self) -> Vec<Vec<f64>> {
         self.rewards.chunks(self.m).map(<[f64]>::to_vec).collect()

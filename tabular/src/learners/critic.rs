@@ -3,13 +3,11 @@
 
 use super::approx::{Approximation, Approximator, build};
 use super::rule::{Ctx, Next, Rule, Target};
-use crate::losses::softmax_into;
 
 /// A critic for `states × actions`.
 pub struct Critic {
     pub rule: Rule,
     pub ctx: Ctx,
-    m: usize,
     online: Box<dyn Approximator>,
     /// `None`: bootstrap from the online parameters (a target period of 1).
     target: Option<Box<dyn Approximator>>,
@@ -52,7 +50,6 @@ impl Critic {
         Self {
             rule,
             ctx,
-            m: actions,
             online,
             target,
             target_period: target_period.max(1),
@@ -83,14 +80,6 @@ impl Critic {
     pub fn actor_readout(&self, s: usize, a: usize) -> f64 {
         self.rule.actor_readout(&self.outputs(s, a), self.ctx)
     }
-    /// Next-state distribution of a C51 critic at `(s, a)` (softmax of the logits).
-    pub fn probabilities(&self, s: usize, a: usize) -> Vec<f64> {
-        let out = self.outputs(s, a);
-        let mut p = vec![0.0; out.len()];
-        softmax_into(&out, &mut p);
-        p
-    }
-
     /// One SGD step at `(s, a)` with reward `reward` on the loss averaged over
     /// `branches` (weights summing to 1); returns that loss.
     pub fn update(&mut self, s: usize, a: usize, reward: f64, branches: &[Branch], lr: f64) -> f64 {
@@ -121,10 +110,5 @@ impl Critic {
             t.params_mut().copy_from_slice(self.online.params());
         }
         loss
-    }
-
-    /// Number of actions.
-    pub fn actions(&self) -> usize {
-        self.m
     }
 }

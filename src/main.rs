@@ -13,6 +13,7 @@ mod generate;
 mod plot;
 mod solve;
 mod targets;
+mod train;
 mod verify;
 
 use clap::{Parser, Subcommand};
@@ -66,6 +67,8 @@ enum Command {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Train a deep SAC-style agent with one value-learning rule (resumable).
+    Train(train::TrainArgs),
     /// Write a Garnet or grid-world MDP as MDP JSON.
     Generate(generate::GenerateArgs),
     /// Figures that need no run.
@@ -89,6 +92,7 @@ fn main() -> ExitCode {
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
+        Command::Train(args) => train::run_train(&args),
         Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),

@@ -1,8 +1,28 @@
-//! Deep success-function agents on [burn](https://burn.dev) (CPU build: the flex backend).
+//! Deep success-function agents on [burn](https://burn.dev): the SAC-style runner of the
+//! paper's Appendix A with every value-learning rule, on one code path for every backend
+//! (burn 0.22 keeps the backend in the [`burn::tensor::Device`]).
 //!
-//! This crate will hold the burn deep runner (issue 4). For now it holds [`targets`]: the
-//! value-target rules as batched f32 tensor forms of [`successrl_tabular::targets`], the
-//! one home of each formula. They keep its semantics and are tested against it row by row
-//! (`tests/targets_match_scalar.rs`).
+//! Architecture, top down: [`train`] is the training loop (read it first); [`agent`] the
+//! update of Appendix A.2; [`heads`] each rule as a critic head over [`targets`] and
+//! [`losses`], the tensor forms of the shared scalar rules in
+//! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
+//! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
+//! averaging and parameter snapshots; [`replay`] the buffers; [`env`] the environment
+//! interface; [`config`] the hyper-parameters; [`checkpoint`] save and resume.
 
+pub mod actor;
+pub mod agent;
+pub mod backend;
+pub mod checkpoint;
+pub mod config;
+pub mod critic;
+pub mod env;
+pub mod heads;
+pub mod losses;
+pub mod nets;
+pub mod noise;
+pub mod params;
+pub mod replay;
+pub mod special;
 pub mod targets;
+pub mod train;

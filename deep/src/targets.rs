@@ -94,8 +94,7 @@ pub fn hl_gauss_project(y: Tensor<1>, support: BinSupport, sigma: f64) -> Tensor
 
 /// C51 projection `[B, K]` of `Tz_j = clip(r + γ(1−d) z_j, lo, hi)` with next-state atom
 /// probabilities `p_j` `[B, K]`: `m_i = Σ_j clip(1 − |Tz_j − z_i|/Δz, 0, 1) p_j`, as
-/// [`successrl_tabular::targets::c51_project`] with one reward per row. The branch-free
-/// form builds the `[B, K, K]` weights: fine for a target batch (256 × 204² floats ≈ 43 MB).
+/// [`successrl_tabular::targets::c51_project`] with one reward per row.
 pub fn c51_project(
     reward: Tensor<1>,
     terminal: Tensor<1>,
@@ -103,15 +102,39 @@ pub fn c51_project(
     gamma: f64,
     support: CategoricalSupport,
 ) -> Tensor<2> {
+    let ones = reward.ones_like().unsqueeze_dim::<2>(1);
+    c51_n_step(
+        reward.unsqueeze_dim::<2>(1),
+        ones,
+        terminal,
+        next_probs,
+        gamma,
+        support,
+    )
+}
+
+/// `n`-step C51 projection of `Tz_j = clip(Σ_{k<j} γ^k r_k + γ^j (1−d) z_j, lo, hi)`, as
+/// [`successrl_tabular::targets::c51_project`] with the segment's rewards (layout in the
+/// module docs). The branch-free form builds `[B, K, K]` weights: fine for a target batch
+/// (256 × 204² floats ≈ 43 MB).
+pub fn c51_n_step(
+    rewards: Tensor<2>,
+    mask: Tensor<2>,
+    terminal: Tensor<1>,
+    next_probs: Tensor<2>,
+    gamma: f64,
+    support: CategoricalSupport,
+) -> Tensor<2> {
     let (lo, dz, k) = (support.lo, support.delta(), support.atoms);
-    let device = reward.device();
-    let discount = Tensor::<1>::full(reward.dims(), gamma, &device)
+    let device = rewards.device();
+    let (total, discount) = discounted_segment(rewards, mask, gamma);
+    let discount = discount
         .mask_fill(is_terminal(terminal), 0.0)
         .unsqueeze_dim::<2>(1);
-    // In atom units, (Tz_j − lo)/Δz = (r − (1 − γ')lo)/Δz + γ'j with γ' = γ(1−d): the same
-    // point, computed without the cancellation of lo + jΔz in f32. Clipping Tz to
+    // In atom units, (Tz_j − lo)/Δz = (R − (1 − γ')lo)/Δz + γ'j with γ' = γ^j(1−d): the
+    // same point, computed without the cancellation of lo + jΔz in f32. Clipping Tz to
     // [lo, hi] is clipping it to [0, K−1].
-    let offset = (reward.unsqueeze_dim::<2>(1).sub_scalar(lo) + discount.clone().mul_scalar(lo))
+    let offset = (total.unsqueeze_dim::<2>(1).sub_scalar(lo) + discount.clone().mul_scalar(lo))
         .div_scalar(dz);
     let atoms = row((0..k).map(|i| i as f64), &device);
     let tz_atoms = (offset + discount * atoms.clone()).clamp(0.0, (k - 1) as f64);

@@ -340,6 +340,23 @@ fn c51_projections_match() {
                 })
                 .collect();
             assert_close("c51_project", &got, &want, TOL, absolute);
+
+            let seg = Segments::new(&mut rng, range);
+            let got = read(tensor::c51_n_step(
+                seg.rewards(),
+                seg.mask(),
+                seg.terminal(),
+                t2(probs.iter().cloned(), k),
+                gamma,
+                support,
+            ));
+            let want: Vec<f64> = (0..ROWS)
+                .flat_map(|b| {
+                    let p: Vec<f64> = probs[b].iter().map(|&x| x.into()).collect();
+                    scalar::c51_project(&seg.segment(b), seg.terminal[b], &p, gamma, support)
+                })
+                .collect();
+            assert_close("c51_n_step", &got, &want, TOL, absolute);
         }
     }
 }

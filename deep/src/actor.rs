@@ -1,0 +1,75 @@
+//! The tanh-squashed Gaussian actor of SAC (Haarnoja et al. 2018), as used by RLPD and the
+//! paper (Appendix A.2–A.3).
+
+use crate::nets::{MlpShape, ResidualMlp};
+use burn::module::Module;
+use burn::tensor::activation::softplus;
+use burn::tensor::{Device, Tensor};
+use rand::Rng;
+
+/// `log σ` is squashed into `[LOG_STD_MIN, LOG_STD_MAX]` (the CleanRL/RLPD bounds).
+pub const LOG_STD_MIN: f64 = -5.0;
+pub const LOG_STD_MAX: f64 = 2.0;
+
+/// `π(a|s) = tanh(N(μ(s), σ(s)²))`; the network outputs `(μ, raw log σ)`.
+#[derive(Module, Debug)]
+pub struct Actor {
+    net: ResidualMlp,
+}
+
+/// A reparameterised draw: the action in `(−1, 1)^A` and `log π(a|s)` per row.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub action: Tensor<2>,
+    pub log_prob: Tensor<1>,
+}
+
+impl Actor {
+    pub fn new(
+        inputs: usize,
+        action_dim: usize,
+        shape: MlpShape,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        Self {
+            net: ResidualMlp::new(inputs, 2 * action_dim, shape, rng, device),
+        }
+    }
+
+    /// `(μ, log σ)`, each `[B, A]`.
+    pub fn distribution(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let out = self.net.forward(x);
+        let a = out.dims()[1] / 2;
+        let mean = out.clone().narrow(1, 0, a);
+        let raw = out.narrow(1, a, a).tanh();
+        let log_std = raw
+            .add_scalar(1.0)
+            .mul_scalar(0.5 * (LOG_STD_MAX - LOG_STD_MIN))
+            + LOG_STD_MIN;
+        (mean, log_std)
+    }
+
+    /// `a = tanh(μ + σ ε)` for standard-normal `noise` ε `[B, A]`, with
+    /// `log π(a|s) = Σ_i [log N(u_i; μ_i, σ_i) − log(1 − tanh(u_i)²)]`, the Jacobian term
+    /// in the stable form `2(log 2 − u − softplus(−2u))`.
+    pub fn sample(&self, x: Tensor<2>, noise: Tensor<2>) -> Sample {
+        let (mean, log_std) = self.distribution(x);
+        let u = mean + log_std.clone().exp() * noise.clone();
+        let gauss =
+            noise.square().mul_scalar(-0.5) - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let jacobian = (u.clone().neg().add_scalar(std::f64::consts::LN_2)
+            - softplus(u.clone().mul_scalar(-2.0), 1.0))
+        .mul_scalar(2.0);
+        let log_prob = (gauss - jacobian).sum_dim(1).squeeze_dim::<1>(1);
+        Sample {
+            action: u.tanh(),
+            log_prob,
+        }
+    }
+
+    /// The deterministic evaluation action `tanh(μ(s))`.
+    pub fn mode(&self, x: Tensor<2>) -> Tensor<2> {
+        self.distribution(x).0.tanh()
+    }
+}

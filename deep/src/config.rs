@@ -1,0 +1,193 @@
+//! Run configuration: every hyper-parameter of Appendix A.2–A.3 by name, read from TOML.
+//! The presets in `configs/deep/` carry Tables 1–3 (D4RL, ExORL, MT80) and a small
+//! Pendulum setup for CPU; a config file may set any subset of keys over a preset.
+
+use crate::nets::MlpShape;
+use serde::{Deserialize, Serialize};
+
+/// The agent: rule, networks, optimiser and the SAC-style update (Appendix A.2–A.3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// `td`, `hl-gauss`, `c51`, `psplus`, `psplus-log` or `psplus-beta`.
+    pub rule: String,
+    /// Discount γ.
+    pub gamma: f64,
+    /// `n` of the `n`-step targets (β-KL: 1, Appendix A.4).
+    pub n_step: usize,
+    pub batch_size: usize,
+    /// Critic ensemble size (next-state quantities are averaged over members).
+    pub critics: usize,
+    pub actor: MlpShape,
+    pub critic: MlpShape,
+    /// Bins of HL-Gauss and C51.
+    pub bins: usize,
+    /// HL-Gauss σ as a multiple of the bin width (0.75, Farebrother et al. 2024).
+    pub hl_gauss_sigma_ratio: f64,
+    /// `[lo, hi]` of the HL-Gauss/C51 return support; absent: the value range
+    /// `[−R₋, R₊]/(1 − γ)` of the environment's reward bounds.
+    pub value_support: Option<[f64; 2]>,
+    /// β-KL target concentration floor ν_floor (Section 4.6).
+    pub nu_floor: f64,
+    /// Adam step size for actor, critics and temperatures.
+    pub learning_rate: f64,
+    pub adam_eps: f64,
+    /// Polyak rate τ of the target critics.
+    pub tau: f64,
+    /// Initial entropy temperature α.
+    pub init_temperature: f64,
+    /// Target entropy per action dimension (−0.5).
+    pub target_entropy_per_dim: f64,
+    /// Global gradient-norm clip; absent: none.
+    pub grad_clip_norm: Option<f64>,
+    /// Task-embedding width of multitask runs (96 on MT80).
+    pub task_embedding_dim: usize,
+}
+
+/// The training protocol and its bookkeeping.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// `online` (replay only), `rlpd` (every batch half offline, half online),
+    /// `offline-online` (offline batches for `offline_steps`, then online replay) or
+    /// `offline` (no environment steps).
+    pub protocol: String,
+    /// Gradient steps in all (one environment step per gradient step when online).
+    pub total_steps: usize,
+    /// Offline-only gradient steps before going online (`offline-online`).
+    pub offline_steps: usize,
+    /// Uniform-random actions before the first update.
+    pub random_steps: usize,
+    pub replay_capacity: usize,
+    /// Offline transitions (a replay file written by the runner); required by the
+    /// offline protocols.
+    pub offline_data: Option<String>,
+    /// Share of each batch drawn from the offline data (`rlpd`: 0.5).
+    pub offline_ratio: f64,
+    pub eval_every: usize,
+    pub eval_episodes: usize,
+    pub checkpoint_every: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub agent: AgentConfig,
+    pub train: TrainConfig,
+}
+
+/// The shipped presets (`configs/deep/*.toml`).
+pub const PRESETS: [(&str, &str); 4] = [
+    ("pendulum", include_str!("../../configs/deep/pendulum.toml")),
+    ("d4rl", include_str!("../../configs/deep/d4rl.toml")),
+    ("exorl", include_str!("../../configs/deep/exorl.toml")),
+    ("mt80", include_str!("../../configs/deep/mt80.toml")),
+];
+
+impl Config {
+    /// A shipped preset by name.
+    pub fn preset(name: &str) -> Result<Self, String> {
+        let (_, text) = PRESETS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+            let names: Vec<_> = PRESETS.iter().map(|(n, _)| *n).collect();
+            format!("unknown preset `{name}` (available: {})", names.join(", "))
+        })?;
+        Self::parse(text, &format!("preset {name}"))
+    }
+
+    /// Parses a complete config; `origin` names the text in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, String> {
+        let config: Self = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
+        config.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(config)
+    }
+
+    /// `overrides` (TOML, any subset of keys) laid over this config.
+    pub fn with_overrides(self, overrides: &str, origin: &str) -> Result<Self, String> {
+        let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
+        let over: toml::Table = toml::from_str(overrides).map_err(|e| format!("{origin}: {e}"))?;
+        merge(&mut base, over);
+        let text = toml::to_string(&base).map_err(|e| e.to_string())?;
+        Self::parse(&text, origin)
+    }
+
+    /// Checks values that parse but cannot run, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let (a, t) = (&self.agent, &self.train);
+        let positive = [
+            ("agent.n_step", a.n_step),
+            ("agent.batch_size", a.batch_size),
+            ("agent.critics", a.critics),
+            ("agent.actor.width", a.actor.width),
+            ("agent.actor.depth", a.actor.depth),
+            ("agent.critic.width", a.critic.width),
+            ("agent.critic.depth", a.critic.depth),
+            ("agent.bins", a.bins.saturating_sub(1)),
+            ("train.replay_capacity", t.replay_capacity),
+            ("train.eval_every", t.eval_every),
+            ("train.checkpoint_every", t.checkpoint_every),
+        ];
+        for (key, v) in positive {
+            if v == 0 {
+                return Err(format!("{key} must be positive (bins: at least 2)"));
+            }
+        }
+        if !(0.0..1.0).contains(&a.gamma) {
+            return Err(format!("agent.gamma must be in [0, 1), got {}", a.gamma));
+        }
+        if !(a.tau > 0.0 && a.tau <= 1.0) {
+            return Err(format!("agent.tau must be in (0, 1], got {}", a.tau));
+        }
+        for (key, v) in [
+            ("agent.learning_rate", a.learning_rate),
+            ("agent.adam_eps", a.adam_eps),
+            ("agent.init_temperature", a.init_temperature),
+            ("agent.hl_gauss_sigma_ratio", a.hl_gauss_sigma_ratio),
+            ("agent.nu_floor", a.nu_floor),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("{key} must be positive and finite, got {v}"));
+            }
+        }
+        if a.rule == "psplus-beta" && a.n_step != 1 {
+            return Err(format!(
+                "agent.n_step = {}: the psplus-beta targets are 1-step (Appendix A.4)",
+                a.n_step
+            ));
+        }
+        if let Some([lo, hi]) = a.value_support
+            && !(lo < hi)
+        {
+            return Err(format!("agent.value_support [{lo}, {hi}] is empty"));
+        }
+        if !["online", "rlpd", "offline-online", "offline"].contains(&t.protocol.as_str()) {
+            return Err(format!(
+                "train.protocol `{}`: expected online, rlpd, offline-online or offline",
+                t.protocol
+            ));
+        }
+        if t.protocol != "online" && t.offline_data.is_none() {
+            return Err(format!(
+                "train.protocol `{}` needs train.offline_data",
+                t.protocol
+            ));
+        }
+        if !(0.0..=1.0).contains(&t.offline_ratio) {
+            return Err(format!(
+                "train.offline_ratio must be in [0, 1], got {}",
+                t.offline_ratio
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}

@@ -1,0 +1,108 @@
+//! The classic pendulum swing-up (Gymnasium `Pendulum-v1`): dense reward
+//! `−(θ² + 0.1 θ̇² + 0.001 u²)` with `θ` normalised to `[−π, π)`, torque `u ∈ [−2, 2]`,
+//! `θ̇` clipped to `[−8, 8]`, `dt = 0.05`, `g = 10`, `m = l = 1`, 200-step episodes, no
+//! terminal states. Initial state `θ ~ U(−π, π)`, `θ̇ ~ U(−1, 1)`.
+
+use super::{EnvSpec, Environment, Step};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::PI;
+use successrl_tabular::reward_range::RewardRange;
+
+const MAX_SPEED: f64 = 8.0;
+const MAX_TORQUE: f64 = 2.0;
+const DT: f64 = 0.05;
+const G: f64 = 10.0;
+const EPISODE: usize = 200;
+
+/// The most negative reward: `θ = π`, `|θ̇| = 8`, `|u| = 2`.
+pub const WORST_REWARD: f64 =
+    PI * PI + 0.1 * MAX_SPEED * MAX_SPEED + 0.001 * MAX_TORQUE * MAX_TORQUE;
+
+pub struct Pendulum {
+    spec: EnvSpec,
+    theta: f64,
+    theta_dot: f64,
+    t: usize,
+}
+
+impl Default for Pendulum {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Pendulum {
+    pub fn new() -> Self {
+        Self {
+            spec: EnvSpec {
+                name: "pendulum".into(),
+                obs_dim: 3,
+                action_dim: 1,
+                reward_range: RewardRange::new(-WORST_REWARD, 0.0)
+                    .expect("a non-empty reward range"),
+                max_episode_steps: EPISODE,
+            },
+            theta: 0.0,
+            theta_dot: 0.0,
+            t: 0,
+        }
+    }
+
+    fn obs(&self) -> Vec<f32> {
+        vec![
+            self.theta.cos() as f32,
+            self.theta.sin() as f32,
+            self.theta_dot as f32,
+        ]
+    }
+}
+
+fn angle_normalize(x: f64) -> f64 {
+    (x + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl Environment for Pendulum {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        self.theta = rng.random_range(-PI..PI);
+        self.theta_dot = rng.random_range(-1.0..1.0);
+        self.t = 0;
+        self.obs()
+    }
+
+    fn step(&mut self, action: &[f32]) -> Step {
+        let u = (action[0] as f64 * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE);
+        let th = angle_normalize(self.theta);
+        let cost = th * th + 0.1 * self.theta_dot * self.theta_dot + 0.001 * u * u;
+        let theta_dot = (self.theta_dot + (3.0 * G / 2.0 * self.theta.sin() + 3.0 * u) * DT)
+            .clamp(-MAX_SPEED, MAX_SPEED);
+        self.theta += theta_dot * DT;
+        self.theta_dot = theta_dot;
+        self.t += 1;
+        Step {
+            obs: self.obs(),
+            reward: -cost,
+            terminated: false,
+            truncated: self.t >= EPISODE,
+        }
+    }
+
+    fn snapshot(&self) -> Option<Vec<f64>> {
+        Some(vec![self.theta, self.theta_dot, self.t as f64])
+    }
+
+    fn restore(&mut self, state: &[f64]) -> Result<(), String> {
+        match state {
+            [theta, theta_dot, t] if t.fract() == 0.0 && *t >= 0.0 => {
+                (self.theta, self.theta_dot, self.t) = (*theta, *theta_dot, *t as usize);
+                Ok(())
+            }
+            _ => Err(format!("pendulum state must be [θ, θ̇, t], got {state:?}")),
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! Gaussian noise drawn from the run's own generator (so one seed fixes a run on every
+//! backend, and a checkpointed generator resumes the exact stream).
+
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+
+/// One `N(0, 1)` draw (Box–Muller; `1 − u` keeps the logarithm finite).
+pub fn standard_normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A `[rows, cols]` tensor of `N(0, 1)` draws.
+pub fn normal_tensor(rows: usize, cols: usize, rng: &mut impl Rng, device: &Device) -> Tensor<2> {
+    let values: Vec<f32> = (0..rows * cols)
+        .map(|_| standard_normal(rng) as f32)
+        .collect();
+    Tensor::from_data(TensorData::new(values, [rows, cols]), device)
+}

@@ -1,0 +1,338 @@
+//! Whole-module parameter operations, all walking a module's float parameters in its
+//! (deterministic) traversal order: Adam with global-norm clipping, Polyak averaging,
+//! snapshots for checkpoints, and the non-finite check.
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::tensor::{Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+/// One parameter tensor by traversal path (`blocks.3.first.weight`), shape and values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NamedTensor {
+    pub path: String,
+    pub shape: Vec<usize>,
+    pub values: Vec<f32>,
+}
+
+/// Adam (Kingma & Ba 2015) exactly as `torch.optim.Adam` computes it (bias corrections
+/// applied to the step size and to `√v`), on the global gradient norm clipped like
+/// `torch.nn.utils.clip_grad_norm_` when `clip` is set (Tables 2–3: 100).
+#[derive(Clone, Debug)]
+pub struct Adam {
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    /// Completed steps (the bias-correction exponent).
+    pub steps: u64,
+    /// First and second moments per parameter, flattened, in traversal order.
+    moments: Vec<(Tensor<1>, Tensor<1>)>,
+}
+
+impl Default for Adam {
+    fn default() -> Self {
+        Self {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            steps: 0,
+            moments: Vec::new(),
+        }
+    }
+}
+
+impl Adam {
+    /// PyTorch's defaults (β = (0.9, 0.999)) with the given ε.
+    pub fn with_eps(eps: f64) -> Self {
+        Self {
+            eps,
+            ..Self::default()
+        }
+    }
+
+    /// One update of `module` with `grads` (from `GradientsParams::from_grads`): the updated
+    /// module and the global gradient norm before clipping, or the path of the first
+    /// parameter whose gradient is not finite (then nothing changes). Parameters without a
+    /// gradient keep their value and moments.
+    pub fn step<M: Module>(
+        &mut self,
+        module: &M,
+        grads: &GradientsParams,
+        lr: f64,
+        clip: Option<f64>,
+    ) -> Result<(M, f64), String> {
+        let mut norm = GradNorm {
+            grads,
+            total: 0.0,
+            path: Vec::new(),
+            non_finite: None,
+        };
+        module.visit(&mut norm);
+        if let Some(path) = norm.non_finite {
+            return Err(path);
+        }
+        let grad_norm = norm.total.sqrt();
+        let scale = match clip {
+            Some(max) if grad_norm > max => max / (grad_norm + 1e-6),
+            _ => 1.0,
+        };
+        self.steps += 1;
+        let t = self.steps as i32;
+        let mut mapper = AdamMapper {
+            grads,
+            scale,
+            step_size: lr / (1.0 - self.beta1.powi(t)),
+            root_correction: (1.0 - self.beta2.powi(t)).sqrt(),
+            adam: self,
+            index: 0,
+        };
+        Ok((module.clone().map(&mut mapper), grad_norm))
+    }
+
+    /// The moments as named tensors (`m.<i>`, `v.<i>`) for a checkpoint.
+    pub fn snapshot(&self) -> Vec<NamedTensor> {
+        let mut out = Vec::new();
+        for (i, (m, v)) in self.moments.iter().enumerate() {
+            out.push(named(format!("m.{i}"), m.clone()));
+            out.push(named(format!("v.{i}"), v.clone()));
+        }
+        out
+    }
+
+    /// Restores moments written by [`Adam::snapshot`] onto `device`.
+    pub fn restore(
+        &mut self,
+        steps: u64,
+        tensors: &[NamedTensor],
+        device: &burn::tensor::Device,
+    ) -> Result<(), String> {
+        if tensors.len() % 2 != 0 {
+            return Err(format!(
+                "odd number of Adam moment tensors ({})",
+                tensors.len()
+            ));
+        }
+        self.steps = steps;
+        self.moments = tensors
+            .chunks(2)
+            .enumerate()
+            .map(|(i, pair)| {
+                for (t, want) in pair.iter().zip([format!("m.{i}"), format!("v.{i}")]) {
+                    if t.path != want {
+                        return Err(format!("expected Adam tensor {want}, found {}", t.path));
+                    }
+                }
+                let load = |t: &NamedTensor| {
+                    Tensor::from_data(TensorData::new(t.values.clone(), [t.values.len()]), device)
+                };
+                Ok((load(&pair[0]), load(&pair[1])))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(())
+    }
+}
+
+struct GradNorm<'a> {
+    grads: &'a GradientsParams,
+    total: f64,
+    path: Vec<String>,
+    non_finite: Option<String>,
+}
+
+impl ModuleVisitor for GradNorm<'_> {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            let sq = g.square().sum().into_scalar::<f32>() as f64;
+            if !sq.is_finite() && self.non_finite.is_none() {
+                self.non_finite = Some(self.path.join("."));
+            }
+            self.total += sq;
+        }
+    }
+}
+
+struct AdamMapper<'a> {
+    adam: &'a mut Adam,
+    grads: &'a GradientsParams,
+    scale: f64,
+    step_size: f64,
+    root_correction: f64,
+    index: usize,
+}
+
+impl ModuleMapper for AdamMapper<'_> {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let index = self.index;
+        self.index += 1;
+        let (id, tensor, mapper) = param.consume();
+        let Some(grad) = self.grads.get::<D>(id) else {
+            return Param::from_mapped_value(id, tensor, mapper);
+        };
+        let shape = tensor.dims();
+        let n = shape.iter().product::<usize>();
+        let grad = grad.reshape([n]).mul_scalar(self.scale);
+        let (b1, b2) = (self.adam.beta1, self.adam.beta2);
+        if self.adam.moments.len() <= index {
+            let zeros = grad.zeros_like();
+            self.adam.moments.push((zeros.clone(), zeros));
+        }
+        let (m, v) = self.adam.moments[index].clone();
+        let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
+        let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
+        let denom = v
+            .clone()
+            .sqrt()
+            .div_scalar(self.root_correction)
+            .add_scalar(self.adam.eps);
+        let update = (m.clone() / denom).mul_scalar(self.step_size);
+        self.adam.moments[index] = (m, v);
+        let value = tensor.inner() - update.reshape(shape);
+        let value = Tensor::from_inner(value).require_grad();
+        Param::from_mapped_value(id, value, mapper)
+    }
+}
+
+/// Polyak averaging `θ̄ ← (1 − τ) θ̄ + τ θ` (Appendix A.3: τ = 0.005), parameter by
+/// parameter in traversal order; `target` and `online` must have the same structure.
+pub fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
+    let mut collect = Collect::default();
+    online.visit(&mut collect);
+    target.map(&mut Lerp {
+        online: collect.tensors.into_iter(),
+        tau,
+    })
+}
+
+#[derive(Default)]
+struct Collect {
+    tensors: Vec<Tensor<1>>,
+}
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let n = t.dims().iter().product::<usize>();
+        self.tensors.push(t.inner().reshape([n]));
+    }
+}
+
+struct Lerp {
+    online: std::vec::IntoIter<Tensor<1>>,
+    tau: f64,
+}
+
+impl ModuleMapper for Lerp {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let online = self
+            .online
+            .next()
+            .expect("target and online share a structure");
+        param.map(|t| {
+            let shape = t.dims();
+            let online = online.reshape(shape).to_device(&t.device());
+            t.mul_scalar(1.0 - self.tau) + online.mul_scalar(self.tau)
+        })
+    }
+}
+
+/// Every float parameter of `module` with its traversal path.
+pub fn snapshot<M: Module>(module: &M) -> Vec<NamedTensor> {
+    let mut s = Snapshot::default();
+    module.visit(&mut s);
+    s.out
+}
+
+#[derive(Default)]
+struct Snapshot {
+    path: Vec<String>,
+    out: Vec<NamedTensor>,
+}
+
+impl ModuleVisitor for Snapshot {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let path = if self.path.is_empty() {
+            format!("param{}", self.out.len())
+        } else {
+            self.path.join(".")
+        };
+        self.out.push(named(path, param.val()));
+    }
+}
+
+fn named<const D: usize>(path: String, t: Tensor<D>) -> NamedTensor {
+    let shape = t.dims().to_vec();
+    let values = t
+        .inner()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("float tensors read back as f32");
+    NamedTensor {
+        path,
+        shape,
+        values,
+    }
+}
+
+/// Replaces every float parameter of `module` by the snapshot's, checking paths and
+/// shapes; parameter ids (and so optimiser state) are kept.
+pub fn load<M: Module>(module: M, tensors: &[NamedTensor]) -> Result<M, String> {
+    let expected = snapshot(&module);
+    if expected.len() != tensors.len() {
+        return Err(format!(
+            "checkpoint has {} parameter tensors, the network {}",
+            tensors.len(),
+            expected.len()
+        ));
+    }
+    for (e, t) in expected.iter().zip(tensors) {
+        if e.path != t.path || e.shape != t.shape {
+            return Err(format!(
+                "checkpoint tensor {} {:?} does not match the network's {} {:?}",
+                t.path, t.shape, e.path, e.shape
+            ));
+        }
+    }
+    Ok(module.map(&mut Assign {
+        tensors: tensors.iter(),
+    }))
+}
+
+struct Assign<'a> {
+    tensors: std::slice::Iter<'a, NamedTensor>,
+}
+
+impl ModuleMapper for Assign<'_> {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let t = self.tensors.next().expect("checked by load");
+        let (id, tensor, mapper) = param.consume();
+        let grad = tensor.is_require_grad();
+        let shape: [usize; D] = t.shape.clone().try_into().expect("checked by load");
+        let mut value =
+            Tensor::from_data(TensorData::new(t.values.clone(), shape), &tensor.device());
+        if grad {
+            value = value.require_grad();
+        }
+        Param::from_mapped_value(id, value, mapper)
+    }
+}
+
+/// The path of the first parameter holding a NaN or an infinity, if any.
+pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
+    snapshot(module)
+        .into_iter()
+        .find(|t| t.values.iter().any(|v| !v.is_finite()))
+        .map(|t| t.path)
+}

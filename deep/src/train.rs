@@ -1,0 +1,497 @@
+//! The training loop, top to bottom (CleanRL style): act, store, sample, update,
+//! evaluate, checkpoint. One gradient step per environment step online (RLPD's ratio);
+//! the offline protocols sample the offline data without stepping the environment.
+//!
+//! Outputs in the run directory: `config.toml` (the resolved config), `metrics.csv` and
+//! `metrics.jsonl` (one row per evaluation), `checkpoint/` (the latest checkpoint) and,
+//! when a run stops on a non-finite loss, `failure.txt`.
+
+use crate::agent::{Agent, UpdateStats};
+use crate::checkpoint::{self, RngState, read_tensors, write_tensors};
+use crate::config::Config;
+use crate::env::{self, Environment};
+use crate::replay::{Replay, Transition};
+use burn::tensor::Device;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    pub config: Config,
+    pub env: String,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub device: Device,
+    /// Stop after this many gradient steps in this process (for tests of kill-and-resume);
+    /// the run's own length is `train.total_steps`.
+    pub stop_after: Option<usize>,
+}
+
+/// Shown by the caller's progress display.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Progress {
+    pub step: usize,
+    pub total: usize,
+    pub steps_per_second: f64,
+    pub last_return: Option<f64>,
+    /// Set on the steps that finished an evaluation.
+    pub eval: Option<EvalRow>,
+}
+
+/// One row of `metrics.csv` / `metrics.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    pub step: usize,
+    /// `offline` or `online`.
+    pub phase: String,
+    pub eval_return: f64,
+    pub eval_return_std: f64,
+    /// Return of the last finished training episode (NaN before the first).
+    pub train_return: f64,
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub temperature: f64,
+    pub entropy: f64,
+    pub value: f64,
+    pub critic_grad_norm: f64,
+    pub floor_fraction: f64,
+    /// Seconds of this process since it started or resumed (not part of the
+    /// reproducible record).
+    pub wall_seconds: f64,
+}
+
+/// Loop state saved with every checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct LoopState {
+    env: String,
+    seed: u64,
+    step: usize,
+    episode: u64,
+    episode_return: f64,
+    last_return: Option<f64>,
+    obs: Vec<f32>,
+    env_state: Option<Vec<f64>>,
+    rng: RngState,
+    adam_steps: [u64; 3],
+    evals: usize,
+    window: Window,
+}
+
+/// Update statistics averaged between evaluations.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct Window {
+    count: usize,
+    sums: [f64; 7],
+}
+
+impl Window {
+    fn add(&mut self, s: &UpdateStats) {
+        let v = [
+            s.critic_loss,
+            s.actor_loss,
+            s.temperature,
+            s.entropy,
+            s.value,
+            s.critic_grad_norm,
+            s.floor_fraction,
+        ];
+        self.count += 1;
+        self.sums.iter_mut().zip(v).for_each(|(a, b)| *a += b);
+    }
+
+    fn means(&self) -> [f64; 7] {
+        let n = self.count.max(1) as f64;
+        self.sums
+            .map(|s| if self.count == 0 { f64::NAN } else { s / n })
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    pub steps: usize,
+    pub last_eval: Option<EvalRow>,
+}
+
+/// Runs (or, with `resume`, continues) a training run.
+pub fn run(
+    spec: &RunSpec,
+    resume: bool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Summary, String> {
+    let cfg = &spec.config;
+    let out = &spec.out;
+    fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut env = env::make(&spec.env)?;
+    let mut eval_env = env::make(&spec.env)?;
+    let env_spec = env.spec().clone();
+    let offline = match &cfg.train.offline_data {
+        Some(path) if cfg.train.protocol != "online" => {
+            Some(load_offline(Path::new(path), &env_spec)?)
+        }
+        _ => None,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let mut agent = Agent::new(
+        &cfg.agent,
+        &env_spec,
+        &[env_spec.action_dim],
+        &spec.device,
+        &mut rng,
+    )?;
+    let mut replay = Replay::new(
+        env_spec.obs_dim,
+        env_spec.action_dim,
+        cfg.train.replay_capacity,
+    );
+
+    // Fresh start or resume.
+    let mut state = if resume {
+        let dir = checkpoint::latest(out)
+            .ok_or_else(|| format!("{}: no checkpoint to resume from", out.display()))?;
+        let mut state = read_state(&dir)?;
+        if state.env != spec.env || state.seed != spec.seed {
+            return Err(format!(
+                "{}: checkpoint is env {} seed {}, asked for env {} seed {}",
+                dir.display(),
+                state.env,
+                state.seed,
+                spec.env,
+                spec.seed
+            ));
+        }
+        agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
+        replay = Replay::load(&dir.join("replay.bin"))?;
+        rng = state.rng.restore()?;
+        match &state.env_state {
+            Some(s) => env.restore(s)?,
+            None => state.obs = env.reset(episode_seed(spec.seed, state.episode)),
+        }
+        truncate_metrics(out, state.step)?;
+        state
+    } else {
+        if checkpoint::latest(out).is_some() {
+            return Err(format!(
+                "{}: already holds a run; pass --resume to continue it or choose another --out",
+                out.display()
+            ));
+        }
+        let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
+        fs::write(out.join("config.toml"), text).map_err(|e| format!("{}: {e}", out.display()))?;
+        for name in ["metrics.csv", "metrics.jsonl"] {
+            let _ = fs::remove_file(out.join(name));
+        }
+        LoopState {
+            env: spec.env.clone(),
+            seed: spec.seed,
+            step: 0,
+            episode: 0,
+            episode_return: 0.0,
+            last_return: None,
+            obs: env.reset(episode_seed(spec.seed, 0)),
+            env_state: None,
+            rng: RngState::of(&rng),
+            adam_steps: [0; 3],
+            evals: 0,
+            window: Window::default(),
+        }
+    };
+
+    let t = &cfg.train;
+    let started = Instant::now();
+    let first_step = state.step;
+    let last_step = spec
+        .stop_after
+        .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
+    let mut last_eval = None;
+    while state.step < last_step {
+        let step = state.step;
+        let online = match t.protocol.as_str() {
+            "online" | "rlpd" => true,
+            "offline-online" => step >= t.offline_steps,
+            _ => false,
+        };
+
+        // 1. Act in the environment and store the transition.
+        if online {
+            let action: Vec<f32> = if replay.len < t.random_steps {
+                (0..env_spec.action_dim)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect()
+            } else {
+                agent.act(&state.obs, 0, &mut rng)
+            };
+            let s = env.step(&action);
+            state.episode_return += s.reward;
+            let end = s.terminated || s.truncated;
+            replay.push(Transition {
+                obs: &state.obs,
+                action: &action,
+                reward: s.reward as f32,
+                next_obs: &s.obs,
+                terminated: s.terminated,
+                episode_end: end,
+                task: 0,
+            });
+            state.obs = s.obs;
+            if end {
+                state.last_return = Some(state.episode_return);
+                state.episode_return = 0.0;
+                state.episode += 1;
+                state.obs = env.reset(episode_seed(spec.seed, state.episode));
+            }
+        }
+
+        // 2. Sample a batch (RLPD: half offline, half online) and update.
+        let ready = !online || replay.len >= t.random_steps.max(1);
+        if ready {
+            let batch = sample(&replay, offline.as_ref(), online, cfg, &mut rng);
+            match agent.update(&batch, &mut rng) {
+                Ok(stats) => state.window.add(&stats),
+                Err(e) => {
+                    let msg = format!(
+                        "stopped at step {step}: {e}; the last good checkpoint is kept in {}",
+                        checkpoint::dir(out).display()
+                    );
+                    let _ = fs::write(out.join("failure.txt"), format!("{msg}\n"));
+                    return Err(msg);
+                }
+            }
+        }
+        state.step += 1;
+
+        // 3. Evaluate with the deterministic actor; 4. checkpoint.
+        let mut eval = None;
+        if state.step % t.eval_every == 0 || state.step == t.total_steps {
+            let (mean, std) = evaluate(
+                &agent,
+                eval_env.as_mut(),
+                spec.seed,
+                state.evals,
+                t.eval_episodes,
+            );
+            state.evals += 1;
+            let m = state.window.means();
+            let row = EvalRow {
+                step: state.step,
+                phase: if online { "online" } else { "offline" }.into(),
+                eval_return: mean,
+                eval_return_std: std,
+                train_return: state.last_return.unwrap_or(f64::NAN),
+                critic_loss: m[0],
+                actor_loss: m[1],
+                temperature: m[2],
+                entropy: m[3],
+                value: m[4],
+                critic_grad_norm: m[5],
+                floor_fraction: m[6],
+                wall_seconds: started.elapsed().as_secs_f64(),
+            };
+            state.window = Window::default();
+            append_metrics(out, &row)?;
+            eval = Some(row.clone());
+            last_eval = Some(row);
+        }
+        if state.step % t.checkpoint_every == 0 || state.step == last_step {
+            state.env_state = env.snapshot();
+            state.rng = RngState::of(&rng);
+            state.adam_steps = agent.adam_steps();
+            save_checkpoint(out, &state, &agent, &replay)?;
+        }
+        let done = state.step - first_step;
+        if eval.is_some() || state.step % 100 == 0 || state.step == last_step {
+            progress(&Progress {
+                step: state.step,
+                total: t.total_steps,
+                steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
+                last_return: state.last_return,
+                eval,
+            });
+        }
+    }
+    Ok(Summary {
+        steps: state.step,
+        last_eval,
+    })
+}
+
+/// The seed of training episode `episode` (distinct per run seed).
+fn episode_seed(seed: u64, episode: u64) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(episode)
+}
+
+/// Mean and standard deviation of the return of `episodes` deterministic-actor episodes,
+/// seeded apart from training so evaluation never moves the training generator.
+fn evaluate(
+    agent: &Agent,
+    env: &mut dyn Environment,
+    seed: u64,
+    index: usize,
+    episodes: usize,
+) -> (f64, f64) {
+    let returns: Vec<f64> = (0..episodes)
+        .map(|e| {
+            let eval_seed = (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
+            let mut obs = env.reset(eval_seed);
+            let mut total = 0.0;
+            loop {
+                let s = env.step(&agent.act_deterministic(&obs, 0));
+                total += s.reward;
+                obs = s.obs;
+                if s.terminated || s.truncated {
+                    break total;
+                }
+            }
+        })
+        .collect();
+    let n = returns.len().max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+fn sample(
+    replay: &Replay,
+    offline: Option<&Replay>,
+    online: bool,
+    cfg: &Config,
+    rng: &mut ChaCha8Rng,
+) -> crate::replay::Batch {
+    let (rows, n) = (cfg.agent.batch_size, cfg.agent.n_step);
+    match (offline, online) {
+        (Some(data), false) => data.sample(rows, n, rng),
+        (Some(data), true) if cfg.train.offline_ratio > 0.0 => {
+            let from_offline = (rows as f64 * cfg.train.offline_ratio).round() as usize;
+            data.sample(from_offline, n, rng)
+                .concat(replay.sample(rows - from_offline, n, rng))
+        }
+        _ => replay.sample(rows, n, rng),
+    }
+}
+
+fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Replay, String> {
+    let data = Replay::load(path)?;
+    if data.len == 0 {
+        return Err(format!(
+            "{}: the offline data holds no transitions",
+            path.display()
+        ));
+    }
+    if (data.obs_dim, data.action_dim) != (spec.obs_dim, spec.action_dim) {
+        return Err(format!(
+            "{}: transitions are {}-d observations and {}-d actions, env {} has {} and {}",
+            path.display(),
+            data.obs_dim,
+            data.action_dim,
+            spec.name,
+            spec.obs_dim,
+            spec.action_dim
+        ));
+    }
+    Ok(data)
+}
+
+fn save_checkpoint(
+    out: &Path,
+    state: &LoopState,
+    agent: &Agent,
+    replay: &Replay,
+) -> Result<(), String> {
+    checkpoint::save(out, |dir| {
+        write_tensors(&dir.join("tensors.bin"), &agent.snapshot())?;
+        replay.save(&dir.join("replay.bin"))?;
+        let json = serde_json::to_string_pretty(state).map_err(std::io::Error::other)?;
+        fs::write(dir.join("state.json"), json)
+    })
+    .map_err(|e| format!("{}: writing the checkpoint failed: {e}", out.display()))
+}
+
+fn read_state(dir: &Path) -> Result<LoopState, String> {
+    let path = dir.join("state.json");
+    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,wall_seconds";
+
+fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
+    let csv = out.join("metrics.csv");
+    let fresh = !csv.exists();
+    let mut f = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&csv)
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    let mut text = String::new();
+    if fresh {
+        text.push_str(CSV_HEADER);
+        text.push('\n');
+    }
+    let r = row;
+    text.push_str(&format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{:.3}\n",
+        r.step,
+        r.phase,
+        r.eval_return,
+        r.eval_return_std,
+        r.train_return,
+        r.critic_loss,
+        r.actor_loss,
+        r.temperature,
+        r.entropy,
+        r.value,
+        r.critic_grad_norm,
+        r.floor_fraction,
+        r.wall_seconds
+    ));
+    f.write_all(text.as_bytes())
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    let jsonl = out.join("metrics.jsonl");
+    let mut f = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&jsonl)
+        .map_err(|e| format!("{}: {e}", jsonl.display()))?;
+    // serde_json writes NaN as null, which readers take as missing.
+    let line = serde_json::to_string(row).map_err(|e| e.to_string())?;
+    writeln!(f, "{line}").map_err(|e| format!("{}: {e}", jsonl.display()))
+}
+
+/// Drops metric rows after `step` (written after the checkpoint a resume starts from).
+fn truncate_metrics(out: &Path, step: usize) -> Result<(), String> {
+    for name in ["metrics.csv", "metrics.jsonl"] {
+        let path = out.join(name);
+        let Ok(text) = fs::read_to_string(&path) else {
+            continue;
+        };
+        let keep: Vec<&str> = text
+            .lines()
+            .filter(|line| match row_step(line, name) {
+                Some(s) => s <= step,
+                None => true, // the CSV header
+            })
+            .collect();
+        let mut body = keep.join("\n");
+        if !body.is_empty() {
+            body.push('\n');
+        }
+        fs::write(&path, body).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn row_step(line: &str, file: &str) -> Option<usize> {
+    if file.ends_with(".csv") {
+        line.split(',').next()?.parse().ok()
+    } else {
+        serde_json::from_str::<serde_json::Value>(line).ok()?["step"]
+            .as_u64()
+            .map(|s| s as usize)
+    }
+}

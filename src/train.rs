@@ -1,0 +1,101 @@
+//! `successrl train`: one deep run (config, metrics, checkpoints, resume) with a progress
+//! bar showing steps/s and the last returns.
+
+use crate::error::{CliError, CliResult};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use successrl_deep::config::Config;
+use successrl_deep::train::{Progress, RunSpec, run};
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Value-learning rule: td, hl-gauss, c51, psplus, psplus-log, psplus-beta.
+    #[arg(long)]
+    rule: String,
+    /// Environment (pendulum).
+    #[arg(long, default_value = "pendulum")]
+    env: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Base preset (configs/deep/: pendulum, d4rl, exorl, mt80).
+    #[arg(long, default_value = "pendulum")]
+    preset: String,
+    /// TOML file whose keys override the preset's (any subset; see configs/deep/).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override train.total_steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Compute backend: flex (CPU, default), ndarray, cuda (builds with those features).
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    /// Run directory (default runs/<env>/<rule>/seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out from its latest checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
+pub fn run_train(args: &TrainArgs) -> CliResult {
+    let mut config = Config::preset(&args.preset).map_err(CliError)?;
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+        config = config
+            .with_overrides(&text, &path.display().to_string())
+            .map_err(CliError)?;
+    }
+    config.agent.rule = args.rule.clone();
+    if let Some(steps) = args.steps {
+        config.train.total_steps = steps;
+    }
+    config
+        .validate()
+        .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("runs/{}/{}/seed{}", args.env, args.rule, args.seed))
+    });
+    let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    let spec = RunSpec {
+        config,
+        env: args.env.clone(),
+        seed: args.seed,
+        out: out.clone(),
+        device,
+        stop_after: None,
+    };
+    let bar = ProgressBar::new(spec.config.train.total_steps as u64).with_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed} < {eta}]")
+            .expect("valid template"),
+    );
+    let mut show = |p: &Progress| {
+        bar.set_position(p.step as u64);
+        let last = p.last_return.map_or("-".into(), |r| format!("{r:.1}"));
+        bar.set_message(format!(
+            "{:.0} steps/s, last return {last}",
+            p.steps_per_second
+        ));
+        if let Some(e) = &p.eval {
+            bar.println(format!(
+                "step {:>8}  eval return {:>9.2} ± {:<7.2} critic loss {:.4}  α {:.4}",
+                e.step, e.eval_return, e.eval_return_std, e.critic_loss, e.temperature
+            ));
+        }
+    };
+    let summary = run(&spec, args.resume, &mut show).map_err(CliError)?;
+    bar.finish_and_clear();
+    match summary.last_eval {
+        Some(e) => println!(
+            "{} steps; final eval return {:.2} ± {:.2}; metrics in {}",
+            summary.steps,
+            e.eval_return,
+            e.eval_return_std,
+            out.join("metrics.csv").display()
+        ),
+        None => println!("{} steps; run in {}", summary.steps, out.display()),
+    }
+    Ok(ExitCode::SUCCESS)
+}

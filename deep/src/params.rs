@@ -25,8 +25,9 @@ pub struct Adam {
     pub eps: f64,
     /// Completed steps (the bias-correction exponent).
     pub steps: u64,
-    /// First and second moments per parameter, flattened, in traversal order.
-    moments: Vec<(Tensor<1>, Tensor<1>)>,
+    /// First and second moments per parameter (flattened, in traversal order; `None`
+    /// until the parameter first gets a gradient).
+    moments: Vec<Option<(Tensor<1>, Tensor<1>)>>,
 }
 
 impl Default for Adam {
@@ -89,12 +90,15 @@ impl Adam {
         Ok((module.clone().map(&mut mapper), grad_norm))
     }
 
-    /// The moments as named tensors (`m.<i>`, `v.<i>`) for a checkpoint.
+    /// The moments as named tensors (`m.<i>`, `v.<i>`, `i` the parameter's traversal
+    /// index) for a checkpoint.
     pub fn snapshot(&self) -> Vec<NamedTensor> {
         let mut out = Vec::new();
-        for (i, (m, v)) in self.moments.iter().enumerate() {
-            out.push(named(format!("m.{i}"), m.clone()));
-            out.push(named(format!("v.{i}"), v.clone()));
+        for (i, moments) in self.moments.iter().enumerate() {
+            if let Some((m, v)) = moments {
+                out.push(named(format!("m.{i}"), m.clone()));
+                out.push(named(format!("v.{i}"), v.clone()));
+            }
         }
         out
     }
@@ -113,21 +117,27 @@ impl Adam {
             ));
         }
         self.steps = steps;
-        self.moments = tensors
-            .chunks(2)
-            .enumerate()
-            .map(|(i, pair)| {
-                for (t, want) in pair.iter().zip([format!("m.{i}"), format!("v.{i}")]) {
-                    if t.path != want {
-                        return Err(format!("expected Adam tensor {want}, found {}", t.path));
-                    }
-                }
-                let load = |t: &NamedTensor| {
-                    Tensor::from_data(TensorData::new(t.values.clone(), [t.values.len()]), device)
-                };
-                Ok((load(&pair[0]), load(&pair[1])))
-            })
-            .collect::<Result<_, _>>()?;
+        self.moments = Vec::new();
+        for pair in tensors.chunks(2) {
+            let index: usize = pair[0]
+                .path
+                .strip_prefix("m.")
+                .and_then(|i| i.parse().ok())
+                .ok_or_else(|| format!("expected an Adam tensor m.<i>, found {}", pair[0].path))?;
+            if pair[1].path != format!("v.{index}") {
+                return Err(format!(
+                    "expected Adam tensor v.{index}, found {}",
+                    pair[1].path
+                ));
+            }
+            let load = |t: &NamedTensor| {
+                Tensor::from_data(TensorData::new(t.values.clone(), [t.values.len()]), device)
+            };
+            if self.moments.len() <= index {
+                self.moments.resize(index + 1, None);
+            }
+            self.moments[index] = Some((load(&pair[0]), load(&pair[1])));
+        }
         Ok(())
     }
 }
@@ -179,10 +189,11 @@ impl ModuleMapper for AdamMapper<'_> {
         let grad = grad.reshape([n]).mul_scalar(self.scale);
         let (b1, b2) = (self.adam.beta1, self.adam.beta2);
         if self.adam.moments.len() <= index {
-            let zeros = grad.zeros_like();
-            self.adam.moments.push((zeros.clone(), zeros));
+            self.adam.moments.resize(index + 1, None);
         }
-        let (m, v) = self.adam.moments[index].clone();
+        let (m, v) = self.adam.moments[index]
+            .clone()
+            .unwrap_or_else(|| (grad.zeros_like(), grad.zeros_like()));
         let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
         let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
         let denom = v
@@ -191,7 +202,7 @@ impl ModuleMapper for AdamMapper<'_> {
             .div_scalar(self.root_correction)
             .add_scalar(self.adam.eps);
         let update = (m.clone() / denom).mul_scalar(self.step_size);
-        self.adam.moments[index] = (m, v);
+        self.adam.moments[index] = Some((m, v));
         let value = tensor.inner() - update.reshape(shape);
         let value = Tensor::from_inner(value).require_grad();
         Param::from_mapped_value(id, value, mapper)

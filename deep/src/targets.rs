@@ -128,9 +128,16 @@ pub fn c51_n_step(
     let (lo, dz, k) = (support.lo, support.delta(), support.atoms);
     let device = rewards.device();
     let (total, discount) = discounted_segment(rewards, mask, gamma);
-    let discount = discount
-        .mask_fill(is_terminal(terminal), 0.0)
-        .unsqueeze_dim::<2>(1);
+    let done = is_terminal(terminal);
+    // A terminal row's atoms all land on Tz = R, whatever p is: mask p so that a
+    // non-finite next-state estimate there cannot leak.
+    let next_probs = next_probs.mask_fill(
+        done.clone()
+            .unsqueeze_dim::<2>(1)
+            .expand([total.dims()[0], k]),
+        1.0 / k as f64,
+    );
+    let discount = discount.mask_fill(done, 0.0).unsqueeze_dim::<2>(1);
     // In atom units, (Tz_j − lo)/Δz = (R − (1 − γ')lo)/Δz + γ'j with γ' = γ^j(1−d): the
     // same point, computed without the cancellation of lo + jΔz in f32. Clipping Tz to
     // [lo, hi] is clipping it to [0, K−1].

@@ -1,0 +1,320 @@
+//! The SAC-style agent: loss gradients through a tiny network against finite differences,
+//! every rule running hundreds of updates without a non-finite number, and the multitask
+//! pieces (task embedding on the unit ball, one temperature per task).
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use successrl_deep::agent::{Agent, resolve_rule};
+use successrl_deep::config::Config;
+use successrl_deep::env::{Environment, pendulum::Pendulum};
+use successrl_deep::heads::{Segments, Target};
+use successrl_deep::nets::{MlpShape, ResidualMlp};
+use successrl_deep::params::{first_non_finite, load, snapshot};
+use successrl_deep::replay::{Replay, Transition};
+
+const RULES: [&str; 6] = [
+    "td",
+    "hl-gauss",
+    "c51",
+    "psplus",
+    "psplus-log",
+    "psplus-beta",
+];
+
+fn small_config(rule: &str) -> Config {
+    let mut c = Config::preset("pendulum").unwrap();
+    c.agent.rule = rule.into();
+    c.agent.batch_size = 32;
+    c.agent.actor = MlpShape {
+        width: 16,
+        depth: 3,
+    };
+    c.agent.critic = MlpShape {
+        width: 16,
+        depth: 3,
+    };
+    c
+}
+
+/// `steps` uniform-random Pendulum transitions.
+fn random_replay(steps: usize, rng: &mut ChaCha8Rng) -> Replay {
+    let mut env = Pendulum::new();
+    let mut replay = Replay::new(3, 1, steps);
+    let mut obs = env.reset(0);
+    for i in 0..steps {
+        let action = [rng.random_range(-1.0f32..1.0)];
+        let s = env.step(&action);
+        let end = s.terminated || s.truncated;
+        replay.push(Transition {
+            obs: &obs,
+            action: &action,
+            reward: s.reward as f32,
+            next_obs: &s.obs,
+            terminated: s.terminated,
+            episode_end: end,
+            task: 0,
+        });
+        obs = if end { env.reset(i as u64 + 1) } else { s.obs };
+    }
+    replay
+}
+
+/// For every rule: the gradient of the mean critic loss (fixed inputs, fixed target)
+/// with respect to a sample of a tiny network's parameters, by autodiff and by central
+/// differences (h = 1e-2) of the f32 per-row losses summed in f64. Tolerance
+/// `2e-2 |g| + 1e-3 max|g|`: the f32 loss rounding divided by 2h is ~1e-3 of the largest
+/// gradient at these loss scales.
+#[test]
+fn critic_gradients_match_finite_differences() {
+    let ad = Device::flex().autodiff();
+    let spec = Pendulum::new().spec().clone();
+    for rule in RULES {
+        let head = resolve_rule(&small_config(rule).agent, &spec).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let rows = 16;
+        let net = ResidualMlp::new(
+            4,
+            head.outputs(),
+            MlpShape { width: 8, depth: 3 },
+            &mut rng,
+            &ad,
+        );
+        let x: Vec<f32> = (0..rows * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, 4]), &Device::flex());
+        // Targets from a second random network's outputs at the same inputs.
+        let other = ResidualMlp::new(
+            4,
+            head.outputs(),
+            MlpShape { width: 8, depth: 3 },
+            &mut rng,
+            &Device::flex(),
+        );
+        let other = scale_outputs(other, 300.0);
+        let reward: Vec<f32> = (0..rows).map(|_| rng.random_range(-16.0..0.0)).collect();
+        let segments = Segments {
+            rewards: Tensor::<1>::from_data(TensorData::new(reward, [rows]), &Device::flex())
+                .unsqueeze_dim(1),
+            mask: Tensor::ones([rows, 1], &Device::flex()),
+            terminal: Tensor::zeros([rows], &Device::flex()),
+        };
+        let target = head.target(&segments, head.next(other.forward(x.clone())));
+        let loss_of = |net: &ResidualMlp| head.loss(net.forward(x.clone()), &target);
+        // The finite differences sum the per-row f32 losses in f64.
+        let mean_loss = |net: &ResidualMlp| {
+            let rows: Vec<f32> = loss_of(net).inner().into_data().try_into_vec().unwrap();
+            rows.iter().map(|&l| f64::from(l)).sum::<f64>() / rows.len() as f64
+        };
+
+        let grads = loss_of(&net).mean().backward();
+        let params = snapshot(&net);
+        let autodiff: Vec<Vec<f32>> = (0..params.len())
+            .map(|i| grad_of(&net, i, &grads))
+            .collect();
+        let scale = autodiff
+            .iter()
+            .flatten()
+            .fold(0.0f64, |m, g| m.max(f64::from(g.abs())));
+        let mut checked = 0;
+        for (i, p) in params.iter().enumerate() {
+            for j in (0..p.values.len()).step_by(p.values.len().div_ceil(3)) {
+                let h = 1e-2f32;
+                let at = |delta: f32| {
+                    let mut moved = params.clone();
+                    moved[i].values[j] += delta;
+                    mean_loss(&load(net.clone(), &moved).unwrap())
+                };
+                let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
+                let g = f64::from(autodiff[i][j]);
+                let tol = 2e-2 * g.abs() + 1e-3 * scale;
+                assert!(
+                    (fd - g).abs() <= tol,
+                    "{rule}: {} [{j}]: autodiff {g:e}, finite difference {fd:e} (largest gradient {scale:e})",
+                    p.path
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "{rule}: checked {checked} parameters");
+    }
+}
+
+/// Scales a network's output layer so its "next-state" outputs are spread out.
+fn scale_outputs(net: ResidualMlp, k: f32) -> ResidualMlp {
+    let mut params = snapshot(&net);
+    let n = params.len();
+    for p in &mut params[n - 2..] {
+        p.values.iter_mut().for_each(|v| *v *= k);
+    }
+    load(net, &params).unwrap()
+}
+
+fn grad_of(net: &ResidualMlp, index: usize, grads: &burn::tensor::Gradients) -> Vec<f32> {
+    struct Pick<'a> {
+        index: usize,
+        seen: usize,
+        grads: &'a burn::tensor::Gradients,
+        out: Vec<f32>,
+    }
+    impl burn::module::ModuleVisitor for Pick<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if self.seen == self.index {
+                let g = param.val().grad(self.grads).expect("a gradient");
+                self.out = g.into_data().try_into_vec().unwrap();
+            }
+            self.seen += 1;
+        }
+    }
+    let mut pick = Pick {
+        index,
+        seen: 0,
+        grads,
+        out: Vec::new(),
+    };
+    net.visit(&mut pick);
+    pick.out
+}
+
+#[test]
+fn every_rule_runs_300_updates_without_non_finite_values() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let replay = random_replay(1000, &mut rng);
+    let spec = Pendulum::new().spec().clone();
+    for rule in RULES {
+        let config = small_config(rule);
+        let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+        let before = snapshot(&agent.online);
+        let mut floor = 0.0;
+        for step in 0..300 {
+            let batch = replay.sample(32, config.agent.n_step, &mut rng);
+            let stats = agent
+                .update(&batch, &mut rng)
+                .unwrap_or_else(|e| panic!("{rule} step {step}: {e}"));
+            for (name, v) in [
+                ("critic loss", stats.critic_loss),
+                ("actor loss", stats.actor_loss),
+                ("temperature", stats.temperature),
+                ("entropy", stats.entropy),
+                ("value", stats.value),
+                ("grad norm", stats.critic_grad_norm),
+            ] {
+                assert!(v.is_finite(), "{rule} step {step}: {name} = {v}");
+            }
+            floor = stats.floor_fraction;
+        }
+        for (part, path) in [
+            ("actor", first_non_finite(&agent.actor)),
+            ("critic", first_non_finite(&agent.online)),
+            ("target", first_non_finite(&agent.target)),
+        ] {
+            assert_eq!(path, None, "{rule}: non-finite {part} parameter");
+        }
+        assert_ne!(
+            before,
+            snapshot(&agent.online),
+            "{rule}: the critic did not move"
+        );
+        if rule == "psplus-beta" {
+            // Section 5.2's observation: ν* sits at the floor for essentially all rows.
+            assert!(floor > 0.9, "β-KL floor fraction {floor}");
+        }
+    }
+}
+
+#[test]
+fn multitask_embeddings_stay_on_the_unit_ball_with_one_temperature_per_task() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut replay = random_replay(600, &mut rng);
+    // Three tasks, one per third of the data, with different action dimensions' targets.
+    for (i, t) in replay.task.iter_mut().enumerate() {
+        *t = (i % 3) as u32;
+    }
+    let spec = Pendulum::new().spec().clone();
+    let config = small_config("psplus");
+    let mut agent =
+        Agent::new(&config.agent, &spec, &[1, 2, 4], &Device::flex(), &mut rng).unwrap();
+    assert_eq!(agent.target_entropy, vec![-0.5, -1.0, -2.0]);
+    for _ in 0..100 {
+        let batch = replay.sample(32, 1, &mut rng);
+        agent.update(&batch, &mut rng).unwrap();
+    }
+    let alphas: Vec<f32> = agent
+        .temperature
+        .log_alpha
+        .val()
+        .into_data()
+        .try_into_vec()
+        .unwrap();
+    assert_eq!(alphas.len(), 3);
+    assert!(
+        alphas[0] != alphas[1] && alphas[1] != alphas[2],
+        "per-task temperatures {alphas:?}"
+    );
+    let embedding = agent
+        .online
+        .embedding
+        .as_ref()
+        .expect("multitask agents embed tasks");
+    let tasks = Tensor::<1, burn::tensor::Int>::from_data(
+        TensorData::new(vec![0i64, 1, 2], [3]),
+        &agent.train_device,
+    );
+    let e = embedding.lookup(tasks).inner();
+    let norms: Vec<f32> = e
+        .square()
+        .sum_dim(1)
+        .sqrt()
+        .into_data()
+        .try_into_vec()
+        .unwrap();
+    assert!(
+        norms.iter().all(|n| *n <= 1.0 + 1e-6),
+        "embedding norms {norms:?}"
+    );
+    let stored = snapshot(embedding);
+    assert_eq!(stored[0].shape, vec![3, 96]);
+}
+
+#[test]
+fn beta_rule_refuses_n_step_targets() {
+    let mut c = small_config("psplus-beta");
+    c.agent.n_step = 4;
+    let err = c.validate().unwrap_err();
+    assert!(err.contains("agent.n_step") && err.contains("A.4"), "{err}");
+}
+
+#[test]
+fn unknown_rules_are_named() {
+    let spec = Pendulum::new().spec().clone();
+    let err = resolve_rule(&small_config("q-learning").agent, &spec).unwrap_err();
+    assert!(err.contains("q-learning"), "{err}");
+    let err = resolve_rule(&small_config("two-hot").agent, &spec).unwrap_err();
+    assert!(err.contains("tabular-only"), "{err}");
+}
+
+#[test]
+fn targets_are_finite_for_every_rule_at_terminal_rows() {
+    // A terminal flag must mask whatever the target network says (here NaN outputs).
+    let spec = Pendulum::new().spec().clone();
+    for rule in RULES {
+        let head = resolve_rule(&small_config(rule).agent, &spec).unwrap();
+        let rows = 4;
+        let dev = Device::flex();
+        let segments = Segments {
+            rewards: Tensor::full([rows, 1], -3.0, &dev),
+            mask: Tensor::ones([rows, 1], &dev),
+            terminal: Tensor::ones([rows], &dev),
+        };
+        let next = head.next(Tensor::full([rows, head.outputs()], f32::NAN, &dev));
+        let values: Vec<f32> = match head.target(&segments, next) {
+            Target::Scalar(y) => y.into_data().try_into_vec().unwrap(),
+            Target::Probs(p) => p.into_data().try_into_vec().unwrap(),
+            Target::Beta { alpha, beta, .. } => Tensor::cat(vec![alpha, beta], 0)
+                .into_data()
+                .try_into_vec()
+                .unwrap(),
+        };
+        assert!(values.iter().all(|v| v.is_finite()), "{rule}: {values:?}");
+    }
+}

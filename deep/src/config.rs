@@ -191,3 +191,109 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The presets carry the paper's Tables 1–3 and the shared settings of Appendix A.3.
+    #[test]
+    fn presets_hold_the_paper_tables() {
+        let rows = [
+            // preset, batch, critics, n, actor, critic, bins, clip, protocol
+            ("d4rl", 256, 2, 1, (512, 4), (512, 32), 51, None, "rlpd"),
+            (
+                "exorl",
+                1024,
+                1,
+                4,
+                (1024, 8),
+                (1024, 8),
+                51,
+                Some(100.0),
+                "offline-online",
+            ),
+            (
+                "mt80",
+                4096,
+                1,
+                4,
+                (2048, 16),
+                (2048, 16),
+                204,
+                Some(100.0),
+                "offline",
+            ),
+        ];
+        for (name, batch, critics, n, actor, critic, bins, clip, protocol) in rows {
+            let c = Config::preset(name).unwrap();
+            let a = &c.agent;
+            assert_eq!(
+                (a.batch_size, a.critics, a.n_step, a.bins, a.grad_clip_norm),
+                (batch, critics, n, bins, clip),
+                "{name}"
+            );
+            assert_eq!((a.actor.width, a.actor.depth), actor, "{name}");
+            assert_eq!((a.critic.width, a.critic.depth), critic, "{name}");
+            assert_eq!(c.train.protocol, protocol, "{name}");
+            assert_eq!(
+                (
+                    a.learning_rate,
+                    a.tau,
+                    a.gamma,
+                    a.init_temperature,
+                    a.target_entropy_per_dim
+                ),
+                (3e-4, 0.005, 0.99, 1.0, -0.5),
+                "{name}: Appendix A.3"
+            );
+        }
+        let d4rl = Config::preset("d4rl").unwrap().train;
+        assert_eq!((d4rl.total_steps, d4rl.offline_ratio), (2_000_000, 0.5));
+        let exorl = Config::preset("exorl").unwrap().train;
+        assert_eq!(
+            (exorl.total_steps, exorl.offline_steps),
+            (2_000_000, 1_000_000)
+        );
+        assert_eq!(Config::preset("mt80").unwrap().train.total_steps, 3_800_000);
+        Config::preset("pendulum").unwrap();
+    }
+
+    #[test]
+    fn overrides_replace_keys_and_unknown_keys_are_named() {
+        let c = Config::preset("pendulum").unwrap();
+        let c = c
+            .with_overrides(
+                "[agent]\nbatch_size = 64\ncritic = { width = 32, depth = 5 }\n",
+                "o.toml",
+            )
+            .unwrap();
+        assert_eq!(
+            (
+                c.agent.batch_size,
+                c.agent.critic.width,
+                c.agent.critic.depth
+            ),
+            (64, 32, 5)
+        );
+        assert_eq!(
+            c.agent.actor.width, 64,
+            "untouched keys keep the preset's values"
+        );
+        let err = c
+            .clone()
+            .with_overrides("[agent]\nbatch = 64\n", "o.toml")
+            .unwrap_err();
+        assert!(err.contains("o.toml") && err.contains("batch"), "{err}");
+        let err = c
+            .clone()
+            .with_overrides("[agent]\ngamma = 1.0\n", "o.toml")
+            .unwrap_err();
+        assert!(err.contains("agent.gamma"), "{err}");
+        let err = c
+            .with_overrides("[train]\nprotocol = \"rlpd\"\n", "o.toml")
+            .unwrap_err();
+        assert!(err.contains("offline_data"), "{err}");
+        assert!(Config::preset("atari").unwrap_err().contains("pendulum"));
+    }
+}

@@ -122,35 +122,122 @@ impl Replay {
     /// `rows` uniformly drawn `n`-step segments.
     pub fn sample(&self, rows: usize, n: usize, rng: &mut impl Rng) -> Batch {
         assert!(self.len > 0, "sampling an empty buffer");
-        let (o, a) = (self.obs_dim, self.action_dim);
         let mut b = Batch {
             rows,
             n,
             ..Batch::default()
         };
         for _ in 0..rows {
-            let start = rng.random_range(0..self.len);
-            b.obs
-                .extend_from_slice(&self.obs[start * o..(start + 1) * o]);
-            b.action
-                .extend_from_slice(&self.action[start * a..(start + 1) * a]);
-            b.task.push(self.task[start]);
-            let mut i = start;
-            for k in 0..n {
-                b.rewards.push(self.reward[i]);
-                b.mask.push(1.0);
-                let last = k + 1 == n || self.episode_end[i] || i == self.newest();
-                if last {
-                    b.rewards.extend(std::iter::repeat_n(0.0, n - k - 1));
-                    b.mask.extend(std::iter::repeat_n(0.0, n - k - 1));
-                    b.terminal.push(if self.terminated[i] { 1.0 } else { 0.0 });
-                    b.next_obs
-                        .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
-                    break;
-                }
-                i = (i + 1) % self.capacity;
-            }
+            self.push_segment(&mut b, rng.random_range(0..self.len));
         }
         b
+    }
+
+    /// Appends the `b.n`-step segment starting at transition `start` to `b`.
+    fn push_segment(&self, b: &mut Batch, start: usize) {
+        let (o, a, n) = (self.obs_dim, self.action_dim, b.n);
+        b.obs
+            .extend_from_slice(&self.obs[start * o..(start + 1) * o]);
+        b.action
+            .extend_from_slice(&self.action[start * a..(start + 1) * a]);
+        b.task.push(self.task[start]);
+        let mut i = start;
+        for k in 0..n {
+            b.rewards.push(self.reward[i]);
+            b.mask.push(1.0);
+            let last = k + 1 == n || self.episode_end[i] || i == self.newest();
+            if last {
+                b.rewards.extend(std::iter::repeat_n(0.0, n - k - 1));
+                b.mask.extend(std::iter::repeat_n(0.0, n - k - 1));
+                b.terminal.push(if self.terminated[i] { 1.0 } else { 0.0 });
+                b.next_obs
+                    .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+                return;
+            }
+            i = (i + 1) % self.capacity;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Transitions `t = 0, 1, …` with reward `t`, observation `[t]`, next observation
+    /// `[t + 0.5]`; `ends[t]` = (terminated, episode end).
+    fn filled(capacity: usize, ends: &[(bool, bool)]) -> Replay {
+        let mut r = Replay::new(1, 1, capacity);
+        for (t, &(terminated, end)) in ends.iter().enumerate() {
+            r.push(Transition {
+                obs: &[t as f32],
+                action: &[0.0],
+                reward: t as f32,
+                next_obs: &[t as f32 + 0.5],
+                terminated,
+                episode_end: end,
+                task: 0,
+            });
+        }
+        r
+    }
+
+    fn segment(r: &Replay, start: usize, n: usize) -> Batch {
+        let mut b = Batch {
+            rows: 1,
+            n,
+            ..Batch::default()
+        };
+        r.push_segment(&mut b, start);
+        b
+    }
+
+    #[test]
+    fn segments_stop_at_terminals_truncations_and_the_newest_transition() {
+        let go = (false, false);
+        // An episode truncated at t = 2, one terminated at t = 4, then t = 5, 6 running.
+        let r = filled(10, &[go, go, (false, true), go, (true, true), go, go]);
+        let b = segment(&r, 0, 4);
+        assert_eq!(
+            (b.rewards, b.mask),
+            (vec![0.0, 1.0, 2.0, 0.0], vec![1.0, 1.0, 1.0, 0.0])
+        );
+        assert_eq!(
+            (b.terminal, b.next_obs),
+            (vec![0.0], vec![2.5]),
+            "truncation bootstraps"
+        );
+        let b = segment(&r, 3, 4);
+        assert_eq!(
+            (b.rewards, b.terminal, b.next_obs),
+            (vec![3.0, 4.0, 0.0, 0.0], vec![1.0], vec![4.5])
+        );
+        let b = segment(&r, 5, 4);
+        assert_eq!(
+            (b.rewards, b.mask),
+            (vec![5.0, 6.0, 0.0, 0.0], vec![1.0, 1.0, 0.0, 0.0])
+        );
+        let b = segment(&r, 1, 1);
+        assert_eq!((b.rewards, b.next_obs), (vec![1.0], vec![1.5]));
+    }
+
+    #[test]
+    fn a_full_ring_overwrites_the_oldest_and_segments_wrap() {
+        let go = (false, false);
+        // Capacity 4, six pushes: slots hold t = 4, 5, 2, 3; the newest (t = 5) is slot 1.
+        let r = filled(4, &[go; 6]);
+        assert_eq!((r.len, r.head), (4, 2));
+        assert_eq!(r.reward, vec![4.0, 5.0, 2.0, 3.0]);
+        let b = segment(&r, 2, 3);
+        assert_eq!(
+            b.rewards,
+            vec![2.0, 3.0, 4.0],
+            "wraps from slot 3 to slot 0"
+        );
+        let b = segment(&r, 0, 3);
+        assert_eq!(
+            (b.rewards, b.mask),
+            (vec![4.0, 5.0, 0.0], vec![1.0, 1.0, 0.0])
+        );
+        assert_eq!(b.next_obs, vec![5.5]);
     }
 }

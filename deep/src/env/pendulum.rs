@@ -106,3 +106,43 @@ impl Environment for Pendulum {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_step_follows_the_gymnasium_dynamics() {
+        let mut env = Pendulum::new();
+        env.restore(&[1.0, 0.0, 0.0]).unwrap();
+        let s = env.step(&[0.5]); // u = 1
+        let theta_dot = (3.0 * G / 2.0 * 1f64.sin() + 3.0) * DT;
+        assert!((env.theta_dot - theta_dot).abs() < 1e-15);
+        assert!((env.theta - (1.0 + theta_dot * DT)).abs() < 1e-15);
+        assert!((s.reward - -(1.0 + 0.001)).abs() < 1e-15);
+        assert!(!s.terminated && !s.truncated);
+    }
+
+    #[test]
+    fn upright_rest_is_an_equilibrium_with_reward_zero() {
+        let mut env = Pendulum::new();
+        env.restore(&[0.0, 0.0, 0.0]).unwrap();
+        for _ in 0..10 {
+            assert_eq!(env.step(&[0.0]).reward, 0.0);
+        }
+    }
+
+    #[test]
+    fn rewards_stay_in_the_declared_range_and_episodes_truncate_at_200() {
+        let mut env = Pendulum::new();
+        let range = env.spec().reward_range;
+        env.reset(3);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for t in 1..=EPISODE {
+            let s = env.step(&[rng.random_range(-1.5..1.5)]); // actions past ±1 clip
+            assert!(s.reward >= range.lo && s.reward <= range.hi, "{}", s.reward);
+            assert_eq!(s.truncated, t == EPISODE);
+        }
+        assert!(env.restore(&[0.0, 1.0]).unwrap_err().contains("[θ, θ̇, t]"));
+    }
+}

@@ -1,0 +1,104 @@
+//! `successrl train` end to end: a short run writes metrics and a checkpoint, a second
+//! fresh run into the same directory is refused, `--resume` continues it, and bad input
+//! (rule, config key, backend) is one clear `error:` line with exit status 2.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn successrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+const SMALL: &str = "[agent]\nbatch_size = 32\nactor = { width = 16, depth = 3 }\n\
+critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 100\neval_every = 100\n\
+eval_episodes = 1\ncheckpoint_every = 100\n";
+
+fn train(dir: &Path, rule: &str, steps: &str, extra: &[&str]) -> Output {
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = dir.join("run");
+    let mut args = vec![
+        "train",
+        "--rule",
+        rule,
+        "--steps",
+        steps,
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    successrl(&args)
+}
+
+fn metric_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("run/metrics.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1
+}
+
+#[test]
+fn a_run_writes_metrics_and_checkpoints_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = train(dir.path(), "hl-gauss", "200", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("200 steps; final eval return"), "{stdout}");
+    assert_eq!(metric_rows(dir.path()), 2);
+    let jsonl = std::fs::read_to_string(dir.path().join("run/metrics.jsonl")).unwrap();
+    assert_eq!(jsonl.lines().count(), 2);
+    assert!(dir.path().join("run/checkpoint/tensors.bin").exists());
+    assert!(dir.path().join("run/config.toml").exists());
+
+    let o = train(dir.path(), "hl-gauss", "200", &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+
+    let o = train(dir.path(), "hl-gauss", "300", &["--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(metric_rows(dir.path()), 3);
+}
+
+#[test]
+fn bad_input_is_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str], &str); 3] = [
+        ("q-learning", &[], "unknown rule `q-learning`"),
+        ("td", &["--backend", "cuda"], "--features cuda"),
+        ("td", &["--preset", "atari"], "unknown preset `atari`"),
+    ];
+    for (rule, extra, want) in cases {
+        if cfg!(feature = "cuda") && extra.contains(&"cuda") {
+            continue; // a CUDA build has the backend
+        }
+        let o = train(dir.path(), rule, "10", extra);
+        assert_eq!(o.status.code(), Some(2), "{rule} {extra:?}");
+        let e = stderr(&o);
+        assert!(e.starts_with("error: ") && e.contains(want), "{e}");
+    }
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[agent]\nlearning_rat = 1e-3\n").unwrap();
+    let out = dir.path().join("x");
+    let o = successrl(&[
+        "train",
+        "--rule",
+        "td",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("bad.toml") && e.contains("learning_rat"), "{e}");
+}

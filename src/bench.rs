@@ -17,6 +17,8 @@ pub enum BenchCommand {
     Solve(SolveBench),
     /// Tabular critic updates per second per rule, against a hand-written TD loop.
     Tabular(crate::bench_tabular::TabularBench),
+    /// Deep agent gradient updates per second, against a PyTorch script in the same run.
+    Update(crate::bench_update::UpdateBench),
 }
 
 #[derive(Args)]
@@ -136,6 +138,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
     let args = match cmd {
         BenchCommand::Solve(args) => args,
         BenchCommand::Tabular(args) => return crate::bench_tabular::run_bench(args),
+        BenchCommand::Update(args) => return crate::bench_update::run(args),
     };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(

@@ -155,7 +155,7 @@ impl Config {
             ));
         }
         if let Some([lo, hi]) = a.value_support
-            && !(lo < hi)
+            && lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less)
         {
             return Err(format!("agent.value_support [{lo}, {hi}] is empty"));
         }

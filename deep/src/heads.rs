@@ -24,6 +24,8 @@ pub struct Segments {
 
 /// The next-state quantity a rule bootstraps from (per member, then averaged over the
 /// ensemble, Appendix A.2: mean aggregation).
+// Built and consumed once per update: boxing the larger variant buys nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Next {
     /// `V̄(s')` (TD, HL-Gauss) or `P̄(s⁺|s')` (Ps⁺).
@@ -36,6 +38,8 @@ pub enum Next {
 }
 
 /// What a rule regresses to.
+// Built and consumed once per update: boxing the larger variant buys nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Target {
     Scalar(Tensor<1>),

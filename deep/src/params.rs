@@ -110,7 +110,7 @@ impl Adam {
         tensors: &[NamedTensor],
         device: &burn::tensor::Device,
     ) -> Result<(), String> {
-        if tensors.len() % 2 != 0 {
+        if !tensors.len().is_multiple_of(2) {
             return Err(format!(
                 "odd number of Adam moment tensors ({})",
                 tensors.len()

@@ -160,7 +160,7 @@ fn non_finite_updates_stop_the_run_and_keep_the_last_checkpoint() {
     .unwrap();
     let saved = state["step"].as_u64().unwrap() as usize;
     assert!(
-        saved <= step && saved % 50 == 0,
+        saved <= step && saved.is_multiple_of(50),
         "checkpoint at {saved}, failure at {step}"
     );
 }

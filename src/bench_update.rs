@@ -1,0 +1,203 @@
+//! `successrl bench update`: gradient updates per second of the deep agent (critic, actor,
+//! temperature and Polyak steps of Appendix A.2) on synthetic data, optionally against
+//! `benches/update_torch.py` doing the same update in the same run.
+
+use crate::error::{CliError, CliResult};
+use clap::Args;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+use std::time::Instant;
+use successrl_deep::agent::Agent;
+use successrl_deep::config::Config;
+use successrl_deep::env::EnvSpec;
+use successrl_deep::nets::MlpShape;
+use successrl_deep::replay::{Replay, Transition};
+use successrl_tabular::reward_range::RewardRange;
+
+#[derive(Args)]
+pub struct UpdateBench {
+    /// Value-learning rule.
+    #[arg(long, default_value = "psplus")]
+    rule: String,
+    /// Preset giving the shapes: d4rl, exorl, mt80, pendulum.
+    #[arg(long, default_value = "d4rl")]
+    preset: String,
+    /// Backend: flex (CPU), ndarray, cuda.
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    /// Override the preset's batch size.
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Override the critic (and actor) width.
+    #[arg(long)]
+    width: Option<usize>,
+    /// Override the critic depth (the actor keeps the preset's).
+    #[arg(long)]
+    depth: Option<usize>,
+    /// Observation and action widths of the synthetic data (HalfCheetah's by default).
+    #[arg(long, default_value_t = 17)]
+    obs_dim: usize,
+    #[arg(long, default_value_t = 6)]
+    action_dim: usize,
+    /// Untimed updates first (kernel compilation and autotuning on GPU).
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Timed updates.
+    #[arg(long, default_value_t = 20)]
+    updates: usize,
+    /// Also time benches/update_torch.py with this Python (PyTorch CPU reference).
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// CPU threads for PyTorch (flex runs on one).
+    #[arg(long, default_value_t = 1)]
+    torch_threads: usize,
+}
+
+#[derive(Deserialize)]
+struct TorchTiming {
+    updates_per_s: f64,
+    torch: String,
+}
+
+pub fn run(args: &UpdateBench) -> CliResult {
+    let mut config = Config::preset(&args.preset).map_err(CliError)?;
+    config.agent.rule = args.rule.clone();
+    let a = &mut config.agent;
+    if let Some(b) = args.batch {
+        a.batch_size = b;
+    }
+    if let Some(w) = args.width {
+        a.critic.width = w;
+        a.actor.width = w;
+    }
+    if let Some(d) = args.depth {
+        a.critic.depth = d;
+    }
+    if a.rule == "psplus-beta" {
+        a.n_step = 1;
+    }
+    config.validate().map_err(CliError)?;
+    let a = &config.agent;
+    let spec = EnvSpec {
+        name: "synthetic".into(),
+        obs_dim: args.obs_dim,
+        action_dim: args.action_dim,
+        reward_range: RewardRange::new(-1.0, 1.0).expect("a valid range"),
+        max_episode_steps: 1000,
+    };
+    let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut agent =
+        Agent::new(a, &spec, &[args.action_dim], &device, &mut rng).map_err(CliError)?;
+    let replay = synthetic(&spec, 4096, &mut rng);
+    let mut step = || -> Result<(), CliError> {
+        let batch = replay.sample(a.batch_size, a.n_step, &mut rng);
+        agent
+            .update(&batch, &mut rng)
+            .map(|_| ())
+            .map_err(CliError::new)
+    };
+    let cold = Instant::now();
+    for _ in 0..args.warmup {
+        step()?;
+    }
+    let warmup_s = cold.elapsed().as_secs_f64();
+    let start = Instant::now();
+    for _ in 0..args.updates {
+        step()?;
+    }
+    let ups = args.updates as f64 / start.elapsed().as_secs_f64();
+    let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
+    println!(
+        "rule {} preset {} backend {}: batch {}, critics {}x{}, actor {}, n-step {}",
+        a.rule,
+        args.preset,
+        args.backend,
+        a.batch_size,
+        a.critics,
+        shape(a.critic),
+        shape(a.actor),
+        a.n_step
+    );
+    println!(
+        "successrl  {ups:>10.2} updates/s  ({} warm-up updates took {warmup_s:.1} s)",
+        args.warmup
+    );
+    if let Some(py) = &args.python {
+        let t = torch(py, args, &config)?;
+        println!(
+            "pytorch    {:>10.2} updates/s  (torch {}, {} thread(s))",
+            t.updates_per_s, t.torch, args.torch_threads
+        );
+        println!("ratio successrl/pytorch: {:.2}", ups / t.updates_per_s);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Uniform random transitions (no terminals): the update's cost does not depend on them.
+fn synthetic(spec: &EnvSpec, n: usize, rng: &mut impl Rng) -> Replay {
+    let mut replay = Replay::new(spec.obs_dim, spec.action_dim, n);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    for _ in 0..n {
+        let (obs, action, next) = (
+            draw(spec.obs_dim),
+            draw(spec.action_dim),
+            draw(spec.obs_dim),
+        );
+        let reward = draw(1)[0];
+        replay.push(Transition {
+            obs: &obs,
+            action: &action,
+            reward,
+            next_obs: &next,
+            terminated: false,
+            episode_end: false,
+            task: 0,
+        });
+    }
+    replay
+}
+
+fn torch(py: &PathBuf, args: &UpdateBench, config: &Config) -> Result<TorchTiming, CliError> {
+    let a = &config.agent;
+    if !["td", "psplus", "psplus-log", "hl-gauss", "c51"].contains(&a.rule.as_str()) {
+        return Err(CliError::new(format!(
+            "benches/update_torch.py has no {} head (td, psplus, psplus-log, hl-gauss, c51)",
+            a.rule
+        )));
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/update_torch.py");
+    let s = |x: usize| x.to_string();
+    let out = Command::new(py)
+        .arg(script)
+        .args(["--rule", &a.rule, "--batch", &s(a.batch_size)])
+        .args(["--width", &s(a.critic.width), "--depth", &s(a.critic.depth)])
+        .args([
+            "--actor-width",
+            &s(a.actor.width),
+            "--actor-depth",
+            &s(a.actor.depth),
+        ])
+        .args(["--critics", &s(a.critics), "--bins", &s(a.bins)])
+        .args([
+            "--obs-dim",
+            &s(args.obs_dim),
+            "--action-dim",
+            &s(args.action_dim),
+        ])
+        .args(["--warmup", &s(args.warmup), "--updates", &s(args.updates)])
+        .args(["--threads", &s(args.torch_threads)])
+        .output()
+        .map_err(|e| CliError::new(format!("{}: {e}", py.display())))?;
+    if !out.status.success() {
+        return Err(CliError::new(format!(
+            "{script} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    serde_json::from_slice(&out.stdout)
+        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
+}

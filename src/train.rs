@@ -31,7 +31,7 @@ pub struct TrainArgs {
     /// Compute backend: flex (CPU, default), ndarray, cuda (builds with those features).
     #[arg(long, default_value = "flex")]
     backend: String,
-    /// Run directory (default runs/<env>/<rule>/seed<seed>).
+    /// Run directory (default runs/ENV/RULE/seedSEED).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in --out from its latest checkpoint.

@@ -7,7 +7,7 @@
 //! [`losses`], the tensor forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
-//! averaging and parameter snapshots; [`replay`] the buffers; [`env`] the environment
+//! averaging and parameter snapshots; [`replay`] the buffers; [`env`](mod@env) the environment
 //! interface; [`config`] the hyper-parameters; [`checkpoint`] save and resume.
 
 pub mod actor;

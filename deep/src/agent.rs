@@ -9,7 +9,7 @@ use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule, Segments, Target};
 use crate::noise::normal_tensor;
-use crate::params::{Adam, NamedTensor, load, polyak, snapshot};
+use crate::params::{Adam, NamedTensor, first_non_finite, load, polyak, snapshot};
 use crate::replay::Batch;
 use burn::module::{Module, Param};
 use burn::optim::GradientsParams;
@@ -398,6 +398,19 @@ impl Agent {
                 })
             })
             .collect()
+    }
+
+    /// `part/path` of the first parameter holding a NaN or an infinity, if any.
+    pub fn first_non_finite_parameter(&self) -> Option<String> {
+        let parts = [
+            ("actor", first_non_finite(&self.actor)),
+            ("online", first_non_finite(&self.online)),
+            ("target", first_non_finite(&self.target)),
+            ("temperature", first_non_finite(&self.temperature)),
+        ];
+        parts
+            .into_iter()
+            .find_map(|(part, path)| path.map(|p| format!("{part}/{p}")))
     }
 
     /// Adam step counts (actor, critic, temperature).

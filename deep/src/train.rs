@@ -268,7 +268,7 @@ pub fn run(
 
         // 3. Evaluate with the deterministic actor; 4. checkpoint.
         let mut eval = None;
-        if state.step % t.eval_every == 0 || state.step == t.total_steps {
+        if state.step.is_multiple_of(t.eval_every) || state.step == t.total_steps {
             let (mean, std) = evaluate(
                 &agent,
                 eval_env.as_mut(),
@@ -298,14 +298,27 @@ pub fn run(
             eval = Some(row.clone());
             last_eval = Some(row);
         }
-        if state.step % t.checkpoint_every == 0 || state.step == last_step {
+        if state.step.is_multiple_of(t.checkpoint_every) || state.step == last_step {
+            // A non-finite parameter (overflow through finite steps) must not replace the
+            // last good checkpoint.
+            if let Some(path) = agent.first_non_finite_parameter() {
+                let msg = format!(
+                    "stopped at step {}: rule {}: non-finite parameter {path}; the last good \
+                     checkpoint is kept in {}",
+                    state.step,
+                    agent.head.rule.name(),
+                    checkpoint::dir(out).display()
+                );
+                let _ = fs::write(out.join("failure.txt"), format!("{msg}\n"));
+                return Err(msg);
+            }
             state.env_state = env.snapshot();
             state.rng = RngState::of(&rng);
             state.adam_steps = agent.adam_steps();
             save_checkpoint(out, &state, &agent, &replay)?;
         }
         let done = state.step - first_step;
-        if eval.is_some() || state.step % 100 == 0 || state.step == last_step {
+        if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
             progress(&Progress {
                 step: state.step,
                 total: t.total_steps,

@@ -318,3 +318,21 @@ fn targets_are_finite_for_every_rule_at_terminal_rows() {
         assert!(values.iter().all(|v| v.is_finite()), "{rule}: {values:?}");
     }
 }
+
+#[test]
+fn a_non_finite_parameter_is_found_and_named() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let spec = Pendulum::new().spec().clone();
+    let config = small_config("td");
+    let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+    assert_eq!(agent.first_non_finite_parameter(), None);
+    let mut tensors = agent.snapshot();
+    let i = tensors
+        .iter()
+        .position(|t| t.path.starts_with("online/") && t.path.ends_with("output.bias"))
+        .unwrap();
+    tensors[i].values[0] = f32::INFINITY;
+    let name = tensors[i].path.clone();
+    agent.restore(tensors, agent.adam_steps()).unwrap();
+    assert_eq!(agent.first_non_finite_parameter(), Some(name));
+}

@@ -44,7 +44,7 @@ impl std::fmt::Display for NonFinite {
 }
 
 /// Scalars of one update, for the metrics.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
     pub critic_loss: f64,
     pub actor_loss: f64,
@@ -146,10 +146,10 @@ impl Agent {
             &train_device,
         );
         let embedding = (tasks > 1).then(|| TaskEmbedding::new(tasks, embed, rng, &train_device));
-        let init = (config.init_temperature.ln() as f32, tasks);
+        let log_alpha = config.init_temperature.ln() as f32;
         let temperature = Temperature {
             log_alpha: Param::from_data(
-                TensorData::new(vec![init.0; tasks], [tasks]),
+                TensorData::new(vec![log_alpha; tasks], [tasks]),
                 &train_device,
             ),
         };
@@ -186,8 +186,9 @@ impl Agent {
         }
     }
 
-    /// One SAC-style update on `batch` (Appendix A.2); nothing is changed when a loss or
-    /// gradient is not finite.
+    /// One SAC-style update on `batch` (Appendix A.2). A non-finite loss or gradient is
+    /// returned as an error before its step is applied (the steps before it in this
+    /// update stay applied; the training loop then stops and keeps its last checkpoint).
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<UpdateStats, NonFinite> {
         let dev = self.device.clone();
         let rows = batch.rows;
@@ -338,29 +339,6 @@ impl Agent {
         let tasks =
             Tensor::<1, Int>::from_data(TensorData::new(vec![task as i64], [rows]), &self.device);
         self.inputs(x, &tasks, false).inner()
-    }
-
-    /// `V̂(s, a)` per row as the mean over members (for diagnostics and tests).
-    pub fn value(&self, obs: &[f32], action: &[f32], rows: usize) -> Vec<f32> {
-        let dev = &self.device;
-        let x =
-            Tensor::<2>::from_data(TensorData::new(obs.to_vec(), [rows, obs.len() / rows]), dev);
-        let a = Tensor::<2>::from_data(
-            TensorData::new(action.to_vec(), [rows, action.len() / rows]),
-            dev,
-        );
-        let tasks = Tensor::<1, Int>::zeros([rows], dev);
-        let x = self.inputs(x, &tasks, false).inner();
-        let critic = self.online.critic.valid();
-        let outs = critic.forward(x, a);
-        let n = outs.len() as f64;
-        let v = outs
-            .into_iter()
-            .map(|o| self.head.value(o))
-            .reduce(|a, b| a + b)
-            .expect("an ensemble has members")
-            .div_scalar(n);
-        to_vec(v.unsqueeze_dim::<2>(1))
     }
 }
 

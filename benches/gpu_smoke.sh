@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# One deep update and a short training run on the GPU with a CUDA build of successrl.
+# Usage: benches/gpu_smoke.sh BINARY OUTDIR. Needs the CUDA toolkit (NVRTC headers) at
+# $CUDA_PATH (default /usr/local/cuda-13.0). Cold start is counted: the first process
+# compiles and autotunes every kernel (cubecl caches them on disk for later processes).
+set -u
+bin=$1 out=$2
+export CUDA_PATH=${CUDA_PATH:-/usr/local/cuda-13.0}
+export LD_LIBRARY_PATH=$CUDA_PATH/lib64:${LD_LIBRARY_PATH:-}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$out/gpu.txt"
+timed() { # NAME CMD...: run, keep stdout+stderr in $out/NAME.txt, print it with the wall time
+  local name=$1 t0 rc; shift
+  t0=$(date +%s.%N)
+  "$@" >"$out/$name.txt" 2>&1; rc=$?
+  echo "== $name: rc $rc, $(awk "BEGIN{printf \"%.1f\", $(date +%s.%N) - $t0}") s"; cat "$out/$name.txt"
+}
+for pass in cold warm; do
+  timed "update-$pass" "$bin" bench update --backend cuda --rule psplus --preset pendulum \
+    --warmup 1 --updates 20
+done
+timed update-d4rl-shape "$bin" bench update --backend cuda --rule psplus --preset d4rl \
+  --width 256 --depth 3 --warmup 2 --updates 20
+cfg=$(mktemp --suffix .toml)
+printf '[train]\nrandom_steps = 100\neval_every = 100\neval_episodes = 1\ncheckpoint_every = 100\n' >"$cfg"
+run=$(mktemp -d)
+timed train "$bin" train --backend cuda --rule td --steps 300 --config "$cfg" --out "$run"
+cp "$run/metrics.csv" "$out/train-metrics.csv" && cat "$out/train-metrics.csv"

@@ -7,13 +7,33 @@ use burn::tensor::Device;
 pub fn device(name: &str) -> Result<Device, String> {
     match name {
         "flex" | "cpu" => Ok(Device::flex()),
-        #[cfg(feature = "ndarray")]
-        "ndarray" => Ok(Device::ndarray()),
-        #[cfg(feature = "cuda")]
-        "cuda" => Ok(Device::cuda(0)),
-        "ndarray" | "cuda" => Err(format!(
-            "backend `{name}` is not compiled in: rebuild with `--features {name}`"
-        )),
+        "ndarray" => ndarray(),
+        "cuda" => cuda(),
         other => Err(format!("unknown backend `{other}` (flex, ndarray, cuda)")),
     }
+}
+
+#[cfg(feature = "ndarray")]
+fn ndarray() -> Result<Device, String> {
+    Ok(Device::ndarray())
+}
+
+#[cfg(not(feature = "ndarray"))]
+fn ndarray() -> Result<Device, String> {
+    Err(not_compiled_in("ndarray"))
+}
+
+#[cfg(feature = "cuda")]
+fn cuda() -> Result<Device, String> {
+    Ok(Device::cuda(0))
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda() -> Result<Device, String> {
+    Err(not_compiled_in("cuda"))
+}
+
+#[cfg(not(all(feature = "ndarray", feature = "cuda")))]
+fn not_compiled_in(name: &str) -> String {
+    format!("backend `{name}` is not compiled in: rebuild with `--features {name}`")
 }

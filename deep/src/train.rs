@@ -166,6 +166,7 @@ pub fn run(
                 spec.seed
             ));
         }
+        check_same_agent(out, cfg)?;
         agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
         replay = Replay::load(&dir.join("replay.bin"))?;
         rng = state.rng.restore()?;
@@ -332,6 +333,24 @@ pub fn run(
         steps: state.step,
         last_eval,
     })
+}
+
+/// A resumed run must keep the agent it was started with (rule, networks, update); the
+/// `[train]` keys (e.g. a longer `total_steps`) may change.
+fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
+    let path = out.join("config.toml");
+    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let saved = Config::parse(&text, &path.display().to_string())?;
+    let table = |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| e.to_string());
+    let (before, now) = (table(&saved)?, table(cfg)?);
+    match before.iter().find(|(k, v)| now.get(*k) != Some(*v)) {
+        None => Ok(()),
+        Some((key, v)) => Err(format!(
+            "{}: the run was started with agent.{key} = {v}, the resume asks for {}",
+            path.display(),
+            now.get(key).map_or("nothing".into(), |x| x.to_string())
+        )),
+    }
 }
 
 /// The seed of training episode `episode` (distinct per run seed).

@@ -124,11 +124,13 @@ fn killed_and_resumed_run_is_bit_identical() {
 }
 
 #[test]
-fn a_second_fresh_run_into_a_used_directory_is_refused() {
+fn used_directories_and_mismatched_resumes_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     run(&spec("td", 150, dir.path()), false, &mut |_| {}).unwrap();
     let err = run(&spec("td", 150, dir.path()), false, &mut |_| {}).unwrap_err();
     assert!(err.contains("--resume"), "{err}");
+    let err = run(&spec("psplus", 300, dir.path()), true, &mut |_| {}).unwrap_err();
+    assert!(err.contains("agent.rule = \"td\""), "{err}");
     let mut other = spec("td", 300, dir.path());
     other.seed = 9;
     let err = run(&other, true, &mut |_| {}).unwrap_err();

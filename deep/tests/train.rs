@@ -228,7 +228,7 @@ fn random_policy_return() -> f64 {
 /// 1e-3) TD and Ps⁺ swing the pendulum up within 8000 steps. Threshold: a mean
 /// evaluation return (5 episodes, deterministic actor) above −600, against about −1200
 /// for a random policy (−1207.6 here). Measured when written (seed 0): TD −148.5,
-/// Ps⁺ −152.9.
+/// Ps⁺ −146.1.
 #[test]
 fn td_and_psplus_learn_pendulum() {
     let random = random_policy_return();

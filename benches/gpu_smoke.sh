@@ -9,20 +9,21 @@ export CUDA_PATH=${CUDA_PATH:-/usr/local/cuda-13.0}
 export LD_LIBRARY_PATH=$CUDA_PATH/lib64:${LD_LIBRARY_PATH:-}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$out/gpu.txt"
-timed() { # NAME CMD...: run, keep stdout+stderr in $out/NAME.txt, print it with the wall time
-  local name=$1 t0 rc; shift
+timed() { # NAME LIMIT CMD...: run under a time limit (rc 124 when hit), keep stdout+stderr
+  # in $out/NAME.txt, print it with the wall time
+  local name=$1 limit=$2 t0 rc; shift 2
   t0=$(date +%s.%N)
-  "$@" >"$out/$name.txt" 2>&1; rc=$?
+  timeout "$limit" "$@" >"$out/$name.txt" 2>&1; rc=$?
   echo "== $name: rc $rc, $(awk "BEGIN{printf \"%.1f\", $(date +%s.%N) - $t0}") s"; cat "$out/$name.txt"
 }
-for pass in cold warm; do
-  timed "update-$pass" "$bin" bench update --backend cuda --rule psplus --preset pendulum \
+for pass in cold:200 warm:100; do
+  timed "update-${pass%:*}" "${pass#*:}" "$bin" bench update --backend cuda --rule psplus --preset pendulum \
     --warmup 1 --updates 20
 done
-timed update-d4rl-shape "$bin" bench update --backend cuda --rule psplus --preset d4rl \
+timed update-256x3 150 "$bin" bench update --backend cuda --rule psplus --preset d4rl \
   --width 256 --depth 3 --warmup 2 --updates 20
 cfg=$(mktemp --suffix .toml)
 printf '[train]\nrandom_steps = 100\neval_every = 100\neval_episodes = 1\ncheckpoint_every = 100\n' >"$cfg"
 run=$(mktemp -d)
-timed train "$bin" train --backend cuda --rule td --steps 300 --config "$cfg" --out "$run"
+timed train 120 "$bin" train --backend cuda --rule td --steps 300 --config "$cfg" --out "$run"
 cp "$run/metrics.csv" "$out/train-metrics.csv" && cat "$out/train-metrics.csv"

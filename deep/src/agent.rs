@@ -104,7 +104,11 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
             support: CategoricalSupport::new(lo, hi, config.bins)
                 .map_err(|e| bad(e.to_string()))?,
         },
-        "two-hot" => return Err("the two-hot rule is tabular-only (no deep head)".into()),
+        // Parsed like the others; `Head::new` is the one place that refuses it.
+        "two-hot" => Rule::TwoHot {
+            support: CategoricalSupport::new(lo, hi, config.bins)
+                .map_err(|e| bad(e.to_string()))?,
+        },
         "psplus-beta" => Rule::BetaKl {
             nu_floor: config.nu_floor,
         },

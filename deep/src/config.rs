@@ -66,7 +66,12 @@ pub struct TrainConfig {
     pub offline_ratio: f64,
     pub eval_every: usize,
     pub eval_episodes: usize,
+    /// Evaluation environments stepped at once (simulators run in parallel processes).
+    pub eval_envs: usize,
     pub checkpoint_every: usize,
+    /// A training reward outside the task's `[−R₋, R₊]` stops the run, naming the step;
+    /// `true` clips it into the range instead and counts it (`clipped_rewards`).
+    pub clip_rewards: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -124,6 +129,7 @@ impl Config {
             ("agent.bins", a.bins.saturating_sub(1)),
             ("train.replay_capacity", t.replay_capacity),
             ("train.eval_every", t.eval_every),
+            ("train.eval_envs", t.eval_envs),
             ("train.checkpoint_every", t.checkpoint_every),
         ];
         for (key, v) in positive {

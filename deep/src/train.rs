@@ -52,6 +52,9 @@ pub struct EvalRow {
     pub phase: String,
     pub eval_return: f64,
     pub eval_return_std: f64,
+    /// Share of evaluation episodes whose last step reported success (NaN where the
+    /// task has no success signal).
+    pub eval_success: f64,
     /// Return of the last finished training episode (NaN before the first).
     pub train_return: f64,
     pub critic_loss: f64,
@@ -61,6 +64,8 @@ pub struct EvalRow {
     pub value: f64,
     pub critic_grad_norm: f64,
     pub floor_fraction: f64,
+    /// Training rewards clipped into the task's range so far (`train.clip_rewards`).
+    pub clipped_rewards: u64,
     /// Seconds of this process since it started or resumed (not part of the
     /// reproducible record).
     pub wall_seconds: f64,
@@ -81,6 +86,8 @@ struct LoopState {
     adam_steps: [u64; 3],
     evals: usize,
     window: Window,
+    #[serde(default)]
+    clipped_rewards: u64,
 }
 
 /// Update statistics averaged between evaluations.
@@ -128,8 +135,11 @@ pub fn run(
     let cfg = &spec.config;
     let out = &spec.out;
     fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let t = &cfg.train;
     let mut env = env::make(&spec.env)?;
-    let mut eval_env = env::make(&spec.env)?;
+    let mut eval_envs = (0..t.eval_envs.min(t.eval_episodes).max(1))
+        .map(|_| env::make(&spec.env))
+        .collect::<Result<Vec<_>, _>>()?;
     let env_spec = env.spec().clone();
     let offline = match &cfg.train.offline_data {
         Some(path) if cfg.train.protocol != "online" => {
@@ -172,7 +182,7 @@ pub fn run(
         rng = state.rng.restore()?;
         match &state.env_state {
             Some(s) => env.restore(s)?,
-            None => state.obs = env.reset(episode_seed(spec.seed, state.episode)),
+            None => state.obs = env.reset(episode_seed(spec.seed, state.episode))?,
         }
         truncate_metrics(out, state.step)?;
         state
@@ -195,16 +205,16 @@ pub fn run(
             episode: 0,
             episode_return: 0.0,
             last_return: None,
-            obs: env.reset(episode_seed(spec.seed, 0)),
+            obs: env.reset(episode_seed(spec.seed, 0))?,
             env_state: None,
             rng: RngState::of(&rng),
             adam_steps: [0; 3],
             evals: 0,
             window: Window::default(),
+            clipped_rewards: 0,
         }
     };
 
-    let t = &cfg.train;
     let started = Instant::now();
     let first_step = state.step;
     let last_step = spec
@@ -228,13 +238,22 @@ pub fn run(
             } else {
                 agent.act(&state.obs, 0, &mut rng)
             };
-            let s = env.step(&action);
+            let s = env
+                .step(&action)
+                .map_err(|e| stop(out, &format!("stopped at step {step}: {e}")))?;
             state.episode_return += s.reward;
+            let reward = match bounded_reward(s.reward, &env_spec, t.clip_rewards) {
+                Ok(r) => {
+                    state.clipped_rewards += u64::from(r != s.reward);
+                    r
+                }
+                Err(e) => return Err(stop(out, &format!("stopped at step {step}: {e}"))),
+            };
             let end = s.terminated || s.truncated;
             replay.push(Transition {
                 obs: &state.obs,
                 action: &action,
-                reward: s.reward as f32,
+                reward: reward as f32,
                 next_obs: &s.obs,
                 terminated: s.terminated,
                 episode_end: end,
@@ -245,7 +264,9 @@ pub fn run(
                 state.last_return = Some(state.episode_return);
                 state.episode_return = 0.0;
                 state.episode += 1;
-                state.obs = env.reset(episode_seed(spec.seed, state.episode));
+                state.obs = env
+                    .reset(episode_seed(spec.seed, state.episode))
+                    .map_err(|e| stop(out, &format!("stopped at step {step}: {e}")))?;
             }
         }
 
@@ -255,14 +276,7 @@ pub fn run(
             let batch = sample(&replay, offline.as_ref(), online, cfg, &mut rng);
             match agent.update(&batch, &mut rng) {
                 Ok(stats) => state.window.add(&stats),
-                Err(e) => {
-                    let msg = format!(
-                        "stopped at step {step}: {e}; the last good checkpoint is kept in {}",
-                        checkpoint::dir(out).display()
-                    );
-                    let _ = fs::write(out.join("failure.txt"), format!("{msg}\n"));
-                    return Err(msg);
-                }
+                Err(e) => return Err(stop(out, &format!("stopped at step {step}: {e}"))),
             }
         }
         state.step += 1;
@@ -270,13 +284,19 @@ pub fn run(
         // 3. Evaluate with the deterministic actor; 4. checkpoint.
         let mut eval = None;
         if state.step.is_multiple_of(t.eval_every) || state.step == t.total_steps {
-            let (mean, std) = evaluate(
+            let (mean, std, success) = evaluate(
                 &agent,
-                eval_env.as_mut(),
+                &mut eval_envs,
                 spec.seed,
                 state.evals,
                 t.eval_episodes,
-            );
+            )
+            .map_err(|e| {
+                stop(
+                    out,
+                    &format!("stopped evaluating at step {}: {e}", state.step),
+                )
+            })?;
             state.evals += 1;
             let m = state.window.means();
             let row = EvalRow {
@@ -284,6 +304,7 @@ pub fn run(
                 phase: if online { "online" } else { "offline" }.into(),
                 eval_return: mean,
                 eval_return_std: std,
+                eval_success: success,
                 train_return: state.last_return.unwrap_or(f64::NAN),
                 critic_loss: m[0],
                 actor_loss: m[1],
@@ -292,6 +313,7 @@ pub fn run(
                 value: m[4],
                 critic_grad_norm: m[5],
                 floor_fraction: m[6],
+                clipped_rewards: state.clipped_rewards,
                 wall_seconds: started.elapsed().as_secs_f64(),
             };
             state.window = Window::default();
@@ -304,14 +326,11 @@ pub fn run(
             // last good checkpoint.
             if let Some(path) = agent.first_non_finite_parameter() {
                 let msg = format!(
-                    "stopped at step {}: rule {}: non-finite parameter {path}; the last good \
-                     checkpoint is kept in {}",
+                    "stopped at step {}: rule {}: non-finite parameter {path}",
                     state.step,
                     agent.head.rule.name(),
-                    checkpoint::dir(out).display()
                 );
-                let _ = fs::write(out.join("failure.txt"), format!("{msg}\n"));
-                return Err(msg);
+                return Err(stop(out, &msg));
             }
             state.env_state = env.snapshot();
             state.rng = RngState::of(&rng);
@@ -358,34 +377,94 @@ fn episode_seed(seed: u64, episode: u64) -> u64 {
     seed.wrapping_mul(1_000_003).wrapping_add(episode)
 }
 
-/// Mean and standard deviation of the return of `episodes` deterministic-actor episodes,
-/// seeded apart from training so evaluation never moves the training generator.
+/// Ends a run on an error: the message (with where the last good checkpoint is) goes to
+/// `failure.txt` and back to the caller. Checkpoints are only ever replaced whole, so the
+/// last one is intact.
+fn stop(out: &Path, what: &str) -> String {
+    let msg = format!(
+        "{what}; the last good checkpoint is kept in {}",
+        checkpoint::dir(out).display()
+    );
+    let _ = fs::write(out.join("failure.txt"), format!("{msg}\n"));
+    msg
+}
+
+/// A training reward inside the task's `[−R₋, R₊]` (Definition 4.3 needs the bound), or
+/// clipped into it when `clip` is on; otherwise an error naming the value.
+fn bounded_reward(r: f64, spec: &env::EnvSpec, clip: bool) -> Result<f64, String> {
+    let range = spec.reward_range;
+    if (range.lo..=range.hi).contains(&r) {
+        Ok(r)
+    } else if clip {
+        Ok(r.clamp(range.lo, range.hi))
+    } else {
+        Err(format!(
+            "{}: reward {r} is outside the task's range [{}, {}] (set train.clip_rewards = \
+             true to clip and count such rewards)",
+            spec.name, range.lo, range.hi
+        ))
+    }
+}
+
+/// Mean and standard deviation of the return of `episodes` deterministic-actor episodes
+/// and the share that ended in success, seeded apart from training so evaluation never
+/// moves the training generator. The environments step in lockstep (each simulator in
+/// its own process works at the same time); episode `e` always has the same seed, so the
+/// result does not depend on how many environments share the work.
 fn evaluate(
     agent: &Agent,
-    env: &mut dyn Environment,
+    envs: &mut [Box<dyn Environment>],
     seed: u64,
     index: usize,
     episodes: usize,
-) -> (f64, f64) {
-    let returns: Vec<f64> = (0..episodes)
-        .map(|e| {
-            let eval_seed = (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
-            let mut obs = env.reset(eval_seed);
-            let mut total = 0.0;
-            loop {
-                let s = env.step(&agent.act_deterministic(&obs, 0));
-                total += s.reward;
-                obs = s.obs;
-                if s.terminated || s.truncated {
-                    break total;
-                }
+) -> Result<(f64, f64, f64), String> {
+    let eval_seed =
+        |e: usize| (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
+    let mut returns = vec![0.0; episodes];
+    let mut successes = vec![false; episodes];
+    // (episode, observation) per environment; `None` once no episode is left for it.
+    let mut running: Vec<Option<(usize, Vec<f32>)>> = Vec::with_capacity(envs.len());
+    let mut next = 0;
+    for env in envs.iter_mut() {
+        running.push(if next < episodes {
+            next += 1;
+            Some((next - 1, env.reset(eval_seed(next - 1))?))
+        } else {
+            None
+        });
+    }
+    while running.iter().any(Option::is_some) {
+        for (env, slot) in envs.iter_mut().zip(&running) {
+            if let Some((_, obs)) = slot {
+                env.send(&agent.act_deterministic(obs, 0))?;
             }
-        })
-        .collect();
+        }
+        for (env, slot) in envs.iter_mut().zip(running.iter_mut()) {
+            let Some((e, obs)) = slot else { continue };
+            let s = env.receive()?;
+            returns[*e] += s.reward;
+            if s.terminated || s.truncated {
+                successes[*e] = s.success;
+                *slot = if next < episodes {
+                    next += 1;
+                    Some((next - 1, env.reset(eval_seed(next - 1))?))
+                } else {
+                    None
+                };
+            } else {
+                *obs = s.obs;
+            }
+        }
+    }
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
+    let success = if envs[0].spec().reports_success {
+        successes.iter().filter(|s| **s).count() as f64 / n
+    } else {
+        f64::NAN
+    };
+    Ok((mean, var.sqrt(), success))
 }
 
 fn sample(
@@ -450,7 +529,7 @@ fn read_state(dir: &Path) -> Result<LoopState, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,wall_seconds";
+const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,eval_success,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,clipped_rewards,wall_seconds";
 
 fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
     let csv = out.join("metrics.csv");
@@ -467,11 +546,12 @@ fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
     }
     let r = row;
     text.push_str(&format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{:.3}\n",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}\n",
         r.step,
         r.phase,
         r.eval_return,
         r.eval_return_std,
+        r.eval_success,
         r.train_return,
         r.critic_loss,
         r.actor_loss,
@@ -480,6 +560,7 @@ fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
         r.value,
         r.critic_grad_norm,
         r.floor_fraction,
+        r.clipped_rewards,
         r.wall_seconds
     ));
     f.write_all(text.as_bytes())

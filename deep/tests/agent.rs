@@ -42,10 +42,10 @@ fn small_config(rule: &str) -> Config {
 fn random_replay(steps: usize, rng: &mut ChaCha8Rng) -> Replay {
     let mut env = Pendulum::new();
     let mut replay = Replay::new(3, 1, steps);
-    let mut obs = env.reset(0);
+    let mut obs = env.reset(0).unwrap();
     for i in 0..steps {
         let action = [rng.random_range(-1.0f32..1.0)];
-        let s = env.step(&action);
+        let s = env.step(&action).unwrap();
         let end = s.terminated || s.truncated;
         replay.push(Transition {
             obs: &obs,
@@ -56,7 +56,11 @@ fn random_replay(steps: usize, rng: &mut ChaCha8Rng) -> Replay {
             episode_end: end,
             task: 0,
         });
-        obs = if end { env.reset(i as u64 + 1) } else { s.obs };
+        obs = if end {
+            env.reset(i as u64 + 1).unwrap()
+        } else {
+            s.obs
+        };
     }
     replay
 }

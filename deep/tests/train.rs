@@ -215,9 +215,9 @@ fn random_policy_return() -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let total: f64 = (0..10)
         .map(|e| {
-            env.reset(e);
+            env.reset(e).unwrap();
             (0..200)
-                .map(|_| env.step(&[rng.random_range(-1.0..1.0)]).reward)
+                .map(|_| env.step(&[rng.random_range(-1.0..1.0)]).unwrap().reward)
                 .sum::<f64>()
         })
         .sum();

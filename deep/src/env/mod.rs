@@ -1,10 +1,12 @@
 //! The environment interface the runner trains on: seeded resets, actions in `[−1, 1]^A`
 //! (each environment scales them), the reward range the success construction needs
 //! (Definition 4.3), and terminated vs truncated endings (only a termination stops
-//! bootstrapping). The simulator bridge of the suites plugs in here; [`pendulum`] is a
-//! native implementation for tests and CPU demos.
+//! bootstrapping). [`bridge`] serves the benchmark suites' Python simulators (tasks in
+//! [`suites`]); [`pendulum`] is a native implementation for tests and CPU demos.
 
+pub mod bridge;
 pub mod pendulum;
+pub mod suites;
 
 use successrl_tabular::reward_range::RewardRange;
 
@@ -18,6 +20,8 @@ pub struct EnvSpec {
     pub reward_range: RewardRange,
     /// Steps after which an episode is truncated.
     pub max_episode_steps: usize,
+    /// Whether [`Step::success`] means anything (Meta-World).
+    pub reports_success: bool,
 }
 
 /// One transition's outcome.
@@ -29,14 +33,25 @@ pub struct Step {
     pub terminated: bool,
     /// The episode was cut by a time limit (bootstrap from `obs`).
     pub truncated: bool,
+    /// The task's success signal at this step (where [`EnvSpec::reports_success`]).
+    pub success: bool,
 }
 
 pub trait Environment {
     fn spec(&self) -> &EnvSpec;
     /// Starts an episode from a seeded initial state; returns the observation.
-    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, String>;
+    /// Starts applying an action in `[−1, 1]^A`; [`Environment::receive`] returns the
+    /// outcome. Split in two so that simulators in child processes step concurrently
+    /// (parallel evaluation).
+    fn send(&mut self, action: &[f32]) -> Result<(), String>;
+    /// The outcome of the last [`Environment::send`].
+    fn receive(&mut self) -> Result<Step, String>;
     /// Applies an action in `[−1, 1]^A`.
-    fn step(&mut self, action: &[f32]) -> Step;
+    fn step(&mut self, action: &[f32]) -> Result<Step, String> {
+        self.send(action)?;
+        self.receive()
+    }
     /// The full mid-episode state, so a checkpoint can resume an episode exactly; `None`
     /// where the simulator cannot export it (a resumed run then starts a new episode).
     fn snapshot(&self) -> Option<Vec<f64>>;
@@ -44,12 +59,19 @@ pub trait Environment {
     fn restore(&mut self, state: &[f64]) -> Result<(), String>;
 }
 
-/// Builds an environment by name.
+/// Builds an environment by name: `pendulum` (native) or `suite/task` of the registry
+/// ([`suites`]), served through the [`bridge`].
 pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {
-    match name {
-        "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
-        other => Err(format!(
-            "unknown environment `{other}` (available: pendulum)"
+    match name.split_once('/') {
+        None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
+        None => Err(format!(
+            "unknown environment `{name}` (available: pendulum, or suite/task such as \
+             d4rl/halfcheetah; `successrl tasks` lists them)"
         )),
+        Some((suite, task)) => {
+            let task = suites::find(suite, task)?;
+            let options = bridge::BridgeOptions::from_env()?;
+            Ok(Box::new(bridge::Bridge::start(&task, &options)?))
+        }
     }
 }

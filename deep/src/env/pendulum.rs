@@ -24,6 +24,8 @@ pub struct Pendulum {
     theta: f64,
     theta_dot: f64,
     t: usize,
+    /// The outcome of a sent step, until it is received.
+    pending: Option<Step>,
 }
 
 impl Default for Pendulum {
@@ -42,10 +44,31 @@ impl Pendulum {
                 reward_range: RewardRange::new(-WORST_REWARD, 0.0)
                     .expect("a non-empty reward range"),
                 max_episode_steps: EPISODE,
+                reports_success: false,
             },
             theta: 0.0,
             theta_dot: 0.0,
             t: 0,
+            pending: None,
+        }
+    }
+
+    /// One step of the Gymnasium dynamics.
+    fn advance(&mut self, action: &[f32]) -> Step {
+        let u = (action[0] as f64 * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE);
+        let th = angle_normalize(self.theta);
+        let cost = th * th + 0.1 * self.theta_dot * self.theta_dot + 0.001 * u * u;
+        let theta_dot = (self.theta_dot + (3.0 * G / 2.0 * self.theta.sin() + 3.0 * u) * DT)
+            .clamp(-MAX_SPEED, MAX_SPEED);
+        self.theta += theta_dot * DT;
+        self.theta_dot = theta_dot;
+        self.t += 1;
+        Step {
+            obs: self.obs(),
+            reward: -cost,
+            terminated: false,
+            truncated: self.t >= EPISODE,
+            success: false,
         }
     }
 
@@ -67,29 +90,23 @@ impl Environment for Pendulum {
         &self.spec
     }
 
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, String> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         self.theta = rng.random_range(-PI..PI);
         self.theta_dot = rng.random_range(-1.0..1.0);
         self.t = 0;
-        self.obs()
+        Ok(self.obs())
     }
 
-    fn step(&mut self, action: &[f32]) -> Step {
-        let u = (action[0] as f64 * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE);
-        let th = angle_normalize(self.theta);
-        let cost = th * th + 0.1 * self.theta_dot * self.theta_dot + 0.001 * u * u;
-        let theta_dot = (self.theta_dot + (3.0 * G / 2.0 * self.theta.sin() + 3.0 * u) * DT)
-            .clamp(-MAX_SPEED, MAX_SPEED);
-        self.theta += theta_dot * DT;
-        self.theta_dot = theta_dot;
-        self.t += 1;
-        Step {
-            obs: self.obs(),
-            reward: -cost,
-            terminated: false,
-            truncated: self.t >= EPISODE,
-        }
+    fn send(&mut self, action: &[f32]) -> Result<(), String> {
+        self.pending = Some(self.advance(action));
+        Ok(())
+    }
+
+    fn receive(&mut self) -> Result<Step, String> {
+        self.pending
+            .take()
+            .ok_or_else(|| "pendulum: receive without a sent action".to_string())
     }
 
     fn snapshot(&self) -> Option<Vec<f64>> {
@@ -115,7 +132,7 @@ mod tests {
     fn one_step_follows_the_gymnasium_dynamics() {
         let mut env = Pendulum::new();
         env.restore(&[1.0, 0.0, 0.0]).unwrap();
-        let s = env.step(&[0.5]); // u = 1
+        let s = env.step(&[0.5]).unwrap(); // u = 1
         let theta_dot = (3.0 * G / 2.0 * 1f64.sin() + 3.0) * DT;
         assert!((env.theta_dot - theta_dot).abs() < 1e-15);
         assert!((env.theta - (1.0 + theta_dot * DT)).abs() < 1e-15);
@@ -128,7 +145,7 @@ mod tests {
         let mut env = Pendulum::new();
         env.restore(&[0.0, 0.0, 0.0]).unwrap();
         for _ in 0..10 {
-            assert_eq!(env.step(&[0.0]).reward, 0.0);
+            assert_eq!(env.step(&[0.0]).unwrap().reward, 0.0);
         }
     }
 
@@ -136,10 +153,10 @@ mod tests {
     fn rewards_stay_in_the_declared_range_and_episodes_truncate_at_200() {
         let mut env = Pendulum::new();
         let range = env.spec().reward_range;
-        env.reset(3);
+        env.reset(3).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for t in 1..=EPISODE {
-            let s = env.step(&[rng.random_range(-1.5..1.5)]); // actions past ±1 clip
+            let s = env.step(&[rng.random_range(-1.5..1.5)]).unwrap(); // actions past ±1 clip
             assert!(s.reward >= range.lo && s.reward <= range.hi, "{}", s.reward);
             assert_eq!(s.truncated, t == EPISODE);
         }

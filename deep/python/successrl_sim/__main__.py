@@ -1,0 +1,117 @@
+"""Serves one environment over stdin/stdout in the binary format of `protocol.py`.
+
+    python -m successrl_sim --source dmc --name walker/run --episode-steps 1000
+
+Started by the Rust runner (`deep/src/env/bridge.rs`), one process per environment.
+``--fault KIND:STEP`` makes the child misbehave at a given step so the runner's handling
+of crashes (``crash``), hangs (``hang``), non-finite outputs (``nan``) and broken
+frames (``garbage``) can be tested against a real child.
+"""
+
+import argparse
+import os
+import sys
+import time
+import traceback
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import numpy as np  # noqa: E402
+
+from . import protocol as p  # noqa: E402
+from .sources import make  # noqa: E402
+
+
+def parse():
+    ap = argparse.ArgumentParser(prog="successrl_sim")
+    ap.add_argument("--source", required=True)
+    ap.add_argument("--name", required=True)
+    ap.add_argument("--episode-steps", type=int, required=True)
+    ap.add_argument("--action-repeat", type=int, default=1)
+    ap.add_argument("--fault", default=None, help="crash|hang|nan|garbage:STEP")
+    return ap.parse_args()
+
+
+def read_exact(stream, n):
+    data = stream.read(n)
+    if len(data) != n:
+        sys.exit(0)  # the parent closed the pipe: nothing left to serve
+    return data
+
+
+def fail(out, message):
+    body = message.encode()
+    out.write(p.ERROR_HEAD.pack(p.ERROR, len(body)) + body)
+    out.flush()
+    sys.exit(3)
+
+
+def checked(obs, dim):
+    obs = np.ascontiguousarray(obs, dtype="<f4").ravel()
+    if obs.size != dim:
+        raise ValueError(f"observation has {obs.size} values, the env declared {dim}")
+    return obs
+
+
+def inject(kind, out):
+    if kind == "crash":
+        print("successrl_sim: deliberate crash (--fault)", file=sys.stderr, flush=True)
+        os._exit(7)
+    if kind == "hang":
+        print("successrl_sim: deliberate hang (--fault)", file=sys.stderr, flush=True)
+        time.sleep(3600)
+    if kind == "garbage":
+        out.write(b"\x09garbage")
+        out.flush()
+        time.sleep(3600)
+
+
+def main():
+    args = parse()
+    fault_kind, fault_step = None, -1
+    if args.fault:
+        fault_kind, step = args.fault.split(":")
+        fault_step = int(step)
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    # Simulators may print to stdout; the frames own it, so route prints to stderr.
+    sys.stdout = sys.stderr
+    try:
+        env = make(args.source, args.name, args.episode_steps, args.action_repeat)
+    except Exception:
+        fail(out, f"constructing {args.source}:{args.name} failed:\n{traceback.format_exc()}")
+    out.write(p.HELLO.pack(p.MAGIC, env.obs_dim, env.action_dim))
+    out.flush()
+    steps = 0
+    while True:
+        op = read_exact(inp, 1)
+        try:
+            if op == p.RESET:
+                (seed,) = p.SEED.unpack(read_exact(inp, p.SEED.size))
+                obs = checked(env.reset(seed), env.obs_dim)
+                out.write(bytes([p.OK]) + obs.tobytes())
+            elif op == p.STEP:
+                action = np.frombuffer(read_exact(inp, 4 * env.action_dim), "<f4")
+                steps += 1
+                if steps == fault_step and fault_kind != "nan":
+                    inject(fault_kind, out)
+                obs, reward, terminated, truncated, success = env.step(action)
+                if steps == fault_step:
+                    reward = float("nan")
+                flags = (
+                    (p.TERMINATED if terminated else 0)
+                    | (p.TRUNCATED if truncated else 0)
+                    | (p.SUCCESS if success else 0)
+                )
+                obs = checked(obs, env.obs_dim)
+                out.write(p.STEP_HEAD.pack(p.OK, reward, flags) + obs.tobytes())
+            elif op == p.QUIT:
+                return
+            else:
+                fail(out, f"unknown request byte {op!r}")
+        except Exception:
+            fail(out, f"{args.source}:{args.name} at step {steps}:\n{traceback.format_exc()}")
+        out.flush()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,174 @@
+"""Environment constructors of the benchmark suites, behind one small interface.
+
+Every source returns an object with ``obs_dim``, ``action_dim``, ``reset(seed) -> obs``
+and ``step(action) -> (obs, reward, terminated, truncated, success)`` where actions are in
+[-1, 1] (scaled here to the simulator's bounds) and observations are flat float32 vectors.
+Time limits are truncations (bootstrap through them); only a real terminal state is
+``terminated``. The registry (`deep/src/env/tasks.toml`) says which source builds a task.
+
+Observation order:
+* gymnasium Box: as the env returns it; Dict (PointMaze): ``observation``,
+  ``achieved_goal``, ``desired_goal`` (the order the Minari loader uses too).
+* dm_control: the task's observation dict in its own (ordered) key order, each value
+  flattened (the order of ``flat_observation=True``, used by ExORL and TD-MPC2).
+* Meta-World: the 39-d goal-observable state.
+"""
+
+import numpy as np
+
+DICT_ORDER = ("observation", "achieved_goal", "desired_goal")
+
+
+def _scale(action, low, high):
+    """Maps [-1, 1] onto [low, high] per dimension (dm_control's action_scale rule)."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return low + (a + 1.0) * 0.5 * (high - low)
+
+
+class Gymnasium:
+    """A gymnasium / gymnasium-robotics env id (D4RL tasks)."""
+
+    def __init__(self, env_id, episode_steps, action_repeat):
+        import gymnasium as gym
+
+        if env_id.startswith(("Adroit", "PointMaze")):
+            import gymnasium_robotics
+
+            gym.register_envs(gymnasium_robotics)
+        # The episode length is counted in agent steps (`self.t`); gymnasium counts
+        # simulator steps.
+        self.env = gym.make(env_id, max_episode_steps=episode_steps * action_repeat)
+        self.repeat = action_repeat
+        self.limit = episode_steps
+        space = self.env.observation_space
+        self.keys = None
+        if hasattr(space, "spaces"):
+            self.keys = [k for k in DICT_ORDER if k in space.spaces]
+            missing = set(space.spaces) - set(self.keys)
+            if missing:
+                raise ValueError(f"{env_id}: unexpected observation keys {sorted(missing)}")
+            self.obs_dim = sum(int(np.prod(space[k].shape)) for k in self.keys)
+        else:
+            self.obs_dim = int(np.prod(space.shape))
+        self.low = self.env.action_space.low.astype(np.float64)
+        self.high = self.env.action_space.high.astype(np.float64)
+        self.action_dim = int(self.low.size)
+
+    def _flat(self, obs):
+        if self.keys is None:
+            return np.asarray(obs, dtype=np.float32).ravel()
+        return np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in self.keys])
+
+    def reset(self, seed):
+        self.t = 0
+        obs, _ = self.env.reset(seed=seed)
+        return self._flat(obs)
+
+    def step(self, action):
+        a = _scale(action, self.low, self.high)
+        reward, terminated, truncated, success = 0.0, False, False, False
+        for _ in range(self.repeat):
+            obs, r, terminated, truncated, info = self.env.step(a)
+            reward += float(r)
+            success = bool(info.get("success", False))
+            if terminated or truncated:
+                break
+        self.t += 1
+        truncated = (truncated or self.t >= self.limit) and not terminated
+        return self._flat(obs), reward, bool(terminated), truncated, success
+
+
+class DmControl:
+    """A dm_control suite task ``domain/task``, or one of TD-MPC2's custom tasks by its
+    TD-MPC2 name (``walker-run-backwards``, ...; see `dmc_custom.py`)."""
+
+    def __init__(self, name, episode_steps, action_repeat):
+        if "/" in name:
+            from dm_control import suite
+
+            domain, task = name.split("/")
+            self.env = suite.load(domain, task, task_kwargs={"random": 0})
+        else:
+            from . import dmc_custom
+
+            self.env = dmc_custom.load(name, seed=0)
+        spec = self.env.action_spec()
+        self.low = spec.minimum.astype(np.float64)
+        self.high = spec.maximum.astype(np.float64)
+        self.action_dim = int(self.low.size)
+        self.obs_dim = sum(int(np.prod(v.shape)) for v in self.env.observation_spec().values())
+        self.repeat = action_repeat
+        self.limit = episode_steps
+
+    @staticmethod
+    def _flat(obs):
+        return np.concatenate([np.asarray(v, dtype=np.float32).ravel() for v in obs.values()])
+
+    def reset(self, seed):
+        # dm_control draws initial states from the task's RandomState: reseed it per episode.
+        self.env.task._random = np.random.RandomState(seed % 2**32)
+        self.t = 0
+        return self._flat(self.env.reset().observation)
+
+    def step(self, action):
+        a = _scale(action, self.low, self.high)
+        reward, terminated, ended = 0.0, False, False
+        for _ in range(self.repeat):
+            ts = self.env.step(a)
+            reward += float(ts.reward)
+            if ts.last():
+                # dm_control ends an episode with discount 0 at a terminal state and
+                # discount 1 at its time limit.
+                terminated, ended = ts.discount == 0.0, True
+                break
+        self.t += 1
+        truncated = (ended or self.t >= self.limit) and not terminated
+        return self._flat(ts.observation), reward, terminated, truncated, False
+
+
+class MetaWorld:
+    """A Meta-World v3 goal-observable task as TD-MPC2 sets it up: a fresh random goal
+    and object placement at every reset, a zero action stepped (and its outcome
+    discarded) right after the reset, rewards summed over the action repeat, success
+    read from the last inner step."""
+
+    def __init__(self, name, episode_steps, action_repeat):
+        import metaworld
+
+        envs = metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+        key = f"{name}-v3-goal-observable"
+        if key not in envs:
+            raise ValueError(f"unknown Meta-World task {name!r}")
+        self.env = envs[key](seed=0)
+        self.env._freeze_rand_vec = False
+        self.obs_dim = int(np.prod(self.env.observation_space.shape))
+        self.low = self.env.action_space.low.astype(np.float64)
+        self.high = self.env.action_space.high.astype(np.float64)
+        self.action_dim = int(self.low.size)
+        self.repeat = action_repeat
+        self.limit = episode_steps
+
+    def reset(self, seed):
+        self.t = 0
+        obs, _ = self.env.reset(seed=seed)
+        self.env.step(np.zeros(self.action_dim))
+        return np.asarray(obs, dtype=np.float32)
+
+    def step(self, action):
+        a = _scale(action, self.low, self.high)
+        reward, success = 0.0, False
+        for _ in range(self.repeat):
+            obs, r, _, _, info = self.env.step(a)
+            reward += float(r)
+            success = bool(info["success"])
+        self.t += 1
+        return np.asarray(obs, dtype=np.float32), reward, False, self.t >= self.limit, success
+
+
+SOURCES = {"gymnasium": Gymnasium, "dmc": DmControl, "metaworld": MetaWorld}
+
+
+def make(source, name, episode_steps, action_repeat):
+    if source not in SOURCES:
+        raise ValueError(f"unknown source {source!r} (known: {', '.join(SOURCES)})")
+    return SOURCES[source](name, episode_steps, action_repeat)

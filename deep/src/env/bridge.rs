@@ -1,0 +1,441 @@
+//! The simulator bridge: a task of the suites runs in a child Python process
+//! (`deep/python/successrl_sim`) that speaks a small binary protocol over its
+//! stdin/stdout (specified in `deep/python/successrl_sim/protocol.py`). Simulator
+//! reward and reset logic stays in the benchmarks' own packages; the pipe costs a few
+//! microseconds per step (`BENCHMARKS.md`).
+//!
+//! A child that crashes, hangs past the timeout, sends a malformed frame or non-finite
+//! values ends with an error naming the task, the step and the tail of the child's
+//! stderr; the child is killed and reaped (no zombies), and the bridge refuses further
+//! calls.
+
+use super::suites::Task;
+use super::{EnvSpec, Environment, Step};
+use std::collections::VecDeque;
+use std::io::{BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
+use std::thread;
+use std::time::{Duration, Instant};
+
+const MAGIC: &[u8; 4] = b"SRL1";
+const OK: u8 = 0;
+const ERROR: u8 = 1;
+const TERMINATED: u8 = 1;
+const TRUNCATED: u8 = 2;
+const SUCCESS: u8 = 4;
+/// Bytes of the child's stderr kept for error messages.
+const STDERR_TAIL: usize = 4000;
+
+/// Where the interpreter and the package are, and how long to wait for the child.
+#[derive(Clone, Debug)]
+pub struct BridgeOptions {
+    pub python: PathBuf,
+    /// The folder holding the `successrl_sim` package (put on `PYTHONPATH`).
+    pub package_dir: PathBuf,
+    /// For the child to start and build the environment.
+    pub start_timeout: Duration,
+    /// For one reset or step.
+    pub step_timeout: Duration,
+}
+
+impl BridgeOptions {
+    /// The interpreter from `SUCCESSRL_PYTHON`, else the repository's `.venv-sim` (made
+    /// by `make setup`); the step timeout from `SUCCESSRL_SIM_TIMEOUT` (seconds, default
+    /// 60).
+    pub fn from_env() -> Result<Self, String> {
+        let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let python = match std::env::var_os("SUCCESSRL_PYTHON") {
+            Some(p) => PathBuf::from(p),
+            None => repo.join("../.venv-sim/bin/python"),
+        };
+        if !python.exists() {
+            return Err(format!(
+                "the simulator interpreter {} does not exist: run `make setup` (it makes \
+                 .venv-sim from deep/python/requirements.txt) or set SUCCESSRL_PYTHON to a \
+                 Python with those packages",
+                python.display()
+            ));
+        }
+        let step = match std::env::var("SUCCESSRL_SIM_TIMEOUT") {
+            Ok(v) => v
+                .parse::<f64>()
+                .ok()
+                .filter(|s| *s > 0.0)
+                .ok_or_else(|| format!("SUCCESSRL_SIM_TIMEOUT={v}: expected seconds > 0"))?,
+            Err(_) => 60.0,
+        };
+        Ok(Self {
+            python,
+            package_dir: repo.join("python"),
+            start_timeout: Duration::from_secs_f64(step.max(120.0)),
+            step_timeout: Duration::from_secs_f64(step),
+        })
+    }
+}
+
+/// What the parent waits for after a request.
+enum Expect {
+    Hello,
+    Reset,
+    Step,
+}
+
+/// A child's answer, read by the reader thread.
+enum Frame {
+    Hello {
+        obs_dim: u32,
+        action_dim: u32,
+    },
+    Obs(Vec<f32>),
+    Step {
+        reward: f64,
+        flags: u8,
+        obs: Vec<f32>,
+    },
+    Error(String),
+}
+
+/// One simulator task in a child process.
+pub struct Bridge {
+    task: Task,
+    spec: EnvSpec,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    ask: Sender<Expect>,
+    answers: Receiver<Result<Frame, String>>,
+    stderr: Arc<Mutex<VecDeque<u8>>>,
+    timeout: Duration,
+    /// Agent steps since the last reset (for error messages).
+    t: usize,
+    /// Set after a failure: the child is gone.
+    dead: Option<String>,
+}
+
+impl Bridge {
+    /// Starts the child for `task` and checks its dimensions against the registry.
+    pub fn start(task: &Task, options: &BridgeOptions) -> Result<Self, String> {
+        let mut cmd = Command::new(&options.python);
+        cmd.arg("-m")
+            .arg("successrl_sim")
+            .args(["--source", &task.source, "--name", &task.id])
+            .args(["--episode-steps", &task.episode_steps.to_string()])
+            .args(["--action-repeat", &task.action_repeat.to_string()])
+            .env("PYTHONPATH", &options.package_dir)
+            .env("MUJOCO_GL", "disable")
+            .env("PYTHONUNBUFFERED", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        if let Some(fault) = &task.fault {
+            cmd.args(["--fault", fault]);
+        }
+        let mut child = cmd.spawn().map_err(|e| {
+            format!(
+                "{}: cannot start {}: {e}",
+                task.env_name(),
+                options.python.display()
+            )
+        })?;
+        let stdin = child.stdin.take();
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stderr_pipe = child.stderr.take().expect("piped stderr");
+
+        let stderr = Arc::new(Mutex::new(VecDeque::new()));
+        let tail = Arc::clone(&stderr);
+        thread::spawn(move || keep_tail(stderr_pipe, &tail));
+
+        let (ask, asked) = mpsc::channel::<Expect>();
+        let (answer, answers) = mpsc::channel();
+        let dims = (task.obs_dim, task.action_dim);
+        thread::spawn(move || read_frames(stdout, dims.0, &asked, &answer));
+
+        let mut bridge = Self {
+            task: task.clone(),
+            spec: EnvSpec {
+                name: task.env_name(),
+                obs_dim: task.obs_dim,
+                action_dim: task.action_dim,
+                reward_range: task.reward,
+                max_episode_steps: task.episode_steps,
+                reports_success: task.source == "metaworld",
+            },
+            child,
+            stdin,
+            ask,
+            answers,
+            stderr,
+            timeout: options.start_timeout,
+            t: 0,
+            dead: None,
+        };
+        match bridge.exchange(None, Expect::Hello, "starting")? {
+            Frame::Hello {
+                obs_dim,
+                action_dim,
+            } if (obs_dim as usize, action_dim as usize) == dims => {}
+            Frame::Hello {
+                obs_dim,
+                action_dim,
+            } => {
+                return Err(bridge.fail(&format!(
+                    "the simulator has {obs_dim}-d observations and {action_dim}-d actions, \
+                     the registry (deep/src/env/tasks.toml) says {} and {}",
+                    dims.0, dims.1
+                )));
+            }
+            _ => return Err(bridge.fail("answered the start with a wrong frame")),
+        }
+        bridge.timeout = options.step_timeout;
+        Ok(bridge)
+    }
+
+    /// The child's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends `request` (if any), then waits for the answer.
+    fn exchange(
+        &mut self,
+        request: Option<&[u8]>,
+        expect: Expect,
+        what: &str,
+    ) -> Result<Frame, String> {
+        if let Some(e) = &self.dead {
+            return Err(e.clone());
+        }
+        if let Some(bytes) = request {
+            let stdin = self.stdin.as_mut().expect("stdin is open while alive");
+            if let Err(e) = stdin.write_all(bytes).and_then(|_| stdin.flush()) {
+                return Err(self.fail(&format!("could not be written to while {what}: {e}")));
+            }
+        }
+        self.ask.send(expect).ok();
+        match self.answers.recv_timeout(self.timeout) {
+            Ok(Ok(Frame::Error(msg))) => Err(self.fail(&format!("reported while {what}:\n{msg}"))),
+            Ok(Ok(frame)) => Ok(frame),
+            Ok(Err(e)) => Err(self.fail(&format!("{e} while {what}"))),
+            Err(RecvTimeoutError::Timeout) => Err(self.fail(&format!(
+                "did not answer within {:.0} s while {what} (hung?)",
+                self.timeout.as_secs_f64()
+            ))),
+            Err(RecvTimeoutError::Disconnected) => {
+                Err(self.fail(&format!("closed its output while {what}")))
+            }
+        }
+    }
+
+    /// Kills and reaps the child, and builds the error message with its stderr tail.
+    fn fail(&mut self, what: &str) -> String {
+        let _ = self.child.kill();
+        let status = self.child.wait().ok();
+        // Let the stderr reader drain what the child wrote before it died.
+        let deadline = Instant::now() + Duration::from_millis(200);
+        while Instant::now() < deadline && Arc::strong_count(&self.stderr) > 1 {
+            thread::sleep(Duration::from_millis(5));
+        }
+        let tail: Vec<u8> = self
+            .stderr
+            .lock()
+            .expect("stderr buffer")
+            .iter()
+            .copied()
+            .collect();
+        let tail = String::from_utf8_lossy(&tail);
+        let status = status.map_or("unknown".into(), |s| s.to_string());
+        let msg = format!(
+            "{} (episode step {}): the simulator child {what}; it ended with {status}; its \
+             stderr ends with:\n{}",
+            self.task.env_name(),
+            self.t,
+            if tail.trim().is_empty() {
+                "(nothing)"
+            } else {
+                tail.trim_end()
+            }
+        );
+        self.stdin = None;
+        self.dead = Some(msg.clone());
+        msg
+    }
+
+    fn check_finite(&mut self, obs: &[f32], reward: f64) -> Result<(), String> {
+        if !reward.is_finite() {
+            return Err(self.fail(&format!("returned a non-finite reward {reward}")));
+        }
+        if let Some(i) = obs.iter().position(|x| !x.is_finite()) {
+            return Err(self.fail(&format!(
+                "returned a non-finite observation ({} at index {i})",
+                obs[i]
+            )));
+        }
+        Ok(())
+    }
+}
+
+impl Environment for Bridge {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, String> {
+        let mut request = vec![b'R'];
+        request.extend_from_slice(&seed.to_le_bytes());
+        self.t = 0;
+        match self.exchange(Some(&request), Expect::Reset, "resetting")? {
+            Frame::Obs(obs) => {
+                self.check_finite(&obs, 0.0)?;
+                Ok(obs)
+            }
+            _ => Err(self.fail("answered a reset with a wrong frame")),
+        }
+    }
+
+    fn send(&mut self, action: &[f32]) -> Result<(), String> {
+        if let Some(e) = &self.dead {
+            return Err(e.clone());
+        }
+        assert_eq!(action.len(), self.spec.action_dim, "action size");
+        let mut request = Vec::with_capacity(1 + 4 * action.len());
+        request.push(b'S');
+        action
+            .iter()
+            .for_each(|a| request.extend_from_slice(&a.to_le_bytes()));
+        let stdin = self.stdin.as_mut().expect("stdin is open while alive");
+        if let Err(e) = stdin.write_all(&request).and_then(|_| stdin.flush()) {
+            return Err(self.fail(&format!("could not be written to while stepping: {e}")));
+        }
+        Ok(())
+    }
+
+    fn receive(&mut self) -> Result<Step, String> {
+        self.t += 1;
+        match self.exchange(None, Expect::Step, "stepping")? {
+            Frame::Step { reward, flags, obs } => {
+                self.check_finite(&obs, reward)?;
+                Ok(Step {
+                    obs,
+                    reward,
+                    terminated: flags & TERMINATED != 0,
+                    truncated: flags & TRUNCATED != 0,
+                    success: flags & SUCCESS != 0,
+                })
+            }
+            _ => Err(self.fail("answered a step with a wrong frame")),
+        }
+    }
+
+    /// MuJoCo state export is not wired through the bridge yet: a resumed run starts a
+    /// new episode.
+    fn snapshot(&self) -> Option<Vec<f64>> {
+        None
+    }
+
+    fn restore(&mut self, _state: &[f64]) -> Result<(), String> {
+        Err(format!(
+            "{}: the bridge cannot restore a mid-episode state",
+            self.task.env_name()
+        ))
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        if self.dead.is_some() {
+            return;
+        }
+        if let Some(mut stdin) = self.stdin.take() {
+            let _ = stdin.write_all(b"Q").and_then(|_| stdin.flush());
+        }
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            thread::sleep(Duration::from_millis(5));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Keeps the last [`STDERR_TAIL`] bytes the child writes to stderr.
+fn keep_tail(pipe: impl Read, tail: &Mutex<VecDeque<u8>>) {
+    let mut pipe = BufReader::new(pipe);
+    let mut chunk = [0u8; 1024];
+    while let Ok(n) = pipe.read(&mut chunk) {
+        if n == 0 {
+            break;
+        }
+        let mut buf = tail.lock().expect("stderr buffer");
+        buf.extend(&chunk[..n]);
+        let excess = buf.len().saturating_sub(STDERR_TAIL);
+        buf.drain(..excess);
+    }
+}
+
+/// Reads one frame per request the parent announces (so the reader knows each size).
+fn read_frames(
+    stdout: impl Read,
+    obs_dim: usize,
+    asked: &Receiver<Expect>,
+    answer: &Sender<Result<Frame, String>>,
+) {
+    let mut r = BufReader::new(stdout);
+    for expect in asked.iter() {
+        let frame = read_frame(&mut r, &expect, obs_dim);
+        let failed = frame.is_err() || matches!(frame, Ok(Frame::Error(_)));
+        if answer.send(frame).is_err() || failed {
+            return;
+        }
+    }
+}
+
+fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Frame, String> {
+    let eof = |e: std::io::Error| format!("ended its output mid-frame ({e})");
+    if let Expect::Hello = expect {
+        let mut hello = [0u8; 12];
+        r.read_exact(&mut hello).map_err(eof)?;
+        if &hello[..4] != MAGIC {
+            return Err(format!("sent {:?} instead of the hello frame", &hello[..4]));
+        }
+        return Ok(Frame::Hello {
+            obs_dim: u32::from_le_bytes(hello[4..8].try_into().expect("4 bytes")),
+            action_dim: u32::from_le_bytes(hello[8..12].try_into().expect("4 bytes")),
+        });
+    }
+    let mut status = [0u8; 1];
+    r.read_exact(&mut status).map_err(eof)?;
+    match status[0] {
+        OK => {}
+        ERROR => {
+            let mut len = [0u8; 4];
+            r.read_exact(&mut len).map_err(eof)?;
+            let mut msg = vec![0u8; u32::from_le_bytes(len) as usize];
+            r.read_exact(&mut msg).map_err(eof)?;
+            return Ok(Frame::Error(String::from_utf8_lossy(&msg).into_owned()));
+        }
+        other => return Err(format!("sent a malformed frame (status byte {other})")),
+    }
+    let mut head = [0u8; 9];
+    if let Expect::Step = expect {
+        r.read_exact(&mut head).map_err(eof)?;
+    }
+    let mut raw = vec![0u8; 4 * obs_dim];
+    r.read_exact(&mut raw).map_err(eof)?;
+    let obs = raw
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")))
+        .collect();
+    Ok(match expect {
+        Expect::Step => Frame::Step {
+            reward: f64::from_le_bytes(head[..8].try_into().expect("8 bytes")),
+            flags: head[8],
+            obs,
+        },
+        _ => Frame::Obs(obs),
+    })
+}

@@ -4,14 +4,28 @@ CARGO ?= cargo
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
 
-.PHONY: build test lint doc verify bench-setup bench bench-update clean
+SIM_VENV := .venv-sim
+SIM_PY := $(SIM_VENV)/bin/python
+
+.PHONY: build setup test lint doc verify bench-setup bench bench-update bench-bridge clean
 
 build:
 	$(CARGO) build --release
 
+## The simulator stack of the benchmark suites (pinned; see deep/python/requirements.txt),
+## in .venv-sim where the runner looks for it (or set SUCCESSRL_PYTHON).
+$(SIM_PY): deep/python/requirements.txt
+	python3 -m venv $(SIM_VENV)
+	$(SIM_PY) -m pip install --quiet -r deep/python/requirements.txt
+	touch $(SIM_PY)
+
+setup: $(SIM_PY)
+
 ## The test command: unit tests, the theorem tests of proofs-tests/, the CLI and
-## bad-input tests (including `successrl verify --mdps 200`), and the notebook doctests.
-test:
+## bad-input tests (including `successrl verify --mdps 200`), the notebook doctests, and
+## every benchmark task on the real simulators through the bridge.
+test: setup
+	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	$(CARGO) test --workspace
 
 lint:

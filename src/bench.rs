@@ -19,6 +19,8 @@ pub enum BenchCommand {
     Tabular(crate::bench_tabular::TabularBench),
     /// Deep agent gradient updates per second, against a PyTorch script in the same run.
     Update(crate::bench_update::UpdateBench),
+    /// Simulator steps per second through the bridge, against in-process Python stepping.
+    Bridge(crate::bench_bridge::BridgeBench),
 }
 
 #[derive(Args)]
@@ -139,6 +141,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Solve(args) => args,
         BenchCommand::Tabular(args) => return crate::bench_tabular::run_bench(args),
         BenchCommand::Update(args) => return crate::bench_update::run(args),
+        BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
     };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(

@@ -87,6 +87,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
         action_dim: args.action_dim,
         reward_range: RewardRange::new(-1.0, 1.0).expect("a valid range"),
         max_episode_steps: 1000,
+        reports_success: false,
     };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);

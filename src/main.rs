@@ -6,6 +6,7 @@
 mod ablate;
 mod ablate_plots;
 mod bench;
+mod bench_bridge;
 mod bench_tabular;
 mod bench_update;
 mod beta_plot;
@@ -14,6 +15,7 @@ mod generate;
 mod plot;
 mod solve;
 mod targets;
+mod tasks;
 mod train;
 mod verify;
 
@@ -70,6 +72,8 @@ enum Command {
     },
     /// Train a deep SAC-style agent with one value-learning rule (resumable).
     Train(train::TrainArgs),
+    /// List the benchmark tasks (dimensions, episode length, reward range, dataset).
+    Tasks(tasks::TasksArgs),
     /// Write a Garnet or grid-world MDP as MDP JSON.
     Generate(generate::GenerateArgs),
     /// Figures that need no run.
@@ -94,6 +98,7 @@ fn main() -> ExitCode {
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
         Command::Train(args) => train::run_train(&args),
+        Command::Tasks(args) => tasks::run(&args),
         Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),

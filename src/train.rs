@@ -7,6 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::Config;
+use successrl_deep::env::suites;
 use successrl_deep::train::{Progress, RunSpec, run};
 
 #[derive(Args)]
@@ -14,12 +15,20 @@ pub struct TrainArgs {
     /// Value-learning rule: td, hl-gauss, c51, psplus, psplus-log, psplus-beta.
     #[arg(long)]
     rule: String,
-    /// Environment (pendulum).
-    #[arg(long, default_value = "pendulum")]
+    /// Native environment (pendulum), when no --suite is given.
+    #[arg(long, default_value = "pendulum", conflicts_with = "suite")]
     env: String,
+    /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
+    /// real simulator through the bridge (needs `make setup`).
+    #[arg(long, requires = "task")]
+    suite: Option<String>,
+    /// Task of --suite (e.g. halfcheetah, walker-run, mw-reach).
+    #[arg(long, requires = "suite")]
+    task: Option<String>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Base preset (configs/deep/: pendulum, d4rl, exorl, mt80).
+    /// Base preset (configs/deep/): pendulum (small networks, online; the CPU default for
+    /// every environment), or d4rl, exorl, mt80 (the paper's Tables 1–3).
     #[arg(long, default_value = "pendulum")]
     preset: String,
     /// TOML file whose keys override the preset's (any subset; see configs/deep/).
@@ -49,19 +58,35 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             .map_err(CliError)?;
     }
     config.agent.rule = args.rule.clone();
+    let env = match (&args.suite, &args.task) {
+        (Some(suite), Some(task)) => {
+            let task = suites::find(suite, task).map_err(CliError)?;
+            if let Some(gamma) = task.discount {
+                // MT80 tasks carry their own discount (TD-MPC2's rule from the episode length).
+                eprintln!(
+                    "agent.gamma = {gamma} (the discount of {})",
+                    task.env_name()
+                );
+                config.agent.gamma = gamma;
+            }
+            task.env_name()
+        }
+        _ => args.env.clone(),
+    };
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
     }
     config
         .validate()
         .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!("runs/{}/{}/seed{}", args.env, args.rule, args.seed))
-    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{env}/{}/seed{}", args.rule, args.seed)));
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let spec = RunSpec {
         config,
-        env: args.env.clone(),
+        env,
         seed: args.seed,
         out: out.clone(),
         device,

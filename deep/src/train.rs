@@ -608,3 +608,33 @@ fn row_step(line: &str, file: &str) -> Option<usize> {
             .map(|s| s as usize)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use successrl_tabular::reward_range::RewardRange;
+
+    fn spec() -> env::EnvSpec {
+        env::EnvSpec {
+            name: "d4rl/x".into(),
+            obs_dim: 1,
+            action_dim: 1,
+            reward_range: RewardRange::new(-1.0, 2.0).unwrap(),
+            max_episode_steps: 10,
+            reports_success: false,
+        }
+    }
+
+    #[test]
+    fn rewards_outside_the_range_stop_the_run_unless_clipping_is_asked_for() {
+        assert_eq!(bounded_reward(2.0, &spec(), false), Ok(2.0));
+        let e = bounded_reward(2.5, &spec(), false).unwrap_err();
+        assert!(
+            e.contains("d4rl/x: reward 2.5 is outside") && e.contains("[-1, 2]"),
+            "{e}"
+        );
+        assert!(e.contains("clip_rewards"), "{e}");
+        assert_eq!(bounded_reward(2.5, &spec(), true), Ok(2.0));
+        assert_eq!(bounded_reward(-7.0, &spec(), true), Ok(-1.0));
+    }
+}

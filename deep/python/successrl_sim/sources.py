@@ -141,6 +141,9 @@ class MetaWorld:
             raise ValueError(f"unknown Meta-World task {name!r}")
         self.env = envs[key](seed=0)
         self.env._freeze_rand_vec = False
+        # Draw each reset's placement from the env's own generator (reseeded per episode
+        # below) rather than numpy's global one; Meta-World's reset ignores its seed.
+        self.env.seeded_rand_vec = True
         self.obs_dim = int(np.prod(self.env.observation_space.shape))
         self.low = self.env.action_space.low.astype(np.float64)
         self.high = self.env.action_space.high.astype(np.float64)
@@ -150,7 +153,8 @@ class MetaWorld:
 
     def reset(self, seed):
         self.t = 0
-        obs, _ = self.env.reset(seed=seed)
+        self.env.seed(seed % 2**32)
+        obs, _ = self.env.reset()
         self.env.step(np.zeros(self.action_dim))
         return np.asarray(obs, dtype=np.float32)
 

@@ -14,8 +14,8 @@ use super::{EnvSpec, Environment, Step};
 use std::collections::VecDeque;
 use std::io::{BufReader, Read, Write};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
@@ -83,7 +83,7 @@ enum Expect {
     Step,
 }
 
-/// A child's answer, read by the reader thread.
+/// A child's answer.
 enum Frame {
     Hello {
         obs_dim: u32,
@@ -102,11 +102,11 @@ enum Frame {
 pub struct Bridge {
     task: Task,
     spec: EnvSpec,
-    child: Child,
+    child: Arc<Mutex<Child>>,
     stdin: Option<ChildStdin>,
-    ask: Sender<Expect>,
-    answers: Receiver<Result<Frame, String>>,
+    stdout: BufReader<ChildStdout>,
     stderr: Arc<Mutex<VecDeque<u8>>>,
+    watchdog: Watchdog,
     timeout: Duration,
     /// Agent steps since the last reset (for error messages).
     t: usize,
@@ -147,10 +147,8 @@ impl Bridge {
         let tail = Arc::clone(&stderr);
         thread::spawn(move || keep_tail(stderr_pipe, &tail));
 
-        let (ask, asked) = mpsc::channel::<Expect>();
-        let (answer, answers) = mpsc::channel();
+        let child = Arc::new(Mutex::new(child));
         let dims = (task.obs_dim, task.action_dim);
-        thread::spawn(move || read_frames(stdout, dims.0, &asked, &answer));
 
         let mut bridge = Self {
             task: task.clone(),
@@ -162,10 +160,10 @@ impl Bridge {
                 max_episode_steps: task.episode_steps,
                 reports_success: task.source == "metaworld",
             },
+            watchdog: Watchdog::start(Arc::clone(&child)),
             child,
             stdin,
-            ask,
-            answers,
+            stdout: BufReader::new(stdout),
             stderr,
             timeout: options.start_timeout,
             t: 0,
@@ -194,10 +192,11 @@ impl Bridge {
 
     /// The child's process id.
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.child.lock().expect("child").id()
     }
 
-    /// Sends `request` (if any), then waits for the answer.
+    /// Sends `request` (if any), then reads the answer (the watchdog kills a child that
+    /// overruns the timeout, which ends the read).
     fn exchange(
         &mut self,
         request: Option<&[u8]>,
@@ -208,30 +207,37 @@ impl Bridge {
             return Err(e.clone());
         }
         if let Some(bytes) = request {
-            let stdin = self.stdin.as_mut().expect("stdin is open while alive");
-            if let Err(e) = stdin.write_all(bytes).and_then(|_| stdin.flush()) {
-                return Err(self.fail(&format!("could not be written to while {what}: {e}")));
-            }
+            self.write(bytes, what)?;
         }
-        self.ask.send(expect).ok();
-        match self.answers.recv_timeout(self.timeout) {
-            Ok(Ok(Frame::Error(msg))) => Err(self.fail(&format!("reported while {what}:\n{msg}"))),
-            Ok(Ok(frame)) => Ok(frame),
-            Ok(Err(e)) => Err(self.fail(&format!("{e} while {what}"))),
-            Err(RecvTimeoutError::Timeout) => Err(self.fail(&format!(
+        self.watchdog.arm(self.timeout);
+        let frame = read_frame(&mut self.stdout, &expect, self.spec.obs_dim);
+        self.watchdog.disarm();
+        match frame {
+            Ok(Frame::Error(msg)) => Err(self.fail(&format!("reported while {what}:\n{msg}"))),
+            Ok(frame) => Ok(frame),
+            Err(_) if self.watchdog.fired.load(Ordering::SeqCst) => Err(self.fail(&format!(
                 "did not answer within {:.0} s while {what} (hung?)",
                 self.timeout.as_secs_f64()
             ))),
-            Err(RecvTimeoutError::Disconnected) => {
-                Err(self.fail(&format!("closed its output while {what}")))
-            }
+            Err(e) => Err(self.fail(&format!("{e} while {what}"))),
+        }
+    }
+
+    fn write(&mut self, bytes: &[u8], what: &str) -> Result<(), String> {
+        let stdin = self.stdin.as_mut().expect("stdin is open while alive");
+        match stdin.write_all(bytes).and_then(|_| stdin.flush()) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.fail(&format!("could not be written to while {what}: {e}"))),
         }
     }
 
     /// Kills and reaps the child, and builds the error message with its stderr tail.
     fn fail(&mut self, what: &str) -> String {
-        let _ = self.child.kill();
-        let status = self.child.wait().ok();
+        let status = {
+            let mut child = self.child.lock().expect("child");
+            let _ = child.kill();
+            child.wait().ok()
+        };
         // Let the stderr reader drain what the child wrote before it died.
         let deadline = Instant::now() + Duration::from_millis(200);
         while Instant::now() < deadline && Arc::strong_count(&self.stderr) > 1 {
@@ -304,11 +310,7 @@ impl Environment for Bridge {
         action
             .iter()
             .for_each(|a| request.extend_from_slice(&a.to_le_bytes()));
-        let stdin = self.stdin.as_mut().expect("stdin is open while alive");
-        if let Err(e) = stdin.write_all(&request).and_then(|_| stdin.flush()) {
-            return Err(self.fail(&format!("could not be written to while stepping: {e}")));
-        }
-        Ok(())
+        self.write(&request, "stepping")
     }
 
     fn receive(&mut self) -> Result<Step, String> {
@@ -344,21 +346,74 @@ impl Environment for Bridge {
 
 impl Drop for Bridge {
     fn drop(&mut self) {
+        self.watchdog.stop.store(true, Ordering::SeqCst);
         if self.dead.is_some() {
             return;
         }
         if let Some(mut stdin) = self.stdin.take() {
             let _ = stdin.write_all(b"Q").and_then(|_| stdin.flush());
         }
+        let mut child = self.child.lock().expect("child");
         let deadline = Instant::now() + Duration::from_secs(2);
         while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.child.try_wait() {
+            if let Ok(Some(_)) = child.try_wait() {
                 return;
             }
             thread::sleep(Duration::from_millis(5));
         }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
+/// Kills the child when an answer is overdue, so a blocked read ends. Reading on the
+/// caller's thread (not through a reader thread) keeps a step to one pipe round trip.
+struct Watchdog {
+    /// Milliseconds after `epoch` by which the pending answer is due (`u64::MAX`: none).
+    due: Arc<AtomicU64>,
+    fired: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    epoch: Instant,
+}
+
+impl Watchdog {
+    /// How often the watchdog looks at the deadline.
+    const TICK: Duration = Duration::from_millis(20);
+
+    fn start(child: Arc<Mutex<Child>>) -> Self {
+        let dog = Self {
+            due: Arc::new(AtomicU64::new(u64::MAX)),
+            fired: Arc::new(AtomicBool::new(false)),
+            stop: Arc::new(AtomicBool::new(false)),
+            epoch: Instant::now(),
+        };
+        let (due, fired, stop, epoch) = (
+            Arc::clone(&dog.due),
+            Arc::clone(&dog.fired),
+            Arc::clone(&dog.stop),
+            dog.epoch,
+        );
+        thread::spawn(move || {
+            while !stop.load(Ordering::SeqCst) {
+                let now = epoch.elapsed().as_millis() as u64;
+                if now > due.load(Ordering::SeqCst) {
+                    fired.store(true, Ordering::SeqCst);
+                    due.store(u64::MAX, Ordering::SeqCst);
+                    let _ = child.lock().expect("child").kill();
+                }
+                thread::sleep(Self::TICK);
+            }
+        });
+        dog
+    }
+
+    fn arm(&self, timeout: Duration) {
+        let due = self.epoch.elapsed() + timeout;
+        self.due.store(due.as_millis() as u64, Ordering::SeqCst);
+    }
+
+    fn disarm(&self) {
+        self.due.store(u64::MAX, Ordering::SeqCst);
     }
 }
 
@@ -374,23 +429,6 @@ fn keep_tail(pipe: impl Read, tail: &Mutex<VecDeque<u8>>) {
         buf.extend(&chunk[..n]);
         let excess = buf.len().saturating_sub(STDERR_TAIL);
         buf.drain(..excess);
-    }
-}
-
-/// Reads one frame per request the parent announces (so the reader knows each size).
-fn read_frames(
-    stdout: impl Read,
-    obs_dim: usize,
-    asked: &Receiver<Expect>,
-    answer: &Sender<Result<Frame, String>>,
-) {
-    let mut r = BufReader::new(stdout);
-    for expect in asked.iter() {
-        let frame = read_frame(&mut r, &expect, obs_dim);
-        let failed = frame.is_err() || matches!(frame, Ok(Frame::Error(_)));
-        if answer.send(frame).is_err() || failed {
-            return;
-        }
     }
 }
 

@@ -10,6 +10,7 @@ frames (``garbage``) can be tested against a real child.
 
 import argparse
 import os
+import select
 import sys
 import time
 import traceback
@@ -32,11 +33,39 @@ def parse():
     return ap.parse_args()
 
 
-def read_exact(stream, n):
-    data = stream.read(n)
-    if len(data) != n:
-        sys.exit(0)  # the parent closed the pipe: nothing left to serve
-    return data
+# A request that comes within this many seconds is read without sleeping: on virtual
+# machines waking a sleeping process costs more than a simulator step (see the Rust
+# side, deep/src/env/pipe.rs).
+SPIN = 500e-6
+
+
+class Requests:
+    """Reads the parent's requests from a non-blocking stdin, spinning before sleeping."""
+
+    def __init__(self, fd):
+        self.fd = fd
+        os.set_blocking(fd, False)
+        self.buf = bytearray()
+
+    def read(self, n):
+        start = None
+        while len(self.buf) < n:
+            try:
+                chunk = os.read(self.fd, 65536)
+            except BlockingIOError:
+                if start is None:
+                    start = time.perf_counter()
+                if time.perf_counter() - start > SPIN:
+                    select.select([self.fd], [], [])
+                else:
+                    os.sched_yield()  # lets other work on this core run while we poll
+                continue
+            if not chunk:
+                sys.exit(0)  # the parent closed the pipe: nothing left to serve
+            self.buf += chunk
+        data = bytes(self.buf[:n])
+        del self.buf[:n]
+        return data
 
 
 def fail(out, message):
@@ -47,7 +76,8 @@ def fail(out, message):
 
 
 def checked(obs, dim):
-    obs = np.ascontiguousarray(obs, dtype="<f4").ravel()
+    if obs.dtype != np.float32 or obs.ndim != 1 or not obs.flags.c_contiguous:
+        obs = np.ascontiguousarray(obs, dtype="<f4").ravel()
     if obs.size != dim:
         raise ValueError(f"observation has {obs.size} values, the env declared {dim}")
     return obs
@@ -72,7 +102,7 @@ def main():
     if args.fault:
         fault_kind, step = args.fault.split(":")
         fault_step = int(step)
-    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    inp, out = Requests(sys.stdin.fileno()), sys.stdout.buffer
     # Simulators may print to stdout; the frames own it, so route prints to stderr.
     sys.stdout = sys.stderr
     try:
@@ -83,14 +113,14 @@ def main():
     out.flush()
     steps = 0
     while True:
-        op = read_exact(inp, 1)
+        op = inp.read(1)
         try:
             if op == p.RESET:
-                (seed,) = p.SEED.unpack(read_exact(inp, p.SEED.size))
+                (seed,) = p.SEED.unpack(inp.read(p.SEED.size))
                 obs = checked(env.reset(seed), env.obs_dim)
                 out.write(bytes([p.OK]) + obs.tobytes())
             elif op == p.STEP:
-                action = np.frombuffer(read_exact(inp, 4 * env.action_dim), "<f4")
+                action = np.frombuffer(inp.read(4 * env.action_dim), "<f4")
                 steps += 1
                 if steps == fault_step and fault_kind != "nan":
                     inject(fault_kind, out)

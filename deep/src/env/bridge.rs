@@ -9,13 +9,13 @@
 //! stderr; the child is killed and reaped (no zombies), and the bridge refuses further
 //! calls.
 
+use super::pipe::PipeReader;
 use super::suites::Task;
 use super::{EnvSpec, Environment, Step};
 use std::collections::VecDeque;
 use std::io::{BufReader, Read, Write};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
@@ -102,11 +102,10 @@ enum Frame {
 pub struct Bridge {
     task: Task,
     spec: EnvSpec,
-    child: Arc<Mutex<Child>>,
+    child: Child,
     stdin: Option<ChildStdin>,
-    stdout: BufReader<ChildStdout>,
+    stdout: BufReader<PipeReader>,
     stderr: Arc<Mutex<VecDeque<u8>>>,
-    watchdog: Watchdog,
     timeout: Duration,
     /// Agent steps since the last reset (for error messages).
     t: usize,
@@ -147,7 +146,8 @@ impl Bridge {
         let tail = Arc::clone(&stderr);
         thread::spawn(move || keep_tail(stderr_pipe, &tail));
 
-        let child = Arc::new(Mutex::new(child));
+        let stdout = PipeReader::new(stdout)
+            .map_err(|e| format!("{}: cannot set up the child's pipe: {e}", task.env_name()))?;
         let dims = (task.obs_dim, task.action_dim);
 
         let mut bridge = Self {
@@ -160,7 +160,6 @@ impl Bridge {
                 max_episode_steps: task.episode_steps,
                 reports_success: task.source == "metaworld",
             },
-            watchdog: Watchdog::start(Arc::clone(&child)),
             child,
             stdin,
             stdout: BufReader::new(stdout),
@@ -192,11 +191,10 @@ impl Bridge {
 
     /// The child's process id.
     pub fn pid(&self) -> u32 {
-        self.child.lock().expect("child").id()
+        self.child.id()
     }
 
-    /// Sends `request` (if any), then reads the answer (the watchdog kills a child that
-    /// overruns the timeout, which ends the read).
+    /// Sends `request` (if any), then reads the answer within the timeout.
     fn exchange(
         &mut self,
         request: Option<&[u8]>,
@@ -209,17 +207,15 @@ impl Bridge {
         if let Some(bytes) = request {
             self.write(bytes, what)?;
         }
-        self.watchdog.arm(self.timeout);
-        let frame = read_frame(&mut self.stdout, &expect, self.spec.obs_dim);
-        self.watchdog.disarm();
-        match frame {
+        self.stdout.get_mut().deadline = Some(Instant::now() + self.timeout);
+        match read_frame(&mut self.stdout, &expect, self.spec.obs_dim) {
             Ok(Frame::Error(msg)) => Err(self.fail(&format!("reported while {what}:\n{msg}"))),
             Ok(frame) => Ok(frame),
-            Err(_) if self.watchdog.fired.load(Ordering::SeqCst) => Err(self.fail(&format!(
+            Err(ReadError::TimedOut) => Err(self.fail(&format!(
                 "did not answer within {:.0} s while {what} (hung?)",
                 self.timeout.as_secs_f64()
             ))),
-            Err(e) => Err(self.fail(&format!("{e} while {what}"))),
+            Err(ReadError::Other(e)) => Err(self.fail(&format!("{e} while {what}"))),
         }
     }
 
@@ -233,11 +229,8 @@ impl Bridge {
 
     /// Kills and reaps the child, and builds the error message with its stderr tail.
     fn fail(&mut self, what: &str) -> String {
-        let status = {
-            let mut child = self.child.lock().expect("child");
-            let _ = child.kill();
-            child.wait().ok()
-        };
+        let _ = self.child.kill();
+        let status = self.child.wait().ok();
         // Let the stderr reader drain what the child wrote before it died.
         let deadline = Instant::now() + Duration::from_millis(200);
         while Instant::now() < deadline && Arc::strong_count(&self.stderr) > 1 {
@@ -346,74 +339,21 @@ impl Environment for Bridge {
 
 impl Drop for Bridge {
     fn drop(&mut self) {
-        self.watchdog.stop.store(true, Ordering::SeqCst);
         if self.dead.is_some() {
             return;
         }
         if let Some(mut stdin) = self.stdin.take() {
             let _ = stdin.write_all(b"Q").and_then(|_| stdin.flush());
         }
-        let mut child = self.child.lock().expect("child");
         let deadline = Instant::now() + Duration::from_secs(2);
         while Instant::now() < deadline {
-            if let Ok(Some(_)) = child.try_wait() {
+            if let Ok(Some(_)) = self.child.try_wait() {
                 return;
             }
             thread::sleep(Duration::from_millis(5));
         }
-        let _ = child.kill();
-        let _ = child.wait();
-    }
-}
-
-/// Kills the child when an answer is overdue, so a blocked read ends. Reading on the
-/// caller's thread (not through a reader thread) keeps a step to one pipe round trip.
-struct Watchdog {
-    /// Milliseconds after `epoch` by which the pending answer is due (`u64::MAX`: none).
-    due: Arc<AtomicU64>,
-    fired: Arc<AtomicBool>,
-    stop: Arc<AtomicBool>,
-    epoch: Instant,
-}
-
-impl Watchdog {
-    /// How often the watchdog looks at the deadline.
-    const TICK: Duration = Duration::from_millis(20);
-
-    fn start(child: Arc<Mutex<Child>>) -> Self {
-        let dog = Self {
-            due: Arc::new(AtomicU64::new(u64::MAX)),
-            fired: Arc::new(AtomicBool::new(false)),
-            stop: Arc::new(AtomicBool::new(false)),
-            epoch: Instant::now(),
-        };
-        let (due, fired, stop, epoch) = (
-            Arc::clone(&dog.due),
-            Arc::clone(&dog.fired),
-            Arc::clone(&dog.stop),
-            dog.epoch,
-        );
-        thread::spawn(move || {
-            while !stop.load(Ordering::SeqCst) {
-                let now = epoch.elapsed().as_millis() as u64;
-                if now > due.load(Ordering::SeqCst) {
-                    fired.store(true, Ordering::SeqCst);
-                    due.store(u64::MAX, Ordering::SeqCst);
-                    let _ = child.lock().expect("child").kill();
-                }
-                thread::sleep(Self::TICK);
-            }
-        });
-        dog
-    }
-
-    fn arm(&self, timeout: Duration) {
-        let due = self.epoch.elapsed() + timeout;
-        self.due.store(due.as_millis() as u64, Ordering::SeqCst);
-    }
-
-    fn disarm(&self) {
-        self.due.store(u64::MAX, Ordering::SeqCst);
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
@@ -432,13 +372,24 @@ fn keep_tail(pipe: impl Read, tail: &Mutex<VecDeque<u8>>) {
     }
 }
 
-fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Frame, String> {
-    let eof = |e: std::io::Error| format!("ended its output mid-frame ({e})");
+enum ReadError {
+    TimedOut,
+    Other(String),
+}
+
+fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Frame, ReadError> {
+    let eof = |e: std::io::Error| match e.kind() {
+        std::io::ErrorKind::TimedOut => ReadError::TimedOut,
+        _ => ReadError::Other(format!("ended its output mid-frame ({e})")),
+    };
     if let Expect::Hello = expect {
         let mut hello = [0u8; 12];
         r.read_exact(&mut hello).map_err(eof)?;
         if &hello[..4] != MAGIC {
-            return Err(format!("sent {:?} instead of the hello frame", &hello[..4]));
+            return Err(ReadError::Other(format!(
+                "sent {:?} instead of the hello frame",
+                &hello[..4]
+            )));
         }
         return Ok(Frame::Hello {
             obs_dim: u32::from_le_bytes(hello[4..8].try_into().expect("4 bytes")),
@@ -456,7 +407,11 @@ fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Fram
             r.read_exact(&mut msg).map_err(eof)?;
             return Ok(Frame::Error(String::from_utf8_lossy(&msg).into_owned()));
         }
-        other => return Err(format!("sent a malformed frame (status byte {other})")),
+        other => {
+            return Err(ReadError::Other(format!(
+                "sent a malformed frame (status byte {other})"
+            )));
+        }
     }
     let mut head = [0u8; 9];
     if let Expect::Step = expect {

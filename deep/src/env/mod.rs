@@ -6,6 +6,7 @@
 
 pub mod bridge;
 pub mod pendulum;
+pub mod pipe;
 pub mod suites;
 
 use successrl_tabular::reward_range::RewardRange;

@@ -15,7 +15,7 @@ build:
 ## The simulator stack of the benchmark suites (pinned; see deep/python/requirements.txt),
 ## in .venv-sim where the runner looks for it (or set SUCCESSRL_PYTHON).
 $(SIM_PY): deep/python/requirements.txt
-	python3 -m venv $(SIM_VENV)
+	python3 -m venv $(SIM_VENV) || { python3 -m pip install --user --quiet virtualenv && python3 -m virtualenv $(SIM_VENV); }
 	$(SIM_PY) -m pip install --quiet -r deep/python/requirements.txt
 	touch $(SIM_PY)
 
@@ -25,6 +25,7 @@ setup: $(SIM_PY)
 ## bad-input tests (including `successrl verify --mdps 200`), the notebook doctests, and
 ## every benchmark task on the real simulators through the bridge.
 test: setup
+	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	$(CARGO) test --workspace
 
@@ -64,6 +65,10 @@ bench-update: build $(TORCH_PY)
 	  ./target/release/successrl bench update --rule $$rule --preset d4rl --width 256 --depth 3 \
 	    --updates 30 --python $(TORCH_PY) || exit 1; \
 	done
+
+## Simulator steps/s through the bridge vs in-process Python, same run (see BENCHMARKS.md).
+bench-bridge: build setup
+	./target/release/successrl bench bridge --steps 20000 --reps 7
 
 clean:
 	$(CARGO) clean

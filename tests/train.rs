@@ -1,6 +1,8 @@
 //! `successrl train` end to end: a short run writes metrics and a checkpoint, a second
-//! fresh run into the same directory is refused, `--resume` continues it, and bad input
-//! (rule, config key, backend) is one clear `error:` line with exit status 2.
+//! fresh run into the same directory is refused, `--resume` continues it, a run on a
+//! benchmark task goes through the simulator bridge, `successrl tasks` lists the suites,
+//! and bad input (rule, config key, backend, suite, task) is one clear `error:` line with
+//! exit status 2.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -72,10 +74,16 @@ fn a_run_writes_metrics_and_checkpoints_and_resumes() {
 #[test]
 fn bad_input_is_one_error_line() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[&str], &str); 3] = [
+    let cases: [(&str, &[&str], &str); 5] = [
         ("q-learning", &[], "unknown rule `q-learning`"),
         ("td", &["--backend", "cuda"], "--features cuda"),
         ("td", &["--preset", "atari"], "unknown preset `atari`"),
+        (
+            "td",
+            &["--suite", "d4rl", "--task", "walker"],
+            "suite d4rl has no task `walker` (available: hammer, pen",
+        ),
+        ("td", &["--suite", "atari", "--task", "pong"], "unknown suite `atari`"),
     ];
     for (rule, extra, want) in cases {
         if cfg!(feature = "cuda") && extra.contains(&"cuda") {
@@ -101,4 +109,48 @@ fn bad_input_is_one_error_line() {
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(e.contains("bad.toml") && e.contains("learning_rat"), "{e}");
+}
+
+#[test]
+fn a_suite_task_trains_on_the_real_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = train(
+        dir.path(),
+        "psplus",
+        "150",
+        &["--suite", "mt80", "--task", "cartpole-swingup"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // MT80 tasks bring their own discount (TD-MPC2's rule: 500 steps → 0.99).
+    assert!(stderr(&o).contains("agent.gamma = 0.99"), "{}", stderr(&o));
+    assert_eq!(metric_rows(dir.path()), 2);
+    let config = std::fs::read_to_string(dir.path().join("run/config.toml")).unwrap();
+    assert!(config.contains("gamma = 0.99"), "{config}");
+}
+
+#[test]
+fn tasks_lists_every_suite() {
+    let o = successrl(&["tasks"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for want in [
+        "HalfCheetah-v5",
+        "quadruped/run",
+        "mw-hand-insert",
+        "[0, 20]",
+        "pads observations to 39 and actions to 6",
+    ] {
+        assert!(text.contains(want), "missing {want}:\n{text}");
+    }
+    let mt80_rows = text
+        .lines()
+        .filter(|l| l.contains("0.990") || l.contains("0.950"))
+        .count();
+    assert_eq!(mt80_rows, 80);
+    let o = successrl(&["tasks", "--suite", "exorl", "--sources"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("reward bounds: analytic"), "{text}");
+    let o = successrl(&["tasks", "--suite", "atari"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("unknown suite `atari`"));
 }

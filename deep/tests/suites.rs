@@ -1,7 +1,8 @@
 //! Every task of the three suites of Appendix A (d4rl, exorl, all 80 of mt80) through
 //! the bridge on the real simulators: it starts with the registry's dimensions, resets,
 //! steps with random actions inside the declared reward range, and a reset with the
-//! same seed repeats the same start and the same first transitions.
+//! same seed repeats the same start and the same first transitions, within one child and
+//! across two.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -87,4 +88,23 @@ fn every_task_of_every_suite_starts_resets_and_steps() {
     );
     let failures = failures.into_inner().unwrap();
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// One task per simulator package: two fresh children given the same seed and actions
+/// produce identical rollouts.
+#[test]
+fn seeded_rollouts_repeat_across_processes() {
+    let options = BridgeOptions::from_env().expect("the simulator venv (run `make setup`)");
+    for name in [
+        "d4rl/pointmaze",
+        "d4rl/pen",
+        "exorl/quadruped-run",
+        "mt80/reacher-three-hard",
+        "mt80/mw-pick-place",
+    ] {
+        let (suite, task) = name.split_once('/').unwrap();
+        let task = suites::find(suite, task).unwrap();
+        let run = || rollout(&mut Bridge::start(&task, &options).unwrap(), 21).unwrap();
+        assert_eq!(run(), run(), "{name}");
+    }
 }

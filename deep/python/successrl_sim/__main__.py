@@ -9,6 +9,7 @@ frames (``garbage``) can be tested against a real child.
 """
 
 import argparse
+import io
 import os
 import select
 import sys
@@ -45,14 +46,15 @@ class Requests:
     def __init__(self, fd):
         self.fd = fd
         os.set_blocking(fd, False)
+        # A raw FileIO returns None when nothing is there (no exception per poll).
+        self.raw = io.FileIO(fd, "rb", closefd=False)
         self.buf = bytearray()
 
     def read(self, n):
         start = None
         while len(self.buf) < n:
-            try:
-                chunk = os.read(self.fd, 65536)
-            except BlockingIOError:
+            chunk = self.raw.read(65536)
+            if chunk is None:
                 if start is None:
                     start = time.perf_counter()
                 if time.perf_counter() - start > SPIN:

@@ -83,7 +83,11 @@ fn bad_input_is_one_error_line() {
             &["--suite", "d4rl", "--task", "walker"],
             "suite d4rl has no task `walker` (available: hammer, pen",
         ),
-        ("td", &["--suite", "atari", "--task", "pong"], "unknown suite `atari`"),
+        (
+            "td",
+            &["--suite", "atari", "--task", "pong"],
+            "unknown suite `atari`",
+        ),
     ];
     for (rule, extra, want) in cases {
         if cfg!(feature = "cuda") && extra.contains(&"cuda") {

@@ -70,5 +70,44 @@ bench-update: build $(TORCH_PY)
 bench-bridge: build setup
 	./target/release/successrl bench bridge --steps 20000 --reps 7
 
+## `make figures`: the tabular figures, a deep comparison of every rule, and the report
+## (Tables 4–6 layout, Figures 2–4) from those runs. SCALE=embedded (default): every rule
+## on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on 2
+## cores. SCALE=paper: the protocol of Appendix A (presets d4rl, exorl; 4 seeds) on the
+## real simulators, which needs offline data in data/<suite>/<task>.replay and far more
+## compute. Runs are resumable: re-running continues unfinished runs and skips done ones.
+SCALE ?= embedded
+RUNS ?= runs/figures-$(SCALE)
+JOBS ?= 2
+BIN := ./target/release/successrl
+# name:rule:config-overrides (optional), one per agent of the comparison
+AGENTS := td:td: hl-gauss:hl-gauss: c51:c51: psplus:psplus: psplus-log:psplus-log: \
+  psplus-beta-nu4:psplus-beta:configs/report/nu4.toml psplus-beta-nu8:psplus-beta:configs/report/nu8.toml
+ifeq ($(SCALE),paper)
+SEEDS ?= 0 1 2 3
+ENVS ?= $(foreach t,hammer pen pointmaze halfcheetah hopper,d4rl/$(t)) $(foreach t,cheetah-run quadruped-run walker-run,exorl/$(t))
+else
+SEEDS ?= 0 1 2
+ENVS ?= pendulum
+endif
+
+.PHONY: figures figures-tabular figures-deep
+figures: figures-tabular figures-deep
+	$(BIN) report $(RUNS) --out figures/report
+
+figures-tabular: build
+	for c in configs/tabular/*.toml; do $(BIN) ablate $$c || exit 1; done
+
+figures-deep: build $(if $(filter paper,$(SCALE)),setup)
+	@for env in $(ENVS); do for agent in $(AGENTS); do for seed in $(SEEDS); do \
+	  name=$${agent%%:*}; rest=$${agent#*:}; args="--rule $${rest%%:*}"; \
+	  cfg=$${rest#*:}; [ -n "$$cfg" ] && args="$$args --config $$cfg"; \
+	  out=$(RUNS)/$$env/$$name/seed$$seed; \
+	  case $$env in */*) where="--suite $${env%%/*} --task $${env#*/} --preset $${env%%/*} --offline-data data/$$env.replay";; \
+	    *) where="--env $$env";; esac; \
+	  resume=; [ -d $$out/checkpoint ] && resume=--resume; \
+	  echo "$(BIN) train $$args $$where --seed $$seed --out $$out $$resume"; \
+	done; done; done | xargs -P $(JOBS) -I{} sh -c '{} > /dev/null || { echo "failed: {}"; exit 255; }'
+
 clean:
 	$(CARGO) clean

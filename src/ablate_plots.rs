@@ -130,6 +130,7 @@ pub fn plot_results(csv: &str, out: &Path) -> Result<Vec<String>, String> {
                     log_x: false,
                     log_y: log_y && has_positive,
                     series: &series,
+                    shade_x: None,
                 },
             )?;
             written.push(path.display().to_string());

@@ -13,6 +13,8 @@ mod beta_plot;
 mod error;
 mod generate;
 mod plot;
+mod plot_bars;
+mod report;
 mod solve;
 mod targets;
 mod tasks;
@@ -74,6 +76,8 @@ enum Command {
     Train(train::TrainArgs),
     /// List the benchmark tasks (dimensions, episode length, reward range, dataset).
     Tasks(tasks::TasksArgs),
+    /// Tables 4–6 and Figures 2–4 (bootstrap CIs) from a directory of training runs.
+    Report(report::ReportArgs),
     /// Write a Garnet or grid-world MDP as MDP JSON.
     Generate(generate::GenerateArgs),
     /// Figures that need no run.
@@ -99,6 +103,7 @@ fn main() -> ExitCode {
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
         Command::Train(args) => train::run_train(&args),
         Command::Tasks(args) => tasks::run(&args),
+        Command::Report(args) => report::run(&args),
         Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),

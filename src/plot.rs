@@ -15,11 +15,11 @@ use std::sync::OnceLock;
 const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 /// Registered as the generic family so SVG viewers fall back to a sans face too.
 const FAMILY: &str = "sans-serif";
-const TITLE: u32 = 40;
-const LABEL: u32 = 30;
-const TICK: u32 = 24;
+pub(crate) const TITLE: u32 = 40;
+pub(crate) const LABEL: u32 = 30;
+pub(crate) const TICK: u32 = 24;
 /// Okabe–Ito, ordered so the low-contrast yellow comes last.
-const PALETTE: [RGBColor; 8] = [
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(0x00, 0x72, 0xB2),
     RGBColor(0xD5, 0x5E, 0x00),
     RGBColor(0x00, 0x9E, 0x73),
@@ -53,6 +53,8 @@ pub struct LinePlot<'a> {
     pub log_x: bool,
     pub log_y: bool,
     pub series: &'a [Series],
+    /// An x-range drawn grey behind the data (e.g. the offline phase), with its label.
+    pub shade_x: Option<(f64, f64, &'a str)>,
 }
 
 /// A heatmap over a grid: `values[i][j]` at `(xs[j], ys[i])`, with a colour bar; cells where
@@ -146,14 +148,15 @@ pub fn heatmaps(stem: &Path, panels: &[Heatmap]) -> Result<(), String> {
 }
 
 /// A figure that can be drawn on any backend, so PNG and SVG share one drawing routine.
-trait Figure {
+pub(crate) trait Figure {
     fn size(&self) -> (u32, u32);
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB>;
 }
 
-type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+pub(crate) type DrawResult<DB> =
+    Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
-fn save(stem: &Path, figure: &impl Figure) -> Result<(), String> {
+pub(crate) fn save(stem: &Path, figure: &impl Figure) -> Result<(), String> {
     static FONT: OnceLock<bool> = OnceLock::new();
     let png = output(stem, "png");
     if !*FONT.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT_BYTES).is_ok()) {
@@ -169,14 +172,14 @@ fn save(stem: &Path, figure: &impl Figure) -> Result<(), String> {
 }
 
 /// `<stem>.<ext>`, keeping any dots already in the stem (e.g. `lr0.1`).
-fn output(stem: &Path, ext: &str) -> PathBuf {
+pub(crate) fn output(stem: &Path, ext: &str) -> PathBuf {
     let mut name = stem.as_os_str().to_owned();
     name.push(".");
     name.push(ext);
     name.into()
 }
 
-fn font(size: u32) -> TextStyle<'static> {
+pub(crate) fn font(size: u32) -> TextStyle<'static> {
     (FAMILY, size).into_font().into()
 }
 
@@ -204,7 +207,7 @@ fn extent(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 }
 
 /// Widens `[lo, hi]` by 5%, or around a constant so that the range is never empty.
-fn padded(lo: f64, hi: f64) -> (f64, f64) {
+pub(crate) fn padded(lo: f64, hi: f64) -> (f64, f64) {
     let pad = if hi > lo {
         0.05 * (hi - lo)
     } else {
@@ -260,7 +263,7 @@ fn log_key_points((lo, hi): (f64, f64)) -> (Vec<f64>, Vec<f64>) {
 
 /// Formats the ticks of a linear axis over `(lo, hi)` with at most `n` ticks, which
 /// plotters spaces by the smallest step of 1, 2 or 5 × 10^k that fits.
-fn linear_ticks((lo, hi): (f64, f64), n: usize) -> impl Fn(&f64) -> String {
+pub(crate) fn linear_ticks((lo, hi): (f64, f64), n: usize) -> impl Fn(&f64) -> String {
     let (span, n) = (hi - lo, n as f64);
     let base = 10f64.powf((span / n).log10().floor());
     let fits = |&step: &f64| span / step < n;
@@ -376,6 +379,16 @@ impl LineFigure<'_> {
             .x_label_formatter(if self.plot.log_x { &log_tick } else { &fx })
             .y_label_formatter(if self.plot.log_y { &log_tick } else { &fy });
         mesh.draw()?;
+        if let Some((from, to, label)) = self.plot.shade_x {
+            let grey = BLACK.mix(0.10);
+            chart
+                .draw_series([Rectangle::new(
+                    [(from, self.y.0), (to, self.y.1)],
+                    grey.filled(),
+                )])?
+                .label(label)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 8), (x + 36, y + 8)], grey.filled()));
+        }
         // Bands first, so that no line is hidden under another series' band.
         for s in self.series.iter().filter(|s| !s.band.is_empty()) {
             let upper = s.band.iter().map(|&(x, _, hi)| (x, hi));
@@ -644,6 +657,7 @@ mod tests {
             log_x: false,
             log_y: false,
             series: &series,
+            shade_x: None,
         };
         line_plot(&lines, &plot).unwrap();
         let log = LinePlot {
@@ -726,6 +740,7 @@ mod tests {
                 log_x,
                 log_y,
                 series: &series,
+                shade_x: None,
             };
             line_plot(&dir.path().join(format!("flat{log_x}{log_y}")), &plot).unwrap();
         }
@@ -743,6 +758,7 @@ mod tests {
             log_x: false,
             log_y: true,
             series,
+            shade_x: None,
         };
         let err = line_plot(&stem, &plot(&[])).unwrap_err();
         assert!(err.contains(&name), "{err}");

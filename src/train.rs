@@ -37,6 +37,9 @@ pub struct TrainArgs {
     /// Override train.total_steps.
     #[arg(long)]
     steps: Option<usize>,
+    /// Override train.offline_data (a replay file of offline transitions).
+    #[arg(long)]
+    offline_data: Option<PathBuf>,
     /// Compute backend: flex (CPU, default), ndarray, cuda (builds with those features).
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -75,6 +78,9 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     };
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
+    }
+    if let Some(path) = &args.offline_data {
+        config.train.offline_data = Some(path.display().to_string());
     }
     config
         .validate()

@@ -2,7 +2,8 @@
 //! evaluate, checkpoint. One gradient step per environment step online (RLPD's ratio);
 //! the offline protocols sample the offline data without stepping the environment.
 //!
-//! Outputs in the run directory: `config.toml` (the resolved config), `metrics.csv` and
+//! Outputs in the run directory: `config.toml` (the resolved config), `run.json` (env and
+//! seed, for `successrl report`), `metrics.csv` and
 //! `metrics.jsonl` (one row per evaluation), `checkpoint/` (the latest checkpoint) and,
 //! when a run stops on a non-finite loss, `failure.txt`.
 
@@ -195,6 +196,9 @@ pub fn run(
         }
         let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
         fs::write(out.join("config.toml"), text).map_err(|e| format!("{}: {e}", out.display()))?;
+        let run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
+        fs::write(out.join("run.json"), format!("{run}\n"))
+            .map_err(|e| format!("{}: {e}", out.display()))?;
         for name in ["metrics.csv", "metrics.jsonl"] {
             let _ = fs::remove_file(out.join(name));
         }

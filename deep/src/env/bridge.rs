@@ -152,14 +152,7 @@ impl Bridge {
 
         let mut bridge = Self {
             task: task.clone(),
-            spec: EnvSpec {
-                name: task.env_name(),
-                obs_dim: task.obs_dim,
-                action_dim: task.action_dim,
-                reward_range: task.reward,
-                max_episode_steps: task.episode_steps,
-                reports_success: task.source == "metaworld",
-            },
+            spec: task.spec(),
             child,
             stdin,
             stdout: BufReader::new(stdout),

@@ -60,6 +60,14 @@ pub trait Environment {
     fn restore(&mut self, state: &[f64]) -> Result<(), String>;
 }
 
+/// The static facts of an environment by name, without starting it.
+pub fn describe(name: &str) -> Result<EnvSpec, String> {
+    match name.split_once('/') {
+        Some((suite, task)) => Ok(suites::find(suite, task)?.spec()),
+        None => Ok(make(name)?.spec().clone()),
+    }
+}
+
 /// Builds an environment by name: `pendulum` (native) or `suite/task` of the registry
 /// ([`suites`]), served through the [`bridge`].
 pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {

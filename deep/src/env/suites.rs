@@ -3,6 +3,7 @@
 //! task's simulator id, dimensions, episode length, action repeat, reward bounds (with
 //! where each bound comes from) and dataset.
 
+use super::EnvSpec;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use successrl_tabular::reward_range::RewardRange;
@@ -43,6 +44,18 @@ pub struct Task {
 }
 
 impl Task {
+    /// The environment facts the runner needs (what the bridge serves).
+    pub fn spec(&self) -> EnvSpec {
+        EnvSpec {
+            name: self.env_name(),
+            obs_dim: self.obs_dim,
+            action_dim: self.action_dim,
+            reward_range: self.reward,
+            max_episode_steps: self.episode_steps,
+            reports_success: self.source == "metaworld",
+        }
+    }
+
     /// `suite/name`, the environment name the runner takes.
     pub fn env_name(&self) -> String {
         format!("{}/{}", self.suite, self.name)

@@ -1,0 +1,212 @@
+//! Tables in the layout of the paper's Tables 4–6 (rows: tasks and Total; columns:
+//! agents; cells: mean and bracketed 95% interval; bold: within 95% of the row
+//! maximum), as Markdown, CSV and LaTeX.
+
+use super::stats::Interval;
+use std::fmt::Write;
+
+#[derive(Clone, Debug)]
+pub struct Table {
+    pub title: String,
+    pub agents: Vec<String>,
+    /// (row label, one cell per agent; `None` where the agent has no runs).
+    pub rows: Vec<(String, Vec<Option<Cell>>)>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cell {
+    pub mean: f64,
+    /// Absent for single-run cells shown without an interval (MT80).
+    pub ci: Option<(f64, f64)>,
+}
+
+impl From<Interval> for Cell {
+    fn from(i: Interval) -> Self {
+        Self {
+            mean: i.mean,
+            ci: Some((i.lo, i.hi)),
+        }
+    }
+}
+
+/// Cells within 95% of the row maximum (for a negative maximum: within 5% of its size).
+fn bold(row: &[Option<Cell>]) -> Vec<bool> {
+    let max = row
+        .iter()
+        .flatten()
+        .map(|c| c.mean)
+        .fold(f64::NEG_INFINITY, f64::max);
+    row.iter()
+        .map(|c| c.is_some_and(|c| c.mean >= max - 0.05 * max.abs()))
+        .collect()
+}
+
+/// Interval bounds as the paper prints them: whole numbers, one decimal below 10.
+fn bound(v: f64) -> String {
+    if v.abs() < 10.0 && v.fract().abs() > 1e-9 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+fn text(c: &Cell) -> String {
+    match c.ci {
+        Some((lo, hi)) => format!("{:.1} [{},{}]", c.mean, bound(lo), bound(hi)),
+        None => format!("{:.1}", c.mean),
+    }
+}
+
+impl Table {
+    pub fn markdown(&self) -> String {
+        let mut out = format!(
+            "**{}**\n\n| | {} |\n|---|",
+            self.title,
+            self.agents.join(" | ")
+        );
+        out.push_str(&"---|".repeat(self.agents.len()));
+        out.push('\n');
+        for (label, row) in &self.rows {
+            let marks = bold(row);
+            let cells: Vec<String> = row
+                .iter()
+                .zip(marks)
+                .map(|(c, b)| match c {
+                    None => "–".into(),
+                    Some(c) if b => format!("**{}**", text(c)),
+                    Some(c) => text(c),
+                })
+                .collect();
+            let label = if label == "Total" { "**Total**" } else { label };
+            let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
+        }
+        out
+    }
+
+    pub fn csv(&self) -> String {
+        let mut out = String::from("row,agent,mean,lo,hi,bold\n");
+        for (label, row) in &self.rows {
+            for ((agent, c), b) in self.agents.iter().zip(row).zip(bold(row)) {
+                if let Some(c) = c {
+                    let (lo, hi) = c.ci.map_or((String::new(), String::new()), |(l, h)| {
+                        (l.to_string(), h.to_string())
+                    });
+                    let _ = writeln!(
+                        out,
+                        "{},{},{},{lo},{hi},{b}",
+                        quote(label),
+                        quote(agent),
+                        c.mean
+                    );
+                }
+            }
+        }
+        out
+    }
+
+    pub fn latex(&self) -> String {
+        let esc = |s: &str| {
+            s.replace('⁺', "$^+$")
+                .replace('β', "$\\beta$")
+                .replace('ν', "$\\nu$")
+                .replace('†', "$^\\dagger$")
+                .replace('_', "\\_")
+                .replace('%', "\\%")
+        };
+        let mut out = format!(
+            "% {}\n\\begin{{tabular}}{{l{}}}\n\\toprule\n & {} \\\\\n\\midrule\n",
+            self.title,
+            "c".repeat(self.agents.len()),
+            self.agents
+                .iter()
+                .map(|a| esc(a))
+                .collect::<Vec<_>>()
+                .join(" & ")
+        );
+        for (label, row) in &self.rows {
+            if label == "Total" {
+                out.push_str("\\midrule\n");
+            }
+            let cells: Vec<String> = row
+                .iter()
+                .zip(bold(row))
+                .map(|(c, b)| match c {
+                    None => "--".into(),
+                    Some(c) if b => format!("\\textbf{{{}}}", text(c)),
+                    Some(c) => text(c),
+                })
+                .collect();
+            let _ = writeln!(out, "{} & {} \\\\", esc(label), cells.join(" & "));
+        }
+        out.push_str("\\bottomrule\n\\end{tabular}\n");
+        out
+    }
+}
+
+fn quote(s: &str) -> String {
+    if s.contains([',', '"']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Table {
+        let c = |m: f64, lo: f64, hi: f64| {
+            Some(Cell {
+                mean: m,
+                ci: Some((lo, hi)),
+            })
+        };
+        Table {
+            title: "T".into(),
+            agents: vec!["TD".into(), "Ps⁺".into(), "C, 51".into()],
+            rows: vec![
+                (
+                    "a".into(),
+                    vec![c(96.0, 90.0, 99.0), c(100.0, 99.5, 100.0), None],
+                ),
+                (
+                    "Total".into(),
+                    vec![
+                        c(-3.0, -4.0, -2.0),
+                        c(-2.9, -3.5, -2.5),
+                        c(-10.0, -12.0, -8.0),
+                    ],
+                ),
+            ],
+        }
+    }
+
+    #[test]
+    fn bold_marks_cells_within_95_percent_of_the_row_maximum() {
+        let md = table().markdown();
+        assert!(
+            md.contains("| a | **96.0 [90,99]** | **100.0 [99.5,100]** | – |"),
+            "{md}"
+        );
+        // Negative maximum −2.9: within 5% of its size means ≥ −3.045.
+        assert!(
+            md.contains("| **Total** | **-3.0 [-4,-2]** | **-2.9 [-3.5,-2.5]** | -10.0 [-12,-8] |"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn csv_quotes_and_latex_escapes() {
+        let t = table();
+        let csv = t.csv();
+        assert!(csv.contains("Total,\"C, 51\",-10,-12,-8,false"), "{csv}");
+        assert!(csv.contains("Total,Ps⁺,-2.9,-3.5,-2.5,true"), "{csv}");
+        let tex = t.latex();
+        assert!(
+            tex.contains("Ps$^+$") && tex.contains("\\textbf{100.0 [99.5,100]}"),
+            "{tex}"
+        );
+        assert!(tex.contains("\\midrule\nTotal"), "{tex}");
+    }
+}

@@ -56,13 +56,7 @@ fn a_report_from_runs_has_every_table_and_figure() {
     for seed in ["0", "1"] {
         train(dir.path(), "td", seed, "200", "");
         train(dir.path(), "psplus", seed, "200", "");
-        train(
-            dir.path(),
-            "psplus-beta",
-            seed,
-            "200",
-            "nu_floor = 4.0\n",
-        );
+        train(dir.path(), "psplus-beta", seed, "200", "nu_floor = 4.0\n");
     }
     let o = report(dir.path());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

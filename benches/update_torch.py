@@ -137,8 +137,14 @@ def main():
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--updates", type=int, default=50)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--device", default="cpu", help="cpu or cuda (fp32 matmuls; --tf32 allows TF32)")
+    p.add_argument("--tf32", action="store_true")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
+    # Every tensor and module below is created on the device.
+    torch.set_default_device(a.device)
+    torch.backends.cuda.matmul.allow_tf32 = a.tf32
+    torch.backends.cudnn.allow_tf32 = a.tf32
     torch.manual_seed(0)
     gamma, lo, hi = 0.99, -1.0, 1.0
     rule = Rule(a.rule, a.bins, lo, hi, gamma, lo / (1 - gamma), hi / (1 - gamma))
@@ -200,7 +206,11 @@ def main():
     for _ in range(a.updates):
         update()
     elapsed = time.perf_counter() - start
-    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads}))
+    # update() ends in .item(), a device synchronisation, so the timing is complete.
+    extra = {}
+    if a.device.startswith("cuda"):
+        extra = {"gpu": torch.cuda.get_device_name(), "peak_memory_gib": torch.cuda.max_memory_allocated() / 2**30}
+    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, **extra}))
 
 
 if __name__ == "__main__":

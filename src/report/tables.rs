@@ -168,7 +168,7 @@ mod tests {
             rows: vec![
                 (
                     "a".into(),
-                    vec![c(96.0, 90.0, 99.0), c(100.0, 99.5, 100.0), None],
+                    vec![c(96.0, 90.0, 99.0), c(100.0, 99.0, 100.0), None],
                 ),
                 (
                     "Total".into(),
@@ -186,7 +186,7 @@ mod tests {
     fn bold_marks_cells_within_95_percent_of_the_row_maximum() {
         let md = table().markdown();
         assert!(
-            md.contains("| a | **96.0 [90,99]** | **100.0 [99.5,100]** | – |"),
+            md.contains("| a | **96.0 [90,99]** | **100.0 [99,100]** | – |"),
             "{md}"
         );
         // Negative maximum −2.9: within 5% of its size means ≥ −3.045.
@@ -204,7 +204,7 @@ mod tests {
         assert!(csv.contains("Total,Ps⁺,-2.9,-3.5,-2.5,true"), "{csv}");
         let tex = t.latex();
         assert!(
-            tex.contains("Ps$^+$") && tex.contains("\\textbf{100.0 [99.5,100]}"),
+            tex.contains("Ps$^+$") && tex.contains("\\textbf{100.0 [99,100]}"),
             "{tex}"
         );
         assert!(tex.contains("\\midrule\nTotal"), "{tex}");

@@ -5,16 +5,7 @@
 # Usage: benches/gpu_presets.sh BINARY OUTDIR. Each measurement has a time limit (rc 124).
 set -u
 bin=$1 out=$2
-export CUDA_PATH=${CUDA_PATH:-/usr/local/cuda-13.0}
-export LD_LIBRARY_PATH=$CUDA_PATH/lib64:${LD_LIBRARY_PATH:-}
-mkdir -p "$out"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$out/gpu.txt"
-timed() { # NAME LIMIT CMD...
-  local name=$1 limit=$2 t0 rc; shift 2
-  t0=$(date +%s.%N)
-  timeout "$limit" "$@" >"$out/$name.txt" 2>&1; rc=$?
-  echo "== $name: rc $rc, $(awk "BEGIN{printf \"%.1f\", $(date +%s.%N) - $t0}") s"; tail -3 "$out/$name.txt"
-}
+. "$(dirname "$0")/gpu_common.sh"
 # preset: critic width depth, actor width depth, batch, critics (the torch script is 1-step
 # and has no task embedding; burn runs the presets as configured, n-step and all)
 for spec in "d4rl 512 32 512 4 256 2" "exorl 1024 8 1024 8 1024 1" "mt80 2048 16 2048 16 4096 1"; do

@@ -5,17 +5,7 @@
 # compiles and autotunes every kernel (cubecl caches them on disk for later processes).
 set -u
 bin=$1 out=$2
-export CUDA_PATH=${CUDA_PATH:-/usr/local/cuda-13.0}
-export LD_LIBRARY_PATH=$CUDA_PATH/lib64:${LD_LIBRARY_PATH:-}
-mkdir -p "$out"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$out/gpu.txt"
-timed() { # NAME LIMIT CMD...: run under a time limit (rc 124 when hit), keep stdout+stderr
-  # in $out/NAME.txt, print it with the wall time
-  local name=$1 limit=$2 t0 rc; shift 2
-  t0=$(date +%s.%N)
-  timeout "$limit" "$@" >"$out/$name.txt" 2>&1; rc=$?
-  echo "== $name: rc $rc, $(awk "BEGIN{printf \"%.1f\", $(date +%s.%N) - $t0}") s"; cat "$out/$name.txt"
-}
+. "$(dirname "$0")/gpu_common.sh"
 for pass in cold:200 warm:100; do
   timed "update-${pass%:*}" "${pass#*:}" "$bin" bench update --backend cuda --rule psplus --preset pendulum \
     --warmup 1 --updates 20

@@ -96,14 +96,7 @@ fn final_panel(s: &Suite, resamples: usize, seed: u64) -> BarPanel {
             })
         })
         .collect();
-    let references = if s.name == "mt80" {
-        MT80_BASELINES
-            .iter()
-            .map(|(l, v)| (l.to_string(), v / 100.0))
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let references = baselines(&s.name);
     BarPanel {
         title: format!(
             "{} ({} task{})",
@@ -115,6 +108,17 @@ fn final_panel(s: &Suite, resamples: usize, seed: u64) -> BarPanel {
         bars,
         references,
     }
+}
+
+/// The dashed external baselines of a suite's Figure 2 panel (MT80 only), scaled to [0, 1].
+fn baselines(suite: &str) -> Vec<(String, f64)> {
+    if suite != "mt80" {
+        return Vec::new();
+    }
+    MT80_BASELINES
+        .iter()
+        .map(|(l, v)| (l.to_string(), v / 100.0))
+        .collect()
 }
 
 fn paper_panels() -> Result<Vec<BarPanel>, String> {
@@ -144,14 +148,7 @@ fn paper_panels() -> Result<Vec<BarPanel>, String> {
                     })
                 })
                 .collect();
-            let references = if *suite == "mt80" {
-                MT80_BASELINES
-                    .iter()
-                    .map(|(l, v)| (l.to_string(), v / 100.0))
-                    .collect()
-            } else {
-                Vec::new()
-            };
+            let references = baselines(suite);
             Ok(BarPanel {
                 title: title.to_string(),
                 x_label: "normalised score".into(),

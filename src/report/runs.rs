@@ -19,6 +19,8 @@ pub struct Point {
 #[derive(Clone, Debug)]
 pub struct Run {
     pub dir: PathBuf,
+    /// The environment as the run named it (`pendulum`, `d4rl/halfcheetah`, …).
+    pub env: String,
     /// `d4rl`, `exorl`, `mt80`, or the native environment's name (`pendulum`).
     pub suite: String,
     pub task: String,
@@ -134,6 +136,7 @@ fn read(dir: &Path) -> Result<Run, String> {
     Ok(Run {
         curve: curve(&at("metrics.csv"))?,
         dir: dir.to_path_buf(),
+        env: run.env,
         suite,
         task,
         agent,
@@ -209,12 +212,7 @@ impl Run {
 
     /// The lowest return the task's reward bounds allow (for [`super::stats::normalise`]).
     pub fn floor(&self) -> Result<f64, String> {
-        let name = if self.suite == self.task {
-            self.task.clone()
-        } else {
-            format!("{}/{}", self.suite, self.task)
-        };
-        let spec = successrl_deep::env::describe(&name)?;
+        let spec = successrl_deep::env::describe(&self.env)?;
         Ok(spec.reward_range.lo.min(0.0) * spec.max_episode_steps as f64)
     }
 

@@ -1,0 +1,14 @@
+# Shared by the GPU scripts (sourced): the CUDA toolkit for NVRTC, the GPU's name in
+# $out/gpu.txt, and `timed NAME LIMIT CMD...`, which runs CMD under a time limit (rc 124
+# when hit), keeps its stdout+stderr in $out/NAME.txt and prints it with the wall time.
+# Expects $out to be set.
+export CUDA_PATH=${CUDA_PATH:-/usr/local/cuda-13.0}
+export LD_LIBRARY_PATH=$CUDA_PATH/lib64:${LD_LIBRARY_PATH:-}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$out/gpu.txt"
+timed() {
+  local name=$1 limit=$2 t0 rc; shift 2
+  t0=$(date +%s.%N)
+  timeout "$limit" "$@" >"$out/$name.txt" 2>&1; rc=$?
+  echo "== $name: rc $rc, $(awk "BEGIN{printf \"%.1f\", $(date +%s.%N) - $t0}") s"; cat "$out/$name.txt"
+}

@@ -2,6 +2,7 @@
 //! (Rust parent, Python child, binary pipe) against stepping the same task in-process in
 //! Python (`benches/step_inprocess.py`), alternated in the same run.
 
+use crate::bench::median;
 use crate::error::{CliError, CliResult};
 use clap::Args;
 use rand::{Rng, SeedableRng};
@@ -33,11 +34,6 @@ pub struct BridgeBench {
 #[derive(Deserialize)]
 struct InProcess {
     steps_per_second: f64,
-}
-
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
 }
 
 fn through_bridge(

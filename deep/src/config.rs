@@ -59,8 +59,8 @@ pub struct TrainConfig {
     /// Uniform-random actions before the first update.
     pub random_steps: usize,
     pub replay_capacity: usize,
-    /// Offline transitions (a replay file written by the runner); required by the
-    /// offline protocols.
+    /// The offline dataset (a directory made by `successrl data import` or
+    /// [`crate::dataset::writer`]); required by the offline protocols.
     pub offline_data: Option<String>,
     /// Share of each batch drawn from the offline data (`rlpd`: 0.5).
     pub offline_ratio: f64,

@@ -7,7 +7,7 @@
 //! [`losses`], the tensor forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
-//! averaging and parameter snapshots; [`replay`] the buffers; [`env`](mod@env) the environment
+//! averaging and parameter snapshots; [`replay`] the buffers; [`dataset`] the offline datasets and their importers; [`env`](mod@env) the environment
 //! interface; [`config`] the hyper-parameters; [`checkpoint`] save and resume.
 
 pub mod actor;
@@ -16,6 +16,7 @@ pub mod backend;
 pub mod checkpoint;
 pub mod config;
 pub mod critic;
+pub mod dataset;
 pub mod env;
 pub mod heads;
 pub mod losses;

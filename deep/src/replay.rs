@@ -1,5 +1,5 @@
 //! Transition storage with `n`-step segment sampling: the online replay buffer (a ring)
-//! and offline datasets (the same structure, filled once). Segments follow the layout of
+//! and, through [`Segments`], the offline datasets of [`crate::dataset`]. Segments follow the layout of
 //! [`crate::targets`]: they stop at a terminal state, at an episode's end (a truncation
 //! bootstraps from the last next-observation) and at the newest stored transition.
 
@@ -121,41 +121,91 @@ impl Replay {
 
     /// `rows` uniformly drawn `n`-step segments.
     pub fn sample(&self, rows: usize, n: usize, rng: &mut impl Rng) -> Batch {
-        assert!(self.len > 0, "sampling an empty buffer");
-        let mut b = Batch {
-            rows,
-            n,
-            ..Batch::default()
-        };
-        for _ in 0..rows {
-            self.push_segment(&mut b, rng.random_range(0..self.len));
-        }
-        b
+        sample(self, rows, n, rng)
     }
+}
 
-    /// Appends the `b.n`-step segment starting at transition `start` to `b`.
-    fn push_segment(&self, b: &mut Batch, start: usize) {
-        let (o, a, n) = (self.obs_dim, self.action_dim, b.n);
-        b.obs
-            .extend_from_slice(&self.obs[start * o..(start + 1) * o]);
-        b.action
-            .extend_from_slice(&self.action[start * a..(start + 1) * a]);
-        b.task.push(self.task[start]);
-        let mut i = start;
-        for k in 0..n {
-            b.rewards.push(self.reward[i]);
-            b.mask.push(1.0);
-            let last = k + 1 == n || self.episode_end[i] || i == self.newest();
-            if last {
+/// What `n`-step segment sampling needs of a store of transitions: the online ring
+/// ([`Replay`]) and the memory-mapped offline datasets ([`crate::dataset::Dataset`]).
+pub trait Segments {
+    /// The number of transitions a segment may start at.
+    fn starts(&self) -> usize;
+    /// The transition of start `j` (`0 ≤ j < starts()`).
+    fn start(&self, j: usize) -> usize;
+    fn obs(&self, i: usize) -> &[f32];
+    fn action(&self, i: usize) -> &[f32];
+    fn reward(&self, i: usize) -> f32;
+    fn next_obs(&self, i: usize) -> &[f32];
+    fn terminated(&self, i: usize) -> bool;
+    fn task(&self, i: usize) -> u32;
+    /// The transition after `i` in the same episode, if it is stored.
+    fn next_in_episode(&self, i: usize) -> Option<usize>;
+}
+
+/// `rows` segments with uniformly drawn starts.
+pub fn sample(data: &impl Segments, rows: usize, n: usize, rng: &mut impl Rng) -> Batch {
+    assert!(data.starts() > 0, "sampling an empty buffer");
+    let mut b = Batch {
+        rows,
+        n,
+        ..Batch::default()
+    };
+    for _ in 0..rows {
+        push_segment(data, &mut b, data.start(rng.random_range(0..data.starts())));
+    }
+    b
+}
+
+/// Appends the `b.n`-step segment starting at transition `start` to `b`.
+fn push_segment(data: &impl Segments, b: &mut Batch, start: usize) {
+    let n = b.n;
+    b.obs.extend_from_slice(data.obs(start));
+    b.action.extend_from_slice(data.action(start));
+    b.task.push(data.task(start));
+    let mut i = start;
+    for k in 0..n {
+        b.rewards.push(data.reward(i));
+        b.mask.push(1.0);
+        match data.next_in_episode(i) {
+            Some(next) if k + 1 < n => i = next,
+            _ => {
                 b.rewards.extend(std::iter::repeat_n(0.0, n - k - 1));
                 b.mask.extend(std::iter::repeat_n(0.0, n - k - 1));
-                b.terminal.push(if self.terminated[i] { 1.0 } else { 0.0 });
-                b.next_obs
-                    .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+                b.terminal.push(if data.terminated(i) { 1.0 } else { 0.0 });
+                b.next_obs.extend_from_slice(data.next_obs(i));
                 return;
             }
-            i = (i + 1) % self.capacity;
         }
+    }
+}
+
+impl Segments for Replay {
+    fn starts(&self) -> usize {
+        self.len
+    }
+    fn start(&self, j: usize) -> usize {
+        j
+    }
+    fn obs(&self, i: usize) -> &[f32] {
+        &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+    fn action(&self, i: usize) -> &[f32] {
+        &self.action[i * self.action_dim..(i + 1) * self.action_dim]
+    }
+    fn reward(&self, i: usize) -> f32 {
+        self.reward[i]
+    }
+    fn next_obs(&self, i: usize) -> &[f32] {
+        &self.next_obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+    fn terminated(&self, i: usize) -> bool {
+        self.terminated[i]
+    }
+    fn task(&self, i: usize) -> u32 {
+        self.task[i]
+    }
+    fn next_in_episode(&self, i: usize) -> Option<usize> {
+        (!self.episode_end[i] && i != self.newest()).then(|| (i + 1) % self.capacity)
     }
 }
 
@@ -187,7 +237,7 @@ mod tests {
             n,
             ..Batch::default()
         };
-        r.push_segment(&mut b, start);
+        push_segment(r, &mut b, start);
         b
     }
 

@@ -11,7 +11,8 @@ use crate::agent::{Agent, UpdateStats};
 use crate::checkpoint::{self, RngState, read_tensors, write_tensors};
 use crate::config::Config;
 use crate::env::{self, Environment};
-use crate::replay::{Replay, Transition};
+use crate::dataset::Dataset;
+use crate::replay::{self, Replay, Transition};
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -473,37 +474,49 @@ fn evaluate(
 
 fn sample(
     replay: &Replay,
-    offline: Option<&Replay>,
+    offline: Option<&Dataset>,
     online: bool,
     cfg: &Config,
     rng: &mut ChaCha8Rng,
 ) -> crate::replay::Batch {
     let (rows, n) = (cfg.agent.batch_size, cfg.agent.n_step);
     match (offline, online) {
-        (Some(data), false) => data.sample(rows, n, rng),
+        (Some(data), false) => replay::sample(data, rows, n, rng),
         (Some(data), true) if cfg.train.offline_ratio > 0.0 => {
             let from_offline = (rows as f64 * cfg.train.offline_ratio).round() as usize;
-            data.sample(from_offline, n, rng)
+            replay::sample(data, from_offline, n, rng)
                 .concat(replay.sample(rows - from_offline, n, rng))
         }
         _ => replay.sample(rows, n, rng),
     }
 }
 
-fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Replay, String> {
-    let data = Replay::load(path)?;
-    if data.len == 0 {
+/// The offline data of a run on `spec.name`: the whole dataset, or for multitask data
+/// (MT80) the named task's transitions at its native widths.
+fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Dataset, String> {
+    let mut data = Dataset::open(path)?;
+    if let Some(task) = &data.meta.task
+        && data.meta.tasks == 1
+        && task != &spec.name
+    {
         return Err(format!(
-            "{}: the offline data holds no transitions",
-            path.display()
+            "{}: the dataset was imported for {task}, this run is on {}",
+            path.display(),
+            spec.name
         ));
     }
-    if (data.obs_dim, data.action_dim) != (spec.obs_dim, spec.action_dim) {
+    if data.meta.tasks > 1 {
+        let task = match spec.name.split_once('/') {
+            Some((suite, name)) => env::suites::find(suite, name)?,
+            None => return Err(format!("{}: multitask data, but {} is not a task of its suite", path.display(), spec.name)),
+        };
+        data = data.select_task(task.index as u32, spec.obs_dim, spec.action_dim)?;
+    }
+    if data.widths() != (spec.obs_dim, spec.action_dim) {
+        let (o, a) = data.widths();
         return Err(format!(
-            "{}: transitions are {}-d observations and {}-d actions, env {} has {} and {}",
+            "{}: transitions are {o}-d observations and {a}-d actions, env {} has {} and {}",
             path.display(),
-            data.obs_dim,
-            data.action_dim,
             spec.name,
             spec.obs_dim,
             spec.action_dim

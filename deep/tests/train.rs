@@ -168,11 +168,10 @@ fn non_finite_updates_stop_the_run_and_keep_the_last_checkpoint() {
 }
 
 #[test]
-fn offline_protocols_train_from_a_replay_file() {
+fn offline_protocols_train_from_a_dataset() {
     let dir = tempfile::tempdir().unwrap();
-    let source = dir.path().join("source");
-    run(&spec("td", 300, &source), false, &mut |_| {}).unwrap();
-    let data = source.join("checkpoint/replay.bin");
+    let data = dir.path().join("pendulum-random");
+    random_dataset(&data, 3);
     for (protocol, online_steps) in [("rlpd", 200), ("offline-online", 100), ("offline", 0)] {
         let out = dir.path().join(protocol);
         let mut s = spec("c51", 200, &out);
@@ -204,9 +203,44 @@ fn offline_protocols_train_from_a_replay_file() {
     }
     let mut bad = spec("td", 100, &dir.path().join("bad"));
     bad.config.train.protocol = "rlpd".into();
-    bad.config.train.offline_data = Some(dir.path().join("missing.replay").display().to_string());
+    bad.config.train.offline_data = Some(dir.path().join("missing").display().to_string());
     let err = run(&bad, false, &mut |_| {}).unwrap_err();
-    assert!(err.contains("missing.replay"), "{err}");
+    assert!(err.contains("missing") && err.contains("not a dataset"), "{err}");
+}
+
+/// `episodes` uniform-random Pendulum episodes as an offline dataset.
+fn random_dataset(out: &std::path::Path, episodes: u64) {
+    use successrl_deep::dataset::writer::{Episode, Writer};
+    let mut env = Pendulum::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut w = Writer::create(out, 3, 1, 1).unwrap();
+    for e in 0..episodes {
+        let mut obs = env.reset(e).unwrap();
+        let (mut actions, mut rewards) = (vec![], vec![]);
+        loop {
+            let a = [rng.random_range(-1.0f32..1.0)];
+            let step = env.step(&a).unwrap();
+            obs.extend(&step.obs);
+            actions.push(a[0]);
+            rewards.push(step.reward);
+            if step.truncated || step.terminated {
+                break;
+            }
+        }
+        let t = rewards.len();
+        let mut truncated = vec![false; t];
+        truncated[t - 1] = true;
+        w.episode(&Episode {
+            observations: &obs,
+            actions: &actions,
+            rewards: &rewards,
+            terminated: &vec![false; t],
+            truncated: &truncated,
+            task: 0,
+        })
+        .unwrap();
+    }
+    w.finish(None, Default::default()).unwrap();
 }
 
 /// Mean return of a uniform-random policy over 10 episodes (the baseline).

@@ -351,7 +351,7 @@ impl Drop for Bridge {
 }
 
 /// Keeps the last [`STDERR_TAIL`] bytes the child writes to stderr.
-fn keep_tail(pipe: impl Read, tail: &Mutex<VecDeque<u8>>) {
+pub(crate) fn keep_tail(pipe: impl Read, tail: &Mutex<VecDeque<u8>>) {
     let mut pipe = BufReader::new(pipe);
     let mut chunk = [0u8; 1024];
     while let Ok(n) = pipe.read(&mut chunk) {

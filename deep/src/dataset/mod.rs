@@ -1,0 +1,355 @@
+//! Offline datasets in one canonical on-disk format, memory-mapped so that a dataset far
+//! larger than memory (TD-MPC2's 545 M MT80 transitions) is sampled without being loaded.
+//!
+//! A dataset is a directory, written by [`writer::Writer`] (into `DIR.partial`, renamed to
+//! `DIR` only when complete) from the importers of [`import`] (Minari, ExORL, TD-MPC2):
+//!
+//! | file | contents (little-endian) |
+//! |---|---|
+//! | `meta.json` | [`Meta`]: widths, counts, provenance, reference scores |
+//! | `observations.f32` | `[transitions + episodes, obs_dim]`: each episode's reset observation, then one row per step |
+//! | `actions.f32` | `[transitions, action_dim]` in the agent's units `[−1, 1]` |
+//! | `rewards.f64` | `[transitions]`, as the source stores them |
+//! | `flags.u8` | `[transitions]`: bit 0 terminated, bit 1 truncated |
+//! | `episodes.u64` | `[episodes + 1]`: the first transition of each episode, then `transitions` |
+//! | `tasks.u32` | `[episodes]`: the task index of each episode (0 for single-task data) |
+//!
+//! Transition `i` of episode `e` goes from observation row `i + e` to row `i + e + 1`, so
+//! observations are stored once (the `t`/`t + 1` alignment of every source is resolved at
+//! import). The last transition of an episode ends it: a termination is terminal, anything
+//! else bootstraps from the final observation (Section 3's treatment of time limits).
+
+pub mod import;
+pub mod writer;
+
+use crate::replay::Segments;
+use memmap2::Mmap;
+use serde::{Deserialize, Serialize};
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+
+#[cfg(target_endian = "big")]
+compile_error!("the dataset format is little-endian and memory-mapped as is");
+
+/// The format tag in `meta.json`.
+pub const FORMAT: &str = "successrl-dataset-1";
+
+/// `meta.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Meta {
+    pub format: String,
+    pub obs_dim: usize,
+    pub action_dim: usize,
+    pub episodes: usize,
+    pub transitions: usize,
+    /// Task slots of multitask data (80 for MT80); 1 otherwise.
+    pub tasks: usize,
+    /// Action values outside `[−1, 1]` in the source, clipped at import.
+    pub clipped_actions: u64,
+    /// The registry task (`suite/task`) the data was checked against at import, if any.
+    pub task: Option<String>,
+    pub source: Provenance,
+}
+
+/// Where a dataset came from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `minari`, `exorl`, `tdmpc2`.
+    pub format: String,
+    pub path: String,
+    pub dataset_id: Option<String>,
+    /// The reference scores of normalised returns, `(R − min) / (max − min)`.
+    pub ref_min_score: Option<f64>,
+    pub ref_max_score: Option<f64>,
+    /// The task whose reward function relabelled the data (ExORL).
+    pub relabelled_for: Option<String>,
+}
+
+/// A memory-mapped dataset; [`Segments`] samples it like the replay buffer.
+pub struct Dataset {
+    pub meta: Meta,
+    pub dir: PathBuf,
+    observations: Mmap,
+    actions: Mmap,
+    rewards: Mmap,
+    flags: Mmap,
+    episodes: Mmap,
+    tasks: Mmap,
+    /// Widths served to the agent: the stored ones, or a single task's native ones.
+    obs_width: usize,
+    action_width: usize,
+    /// The transitions segments may start at (`None`: all of them).
+    selection: Option<Vec<u64>>,
+}
+
+const TERMINATED: u8 = 1;
+const TRUNCATED: u8 = 2;
+
+impl Dataset {
+    /// Opens a dataset directory, checking every file's size against `meta.json`.
+    pub fn open(dir: &Path) -> Result<Self, String> {
+        let meta_path = dir.join("meta.json");
+        if !meta_path.exists() {
+            let partial = writer::partial(dir).exists();
+            return Err(format!(
+                "{}: not a dataset (no meta.json){}; `successrl data import` makes one",
+                dir.display(),
+                if partial {
+                    " — an import into it did not finish"
+                } else {
+                    ""
+                }
+            ));
+        }
+        let text = fs::read_to_string(&meta_path)
+            .map_err(|e| format!("{}: {e}", meta_path.display()))?;
+        let meta: Meta =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", meta_path.display()))?;
+        if meta.format != FORMAT {
+            return Err(format!(
+                "{}: format `{}`, this build reads `{FORMAT}`",
+                meta_path.display(),
+                meta.format
+            ));
+        }
+        let (n, e) = (meta.transitions, meta.episodes);
+        let map = |name: &str, items: usize, size: usize| -> Result<Mmap, String> {
+            let path = dir.join(name);
+            let file = File::open(&path).map_err(|err| format!("{}: {err}", path.display()))?;
+            let len = file
+                .metadata()
+                .map_err(|err| format!("{}: {err}", path.display()))?
+                .len();
+            if len != (items * size) as u64 {
+                return Err(format!(
+                    "{}: {len} bytes, meta.json implies {items} values of {size} bytes \
+                     (truncated or from another dataset?)",
+                    path.display()
+                ));
+            }
+            // SAFETY: the files are opened read-only and a finished dataset is never
+            // rewritten in place (imports write a new directory and rename it).
+            unsafe { Mmap::map(&file) }.map_err(|err| format!("{}: {err}", path.display()))
+        };
+        let data = Self {
+            observations: map("observations.f32", (n + e) * meta.obs_dim, 4)?,
+            actions: map("actions.f32", n * meta.action_dim, 4)?,
+            rewards: map("rewards.f64", n, 8)?,
+            flags: map("flags.u8", n, 1)?,
+            episodes: map("episodes.u64", e + 1, 8)?,
+            tasks: map("tasks.u32", e, 4)?,
+            obs_width: meta.obs_dim,
+            action_width: meta.action_dim,
+            selection: None,
+            dir: dir.to_path_buf(),
+            meta,
+        };
+        data.check_index()?;
+        Ok(data)
+    }
+
+    /// Episode offsets must rise from 0 to `transitions`, task indices fit the slots.
+    fn check_index(&self) -> Result<(), String> {
+        let starts = self.episode_starts();
+        let file = self.dir.join("episodes.u64");
+        if starts.first() != Some(&0) || starts.last() != Some(&(self.meta.transitions as u64)) {
+            return Err(format!(
+                "{}: must run from 0 to {} transitions",
+                file.display(),
+                self.meta.transitions
+            ));
+        }
+        if let Some(e) = starts.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(format!("{}: episode {e} is empty", file.display()));
+        }
+        if let Some(e) = self.task_of().iter().position(|&t| t as usize >= self.meta.tasks) {
+            return Err(format!(
+                "{}: episode {e} has task {} of {} slots",
+                self.dir.join("tasks.u32").display(),
+                self.task_of()[e],
+                self.meta.tasks
+            ));
+        }
+        Ok(())
+    }
+
+    fn episode_starts(&self) -> &[u64] {
+        bytemuck::cast_slice(&self.episodes)
+    }
+
+    fn task_of(&self) -> &[u32] {
+        bytemuck::cast_slice(&self.tasks)
+    }
+
+    fn rewards(&self) -> &[f64] {
+        bytemuck::cast_slice(&self.rewards)
+    }
+
+    /// The episode holding transition `i`.
+    fn episode(&self, i: usize) -> usize {
+        self.episode_starts().partition_point(|&s| s <= i as u64) - 1
+    }
+
+    fn obs_row(&self, row: usize) -> &[f32] {
+        let d = self.meta.obs_dim;
+        let all: &[f32] = bytemuck::cast_slice(&self.observations);
+        &all[row * d..row * d + self.obs_width]
+    }
+
+    /// The widths segments are served with.
+    pub fn widths(&self) -> (usize, usize) {
+        (self.obs_width, self.action_width)
+    }
+
+    /// The data of one task of a multitask dataset at its native widths (MT80 pads every
+    /// task to the largest one's, Appendix A; the padding is dropped, not learned from).
+    pub fn select_task(
+        mut self,
+        task: u32,
+        obs_dim: usize,
+        action_dim: usize,
+    ) -> Result<Self, String> {
+        if obs_dim > self.meta.obs_dim || action_dim > self.meta.action_dim {
+            return Err(format!(
+                "{}: holds {}-d observations and {}-d actions, task {task} needs {obs_dim} and \
+                 {action_dim}",
+                self.dir.display(),
+                self.meta.obs_dim,
+                self.meta.action_dim
+            ));
+        }
+        let starts = self.episode_starts();
+        let selection: Vec<u64> = self
+            .task_of()
+            .iter()
+            .enumerate()
+            .filter(|&(_, &t)| t == task)
+            .flat_map(|(e, _)| starts[e]..starts[e + 1])
+            .collect();
+        if selection.is_empty() {
+            return Err(format!(
+                "{}: holds no transitions of task {task}",
+                self.dir.display()
+            ));
+        }
+        self.selection = Some(selection);
+        self.obs_width = obs_dim;
+        self.action_width = action_dim;
+        Ok(self)
+    }
+
+    /// Counts, widths, reward statistics and episode lengths (`successrl data inspect`).
+    pub fn summary(&self) -> Summary {
+        let rewards = self.rewards();
+        let flags: &[u8] = &self.flags;
+        let lengths: Vec<u64> = self
+            .episode_starts()
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .collect();
+        let mut per_task = vec![0usize; self.meta.tasks];
+        for (e, &t) in self.task_of().iter().enumerate() {
+            per_task[t as usize] += lengths[e] as usize;
+        }
+        Summary {
+            reward_min: rewards.iter().copied().fold(f64::INFINITY, f64::min),
+            reward_max: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            reward_mean: rewards.iter().sum::<f64>() / rewards.len() as f64,
+            terminations: flags.iter().filter(|&&f| f & TERMINATED != 0).count(),
+            truncations: flags.iter().filter(|&&f| f & TRUNCATED != 0).count(),
+            episode_min: lengths.iter().copied().min().unwrap_or(0) as usize,
+            episode_max: lengths.iter().copied().max().unwrap_or(0) as usize,
+            episode_mean: self.meta.transitions as f64 / self.meta.episodes as f64,
+            per_task,
+        }
+    }
+
+    /// Transition `i` in the stored widths, as the importer wrote it (tests, inspection).
+    pub fn transition(&self, i: usize) -> StoredTransition {
+        let e = self.episode(i);
+        let d = self.meta.obs_dim;
+        let all: &[f32] = bytemuck::cast_slice(&self.observations);
+        let a = self.meta.action_dim;
+        let actions: &[f32] = bytemuck::cast_slice(&self.actions);
+        StoredTransition {
+            obs: all[(i + e) * d..(i + e + 1) * d].to_vec(),
+            action: actions[i * a..(i + 1) * a].to_vec(),
+            reward: self.rewards()[i],
+            next_obs: all[(i + e + 1) * d..(i + e + 2) * d].to_vec(),
+            terminated: self.flags[i] & TERMINATED != 0,
+            truncated: self.flags[i] & TRUNCATED != 0,
+            episode: e,
+            task: self.task_of()[e],
+        }
+    }
+}
+
+/// One transition as stored.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredTransition {
+    pub obs: Vec<f32>,
+    pub action: Vec<f32>,
+    pub reward: f64,
+    pub next_obs: Vec<f32>,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub episode: usize,
+    pub task: u32,
+}
+
+/// What [`Dataset::summary`] reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    pub reward_min: f64,
+    pub reward_max: f64,
+    pub reward_mean: f64,
+    pub terminations: usize,
+    pub truncations: usize,
+    pub episode_min: usize,
+    pub episode_max: usize,
+    pub episode_mean: f64,
+    /// Transitions per task slot.
+    pub per_task: Vec<usize>,
+}
+
+impl Segments for Dataset {
+    fn starts(&self) -> usize {
+        self.selection
+            .as_ref()
+            .map_or(self.meta.transitions, Vec::len)
+    }
+    fn start(&self, j: usize) -> usize {
+        self.selection.as_ref().map_or(j, |s| s[j] as usize)
+    }
+    fn obs(&self, i: usize) -> &[f32] {
+        self.obs_row(i + self.episode(i))
+    }
+    fn action(&self, i: usize) -> &[f32] {
+        let a = self.meta.action_dim;
+        let all: &[f32] = bytemuck::cast_slice(&self.actions);
+        &all[i * a..i * a + self.action_width]
+    }
+    fn reward(&self, i: usize) -> f32 {
+        self.rewards()[i] as f32
+    }
+    fn next_obs(&self, i: usize) -> &[f32] {
+        self.obs_row(i + self.episode(i) + 1)
+    }
+    fn terminated(&self, i: usize) -> bool {
+        self.flags[i] & TERMINATED != 0
+    }
+    fn task(&self, i: usize) -> u32 {
+        // Single-task views are task 0 of their agent.
+        match self.selection {
+            Some(_) => 0,
+            None => self.task_of()[self.episode(i)],
+        }
+    }
+    fn next_in_episode(&self, i: usize) -> Option<usize> {
+        let end = self.episode_starts()[self.episode(i) + 1] as usize;
+        (i + 1 < end).then_some(i + 1)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,247 @@
+//! Writes a dataset episode by episode (streaming: memory holds one episode), checking
+//! each one, into `DIR.partial`; [`Writer::finish`] writes `meta.json` last and renames
+//! the directory, so an interrupted import never leaves something that opens as complete.
+
+use super::{FORMAT, Meta, Provenance, TERMINATED, TRUNCATED};
+use std::fs::{self, File};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// One episode of `T` steps as the importers hand it over.
+pub struct Episode<'a> {
+    /// `[(T + 1) · obs_dim]`: the reset observation, then the observation after each step.
+    pub observations: &'a [f32],
+    /// `[T · action_dim]` in `[−1, 1]`.
+    pub actions: &'a [f32],
+    pub rewards: &'a [f64],
+    pub terminated: &'a [bool],
+    pub truncated: &'a [bool],
+    pub task: u32,
+}
+
+pub struct Writer {
+    out: PathBuf,
+    tmp: PathBuf,
+    obs_dim: usize,
+    action_dim: usize,
+    tasks: usize,
+    files: [BufWriter<File>; 6],
+    episodes: usize,
+    transitions: u64,
+    clipped_actions: u64,
+}
+
+/// Where an unfinished dataset `dir` is written.
+pub fn partial(dir: &Path) -> PathBuf {
+    let mut name = dir.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial");
+    dir.with_file_name(name)
+}
+
+const FILES: [&str; 6] = [
+    "observations.f32",
+    "actions.f32",
+    "rewards.f64",
+    "flags.u8",
+    "episodes.u64",
+    "tasks.u32",
+];
+
+impl Writer {
+    /// Starts a dataset at `out` (which must not exist; a stale `out.partial` is replaced).
+    pub fn create(
+        out: &Path,
+        obs_dim: usize,
+        action_dim: usize,
+        tasks: usize,
+    ) -> Result<Self, String> {
+        if out.exists() {
+            return Err(format!(
+                "{}: already exists; remove it or choose another --out",
+                out.display()
+            ));
+        }
+        if obs_dim == 0 || action_dim == 0 || tasks == 0 {
+            return Err(format!(
+                "{}: observation width {obs_dim}, action width {action_dim} and {tasks} task \
+                 slots: all must be positive",
+                out.display()
+            ));
+        }
+        let tmp = partial(out);
+        if tmp.exists() {
+            fs::remove_dir_all(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        }
+        fs::create_dir_all(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        let open = |name: &str| {
+            let path = tmp.join(name);
+            File::create(&path)
+                .map(|f| BufWriter::with_capacity(1 << 20, f))
+                .map_err(|e| format!("{}: {e}", path.display()))
+        };
+        let files = [
+            open(FILES[0])?,
+            open(FILES[1])?,
+            open(FILES[2])?,
+            open(FILES[3])?,
+            open(FILES[4])?,
+            open(FILES[5])?,
+        ];
+        let mut w = Self {
+            out: out.to_path_buf(),
+            tmp,
+            obs_dim,
+            action_dim,
+            tasks,
+            files,
+            episodes: 0,
+            transitions: 0,
+            clipped_actions: 0,
+        };
+        w.put(4, &0u64.to_le_bytes())?;
+        Ok(w)
+    }
+
+    fn put(&mut self, file: usize, bytes: &[u8]) -> Result<(), String> {
+        self.files[file]
+            .write_all(bytes)
+            .map_err(|e| format!("{}: {e}", self.tmp.join(FILES[file]).display()))
+    }
+
+    /// Appends an episode after checking it; the error says which key and step is wrong
+    /// (the caller prefixes the source file and episode).
+    pub fn episode(&mut self, ep: &Episode) -> Result<(), String> {
+        self.check(ep)?;
+        let flags: Vec<u8> = ep
+            .terminated
+            .iter()
+            .zip(ep.truncated)
+            .enumerate()
+            .map(|(t, (&term, &trunc))| {
+                let last = t + 1 == ep.rewards.len();
+                // The last step ends the episode: terminal, or else a truncation.
+                match (term, trunc || last) {
+                    (true, _) => TERMINATED,
+                    (false, true) => TRUNCATED,
+                    _ => 0,
+                }
+            })
+            .collect();
+        // Actions outside the bounds (recorded before a simulator's own clipping) are
+        // clipped to what the simulator applied, and counted in meta.json.
+        let outside = ep.actions.iter().filter(|a| a.abs() > 1.0).count();
+        let actions: Vec<f32> = ep.actions.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+        self.clipped_actions += outside as u64;
+        self.put(0, bytemuck::cast_slice(ep.observations))?;
+        self.put(1, bytemuck::cast_slice(&actions))?;
+        self.put(2, bytemuck::cast_slice(ep.rewards))?;
+        self.put(3, &flags)?;
+        self.transitions += ep.rewards.len() as u64;
+        self.put(4, &self.transitions.to_le_bytes())?;
+        self.put(5, &ep.task.to_le_bytes())?;
+        self.episodes += 1;
+        Ok(())
+    }
+
+    fn check(&self, ep: &Episode) -> Result<(), String> {
+        let t = ep.rewards.len();
+        if t == 0 {
+            return Err("the episode has no steps".into());
+        }
+        let sizes = [
+            ("observations", ep.observations.len(), (t + 1) * self.obs_dim),
+            ("actions", ep.actions.len(), t * self.action_dim),
+            ("terminations", ep.terminated.len(), t),
+            ("truncations", ep.truncated.len(), t),
+        ];
+        for (key, got, want) in sizes {
+            if got != want {
+                return Err(format!(
+                    "key '{key}' has {got} values, expected {want} for {t} steps"
+                ));
+            }
+        }
+        if ep.task as usize >= self.tasks {
+            return Err(format!("task {} of {} task slots", ep.task, self.tasks));
+        }
+        if let Some(i) = ep.rewards.iter().position(|r| !r.is_finite()) {
+            return Err(format!("key 'rewards': step {i} is {}", ep.rewards[i]));
+        }
+        let width = [
+            ("observations", ep.observations, self.obs_dim),
+            ("actions", ep.actions, self.action_dim),
+        ];
+        for (key, values, d) in width {
+            if let Some(i) = values.iter().position(|x| !x.is_finite()) {
+                return Err(format!(
+                    "key '{key}': row {} column {} is {}",
+                    i / d,
+                    i % d,
+                    values[i]
+                ));
+            }
+        }
+        let early = |flags: &[bool]| flags[..t - 1].iter().position(|&f| f);
+        for (key, flags) in [
+            ("terminations", ep.terminated),
+            ("truncations", ep.truncated),
+        ] {
+            if let Some(i) = early(flags) {
+                return Err(format!(
+                    "key '{key}' is set at step {i}, before the episode's last step {}",
+                    t - 1
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Transitions written so far.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+
+    /// Flushes, writes `meta.json` and renames `DIR.partial` to `DIR`.
+    pub fn finish(mut self, task: Option<String>, source: Provenance) -> Result<Meta, String> {
+        if self.episodes == 0 {
+            let _ = fs::remove_dir_all(&self.tmp);
+            return Err(format!("{}: no episodes to write", self.out.display()));
+        }
+        for (file, name) in self.files.iter_mut().zip(FILES) {
+            let path = self.tmp.join(name);
+            file.flush()
+                .and_then(|_| file.get_ref().sync_all())
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        let meta = Meta {
+            format: FORMAT.into(),
+            obs_dim: self.obs_dim,
+            action_dim: self.action_dim,
+            episodes: self.episodes,
+            transitions: self.transitions as usize,
+            tasks: self.tasks,
+            clipped_actions: self.clipped_actions,
+            task,
+            source,
+        };
+        let path = self.tmp.join("meta.json");
+        let json = serde_json::to_string_pretty(&meta).map_err(|e| e.to_string())?;
+        fs::write(&path, json + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        fs::rename(&self.tmp, &self.out).map_err(|e| {
+            format!(
+                "renaming {} to {}: {e}",
+                self.tmp.display(),
+                self.out.display()
+            )
+        })?;
+        Ok(meta)
+    }
+}
+
+impl Drop for Writer {
+    /// An import that fails or is abandoned removes its partial directory (after
+    /// [`Writer::finish`] renamed it there is nothing left to remove).
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.tmp);
+    }
+}

@@ -10,6 +10,7 @@ mod bench_bridge;
 mod bench_tabular;
 mod bench_update;
 mod beta_plot;
+mod data;
 mod error;
 mod generate;
 mod plot;
@@ -74,6 +75,9 @@ enum Command {
     },
     /// Train a deep SAC-style agent with one value-learning rule (resumable).
     Train(train::TrainArgs),
+    /// Offline datasets: import (Minari, ExORL, TD-MPC2), inspect, collect.
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// List the benchmark tasks (dimensions, episode length, reward range, dataset).
     Tasks(tasks::TasksArgs),
     /// Tables 4–6 and Figures 2–4 (bootstrap CIs) from a directory of training runs.
@@ -102,6 +106,7 @@ fn main() -> ExitCode {
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
         Command::Train(args) => train::run_train(&args),
+        Command::Data(cmd) => data::run(&cmd),
         Command::Tasks(args) => tasks::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Generate(args) => generate::run(&args),

@@ -37,7 +37,7 @@ pub struct TrainArgs {
     /// Override train.total_steps.
     #[arg(long)]
     steps: Option<usize>,
-    /// Override train.offline_data (a replay file of offline transitions).
+    /// Override train.offline_data (a dataset directory from `successrl data import`).
     #[arg(long)]
     offline_data: Option<PathBuf>,
     /// Compute backend: flex (CPU, default), ndarray, cuda (builds with those features).

@@ -491,6 +491,22 @@ fn sample(
     }
 }
 
+/// The trained agent of a run directory (its latest checkpoint) and the env it was
+/// trained on, e.g. as the behaviour policy of `successrl data collect`.
+pub fn load_agent(run_dir: &Path, device: &Device) -> Result<(Agent, String), String> {
+    let dir = checkpoint::latest(run_dir)
+        .ok_or_else(|| format!("{}: no checkpoint (not a training run?)", run_dir.display()))?;
+    let state = read_state(&dir)?;
+    let path = run_dir.join("config.toml");
+    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let cfg = Config::parse(&text, &path.display().to_string())?;
+    let spec = env::describe(&state.env)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut agent = Agent::new(&cfg.agent, &spec, &[spec.action_dim], device, &mut rng)?;
+    agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
+    Ok((agent, state.env))
+}
+
 /// The offline data of a run on `spec.name`: the whole dataset, or for multitask data
 /// (MT80) the named task's transitions at its native widths.
 fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Dataset, String> {

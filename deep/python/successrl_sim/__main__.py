@@ -5,7 +5,8 @@
 Started by the Rust runner (`deep/src/env/bridge.rs`), one process per environment.
 ``--fault KIND:STEP`` makes the child misbehave at a given step so the runner's handling
 of crashes (``crash``), hangs (``hang``), non-finite outputs (``nan``) and broken
-frames (``garbage``) can be tested against a real child.
+frames (``garbage``) can be tested against a real child. ``--collect-minari`` /
+``--collect-exorl`` also record what is served as a dataset (see `collect.py`).
 """
 
 import argparse
@@ -20,6 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 import numpy as np  # noqa: E402
 
+from . import collect  # noqa: E402
 from . import protocol as p  # noqa: E402
 from .sources import make  # noqa: E402
 
@@ -31,6 +33,7 @@ def parse():
     ap.add_argument("--episode-steps", type=int, required=True)
     ap.add_argument("--action-repeat", type=int, default=1)
     ap.add_argument("--fault", default=None, help="crash|hang|nan|garbage:STEP")
+    collect.add_args(ap)
     return ap.parse_args()
 
 
@@ -109,6 +112,7 @@ def main():
     sys.stdout = sys.stderr
     try:
         env = make(args.source, args.name, args.episode_steps, args.action_repeat)
+        hook = collect.make_hook(args, env)
     except Exception:
         fail(out, f"constructing {args.source}:{args.name} failed:\n{traceback.format_exc()}")
     out.write(p.HELLO.pack(p.MAGIC, env.obs_dim, env.action_dim))
@@ -120,6 +124,7 @@ def main():
             if op == p.RESET:
                 (seed,) = p.SEED.unpack(inp.read(p.SEED.size))
                 obs = checked(env.reset(seed), env.obs_dim)
+                hook.reset(obs)
                 out.write(bytes([p.OK]) + obs.tobytes())
             elif op == p.STEP:
                 action = np.frombuffer(inp.read(4 * env.action_dim), "<f4")
@@ -135,8 +140,10 @@ def main():
                     | (p.SUCCESS if success else 0)
                 )
                 obs = checked(obs, env.obs_dim)
+                hook.step(action, obs, reward, terminated, truncated)
                 out.write(p.STEP_HEAD.pack(p.OK, reward, flags) + obs.tobytes())
             elif op == p.QUIT:
+                hook.quit()
                 return
             else:
                 fail(out, f"unknown request byte {op!r}")

@@ -317,15 +317,15 @@ def _exorl_files(source):
     return [(idx, length, os.path.join(folder, name)) for idx, length, name in sorted(files)]
 
 
-def _npz_arrays(path, keys):
+def _npz_arrays(where, path, keys):
     try:
         with np.load(path) as z:
             missing = [k for k in keys if k not in z.files]
             if missing:
-                raise DataError(f"{path}: missing key '{missing[0]}' (has {sorted(z.files)})")
+                raise DataError(f"{where}: missing key '{missing[0]}' (has {sorted(z.files)})")
             return {k: z[k] for k in keys}
     except (zipfile.BadZipFile, ValueError, EOFError, OSError, zlib.error) as e:
-        raise DataError(f"{path}: corrupt npz ({type(e).__name__}: {e})") from None
+        raise DataError(f"{where}: corrupt npz ({type(e).__name__}: {e})") from None
 
 
 def relabel(env, states):
@@ -342,13 +342,10 @@ def relabel(env, states):
 
 def _exorl_episode(idx, length, path, env):
     where = f"{path}: episode_{idx}"
-    a = _npz_arrays(path, ("observation", "action", "discount", "physics"))
-    obs = a["observation"]
-    if obs.ndim != 2 or obs.dtype.kind not in "fiu" or len(obs) < 2:
-        raise DataError(f"{where}: key 'observation' has shape {obs.shape} dtype {obs.dtype}, expected [T+1, obs] floats")
-    steps = len(obs) - 1
-    if length != steps:
-        raise DataError(f"{where}: file name says {length} steps, key 'observation' has {len(obs)} rows")
+    a = _npz_arrays(where, path, ("observation", "action", "discount", "physics"))
+    steps = len(a["observation"]) - 1 if a["observation"].ndim else -1
+    if steps < 1 or length != steps:
+        raise DataError(f"{where}: key 'observation' has shape {a['observation'].shape}, the file name says {length} steps (T+1 rows)")
     widths = {"observation": env.obs_dim, "action": env.action_dim, "discount": 1,
               "physics": env.env.physics.get_state().size}
     for key, width in widths.items():

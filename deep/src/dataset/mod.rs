@@ -19,6 +19,7 @@
 //! import). The last transition of an episode ends it: a termination is terminal, anything
 //! else bootstraps from the final observation (Section 3's treatment of time limits).
 
+pub mod collect;
 pub mod import;
 pub mod writer;
 

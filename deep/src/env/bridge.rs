@@ -39,6 +39,8 @@ pub struct BridgeOptions {
     pub start_timeout: Duration,
     /// For one reset or step.
     pub step_timeout: Duration,
+    /// More server flags (the collectors of `successrl data collect`).
+    pub extra_args: Vec<String>,
 }
 
 impl BridgeOptions {
@@ -72,6 +74,7 @@ impl BridgeOptions {
             package_dir: repo.join("python"),
             start_timeout: Duration::from_secs_f64(step.max(120.0)),
             step_timeout: Duration::from_secs_f64(step),
+            extra_args: Vec::new(),
         })
     }
 }
@@ -122,6 +125,7 @@ impl Bridge {
             .args(["--source", &task.source, "--name", &task.id])
             .args(["--episode-steps", &task.episode_steps.to_string()])
             .args(["--action-repeat", &task.action_repeat.to_string()])
+            .args(&options.extra_args)
             .env("PYTHONPATH", &options.package_dir)
             .env("MUJOCO_GL", "disable")
             .env("PYTHONUNBUFFERED", "1")
@@ -180,6 +184,31 @@ impl Bridge {
         }
         bridge.timeout = options.step_timeout;
         Ok(bridge)
+    }
+
+    /// Asks the child to quit and waits up to `timeout` for a clean exit (collectors
+    /// write their dataset then); anything else is an error with its stderr tail.
+    pub fn finish(mut self, timeout: Duration) -> Result<(), String> {
+        self.write(b"Q", "finishing")?;
+        self.stdin = None;
+        let deadline = Instant::now() + timeout;
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) if status.success() => {
+                    self.dead = Some("finished".into());
+                    return Ok(());
+                }
+                Ok(Some(_)) => return Err(self.fail("failed while finishing")),
+                Ok(None) if Instant::now() > deadline => {
+                    return Err(self.fail(&format!(
+                        "did not finish within {:.0} s",
+                        timeout.as_secs_f64()
+                    )));
+                }
+                Ok(None) => thread::sleep(Duration::from_millis(20)),
+                Err(e) => return Err(self.fail(&format!("could not be waited for ({e})"))),
+            }
+        }
     }
 
     /// The child's process id.

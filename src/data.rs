@@ -1,0 +1,260 @@
+//! `successrl data import | inspect | collect`: offline datasets for the protocols of
+//! Appendix A (see `successrl_deep::dataset`).
+
+use crate::error::{CliError, CliResult};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use successrl_deep::dataset::collect::{self, Layout, Policy};
+use successrl_deep::dataset::import::{self, Format};
+use successrl_deep::dataset::{Dataset, Meta};
+use successrl_deep::env::suites::{self, Task};
+
+#[derive(Subcommand)]
+pub enum DataCommand {
+    /// Convert a Minari dataset, ExORL episodes or TD-MPC2 chunks to the canonical format.
+    Import(ImportArgs),
+    /// Counts, widths, reward statistics and episode lengths of a dataset.
+    Inspect(InspectArgs),
+    /// Collect episodes on a simulator into a Minari dataset (D4RL tasks) or ExORL files
+    /// (dm_control tasks) with a random or trained policy.
+    Collect(CollectArgs),
+}
+
+#[derive(Args)]
+pub struct ImportArgs {
+    /// A Minari dataset directory, a directory of ExORL `.npz` episodes, or a TD-MPC2
+    /// `chunk_*.pt` file or directory.
+    source: PathBuf,
+    #[arg(long, value_parser = ["minari", "exorl", "tdmpc2"])]
+    format: String,
+    /// The dataset directory to write (must not exist).
+    #[arg(long)]
+    out: PathBuf,
+    /// Suite of --task.
+    #[arg(long, requires = "task")]
+    suite: Option<String>,
+    /// The task the data belongs to: its widths are checked; ExORL rewards are
+    /// relabelled with its reward function (required for ExORL).
+    #[arg(long, requires = "suite")]
+    task: Option<String>,
+}
+
+#[derive(Args)]
+pub struct InspectArgs {
+    dir: PathBuf,
+}
+
+#[derive(Args)]
+pub struct CollectArgs {
+    #[arg(long)]
+    suite: String,
+    #[arg(long)]
+    task: String,
+    /// `random`, or a `successrl train` run directory whose actor acts.
+    #[arg(long, default_value = "random")]
+    policy: String,
+    #[arg(long)]
+    episodes: usize,
+    /// minari (gymnasium tasks) or exorl (dm_control tasks); default by the task's source.
+    #[arg(long, value_parser = ["minari", "exorl"])]
+    format: Option<String>,
+    /// Minari dataset id (default successrl/<task>/<policy>-v0) or ExORL algorithm name
+    /// (default random / policy).
+    #[arg(long)]
+    name: Option<String>,
+    /// Output root: Minari's datasets directory (MINARI_DATASETS_PATH) or ExORL's
+    /// `datasets/`.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+pub fn run(cmd: &DataCommand) -> CliResult {
+    match cmd {
+        DataCommand::Import(a) => run_import(a),
+        DataCommand::Inspect(a) => run_inspect(a),
+        DataCommand::Collect(a) => run_collect(a),
+    }
+}
+
+fn bar(total: usize, unit: &str) -> ProgressBar {
+    ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:30}} {{pos}}/{{len}} {unit} {{msg}} [{{elapsed}} < {{eta}}]"
+        ))
+        .expect("valid template"),
+    )
+}
+
+fn run_import(a: &ImportArgs) -> CliResult {
+    let task = match (&a.suite, &a.task) {
+        (Some(s), Some(t)) => Some(suites::find(s, t).map_err(CliError)?),
+        _ => None,
+    };
+    let req = import::Request {
+        format: Format::parse(&a.format).map_err(CliError)?,
+        source: a.source.clone(),
+        out: a.out.clone(),
+        task,
+    };
+    let bar = bar(0, "episodes");
+    let meta = import::run(&req, &mut |p| {
+        bar.set_length(p.total as u64);
+        bar.set_position(p.episodes as u64);
+        bar.set_message(format!("{} transitions", p.transitions));
+    })
+    .map_err(CliError)?;
+    bar.finish_and_clear();
+    println!(
+        "{} episodes, {} transitions → {}",
+        meta.episodes,
+        meta.transitions,
+        a.out.display()
+    );
+    if meta.clipped_actions > 0 {
+        println!(
+            "note: {} action values were outside [-1, 1] and were clipped",
+            meta.clipped_actions
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_inspect(a: &InspectArgs) -> CliResult {
+    let data = Dataset::open(&a.dir).map_err(CliError)?;
+    print!("{}", describe(&data.meta, &data.summary()));
+    Ok(ExitCode::SUCCESS)
+}
+
+fn describe(m: &Meta, s: &successrl_deep::dataset::Summary) -> String {
+    let opt = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v}"));
+    let mut out = format!(
+        "source        {} {}{}\n\
+         episodes      {}\n\
+         transitions   {}\n\
+         observations  {} floats\n\
+         actions       {} floats in [-1, 1] ({} values clipped at import)\n\
+         rewards       min {:.6}  max {:.6}  mean {:.6}\n\
+         episode steps min {}  mean {:.1}  max {}\n\
+         ends          {} terminated, {} truncated\n\
+         ref scores    min {}  max {}\n",
+        m.source.format,
+        m.source.path,
+        m.source
+            .dataset_id
+            .as_ref()
+            .map_or(String::new(), |id| format!(" ({id})")),
+        m.episodes,
+        m.transitions,
+        m.obs_dim,
+        m.action_dim,
+        m.clipped_actions,
+        s.reward_min,
+        s.reward_max,
+        s.reward_mean,
+        s.episode_min,
+        s.episode_mean,
+        s.episode_max,
+        s.terminations,
+        s.truncations,
+        opt(m.source.ref_min_score),
+        opt(m.source.ref_max_score),
+    );
+    if let Some(t) = &m.task {
+        out += &format!("task          {t}\n");
+    }
+    if let Some(t) = &m.source.relabelled_for {
+        out += &format!("relabelled    rewards of {t}\n");
+    }
+    if m.tasks > 1 {
+        let present: Vec<String> = s
+            .per_task
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| **n > 0)
+            .map(|(t, n)| format!("{t}:{n}"))
+            .collect();
+        out += &format!(
+            "tasks         {} of {} slots hold data (index:transitions) {}\n",
+            present.len(),
+            m.tasks,
+            present.join(" ")
+        );
+    }
+    out
+}
+
+fn run_collect(a: &CollectArgs) -> CliResult {
+    let task: Task = suites::find(&a.suite, &a.task).map_err(CliError)?;
+    let (policy, label) = if a.policy == "random" {
+        (Policy::Random, "random".to_string())
+    } else {
+        let dir = PathBuf::from(&a.policy);
+        let device = successrl_deep::backend::device("flex").map_err(CliError)?;
+        let (agent, env) = successrl_deep::train::load_agent(&dir, &device).map_err(CliError)?;
+        if env != task.env_name() {
+            return Err(CliError::new(format!(
+                "{}: the run trained on {env}, collection is on {}",
+                dir.display(),
+                task.env_name()
+            )));
+        }
+        (Policy::Agent(Box::new(agent)), "policy".to_string())
+    };
+    let format = a.format.clone().unwrap_or_else(|| {
+        if task.source == "dmc" { "exorl" } else { "minari" }.to_string()
+    });
+    let layout = match format.as_str() {
+        "exorl" => Layout::Exorl {
+            algorithm: a.name.clone().unwrap_or(label),
+        },
+        _ => Layout::Minari {
+            dataset_id: a
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("successrl/{}/{label}-v0", task.name)),
+        },
+    };
+    let where_ = match &layout {
+        Layout::Minari { dataset_id } => a.out.join(dataset_id),
+        Layout::Exorl { algorithm } => a.out.join(domain(&task)).join(algorithm),
+    };
+    let req = collect::Request {
+        task: task.clone(),
+        policy,
+        layout,
+        episodes: a.episodes,
+        seed: a.seed,
+        out: a.out.clone(),
+    };
+    let bar = bar(a.episodes, "episodes");
+    let got = collect::run(&req, None, &mut |e| bar.set_position(e as u64)).map_err(CliError)?;
+    bar.finish_and_clear();
+    println!(
+        "{} episodes, {} steps, mean return {:.2} → {}\nimport with: successrl data import {} \
+         --format {format} --suite {} --task {} --out data/{}/{}",
+        got.episodes,
+        got.steps,
+        got.mean_return,
+        where_.display(),
+        where_.display(),
+        task.suite,
+        task.name,
+        task.suite,
+        task.name
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The dm_control domain of a task id (`walker/run` → walker; TD-MPC2's custom names
+/// start with theirs: `walker-run-backwards` → walker).
+fn domain(task: &Task) -> String {
+    task.id
+        .split(['/', '-'])
+        .next()
+        .unwrap_or(&task.id)
+        .to_string()
+}

@@ -27,6 +27,7 @@ setup: $(SIM_PY)
 test: setup
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
+	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
 	$(CARGO) test --workspace
 
 lint:
@@ -74,7 +75,7 @@ bench-bridge: build setup
 ## (Tables 4–6 layout, Figures 2–4) from those runs. SCALE=embedded (default): every rule
 ## on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on 2
 ## cores. SCALE=paper: the protocol of Appendix A (presets d4rl, exorl; 4 seeds) on the
-## real simulators, which needs offline data in data/<suite>/<task>.replay and far more
+## real simulators, which needs a dataset in data/<suite>/<task> (`successrl data import`) and far more
 ## compute. Runs are resumable: re-running continues unfinished runs and skips done ones.
 SCALE ?= embedded
 RUNS ?= runs/figures-$(SCALE)
@@ -103,7 +104,7 @@ figures-deep: build $(if $(filter paper,$(SCALE)),setup)
 	  name=$${agent%%:*}; rest=$${agent#*:}; args="--rule $${rest%%:*}"; \
 	  cfg=$${rest#*:}; [ -n "$$cfg" ] && args="$$args --config $$cfg"; \
 	  out=$(RUNS)/$$env/$$name/seed$$seed; \
-	  case $$env in */*) where="--suite $${env%%/*} --task $${env#*/} --preset $${env%%/*} --offline-data data/$$env.replay";; \
+	  case $$env in */*) where="--suite $${env%%/*} --task $${env#*/} --preset $${env%%/*} --offline-data data/$$env";; \
 	    *) where="--env $$env";; esac; \
 	  resume=; [ -d $$out/checkpoint ] && resume=--resume; \
 	  echo "$(BIN) train $$args $$where --seed $$seed --out $$out $$resume"; \

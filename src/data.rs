@@ -205,7 +205,12 @@ fn run_collect(a: &CollectArgs) -> CliResult {
         (Policy::Agent(Box::new(agent)), "policy".to_string())
     };
     let format = a.format.clone().unwrap_or_else(|| {
-        if task.source == "dmc" { "exorl" } else { "minari" }.to_string()
+        if task.source == "dmc" {
+            "exorl"
+        } else {
+            "minari"
+        }
+        .to_string()
     });
     let layout = match format.as_str() {
         "exorl" => Layout::Exorl {

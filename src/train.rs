@@ -53,12 +53,28 @@ pub struct TrainArgs {
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
     let mut config = Config::preset(&args.preset).map_err(CliError)?;
+    // The file's keys and --offline-data go over the preset in one layer, so the checks
+    // see them together (an offline protocol in the file needs the data of the flag).
+    let mut layer = toml::Table::new();
+    let mut origin = "--offline-data".to_string();
     if let Some(path) = &args.config {
         let text = std::fs::read_to_string(path)
             .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
-        config = config
-            .with_overrides(&text, &path.display().to_string())
-            .map_err(CliError)?;
+        layer =
+            toml::from_str(&text).map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+        origin = path.display().to_string();
+    }
+    if let Some(path) = &args.offline_data {
+        let train = layer
+            .entry("train")
+            .or_insert_with(|| toml::Table::new().into());
+        if let Some(t) = train.as_table_mut() {
+            t.insert("offline_data".into(), path.display().to_string().into());
+        }
+    }
+    if !layer.is_empty() {
+        let text = toml::to_string(&layer).map_err(|e| CliError::new(e.to_string()))?;
+        config = config.with_overrides(&text, &origin).map_err(CliError)?;
     }
     config.agent.rule = args.rule.clone();
     let env = match (&args.suite, &args.task) {
@@ -78,9 +94,6 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     };
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
-    }
-    if let Some(path) = &args.offline_data {
-        config.train.offline_data = Some(path.display().to_string());
     }
     config
         .validate()

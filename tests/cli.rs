@@ -1,19 +1,14 @@
 //! End-to-end tests of the `successrl` binary: the documented interfaces, and a
 //! one-line `error:` with exit status 2 for every kind of bad input.
 
+mod common;
+use common::successrl;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use successrl_tabular::RewardRange;
 use successrl_tabular::targets::{
     BetaMoments, CategoricalSupport, beta_target, c51_project, psplus_target, two_hot,
 };
-
-fn successrl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_successrl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);

@@ -2,15 +2,10 @@
 //! layout in three formats, every figure, the published tables beside ours, and clear
 //! errors for a directory without runs, an unfinished run and runs of different lengths.
 
+mod common;
+use common::successrl;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn successrl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_successrl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use std::process::Output;
 
 const SMALL: &str = "[agent]\nbatch_size = 16\nactor = { width = 16, depth = 3 }\n\
 critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 50\neval_every = 100\n\

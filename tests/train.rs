@@ -4,19 +4,10 @@
 //! and bad input (rule, config key, backend, suite, task) is one clear `error:` line with
 //! exit status 2.
 
+mod common;
+use common::{stderr, successrl};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn successrl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_successrl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::process::Output;
 
 const SMALL: &str = "[agent]\nbatch_size = 32\nactor = { width = 16, depth = 3 }\n\
 critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 100\neval_every = 100\n\

@@ -10,8 +10,8 @@
 use crate::agent::{Agent, UpdateStats};
 use crate::checkpoint::{self, RngState, read_tensors, write_tensors};
 use crate::config::Config;
-use crate::env::{self, Environment};
 use crate::dataset::Dataset;
+use crate::env::{self, Environment};
 use crate::replay::{self, Replay, Transition};
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
@@ -484,8 +484,11 @@ fn sample(
         (Some(data), false) => replay::sample(data, rows, n, rng),
         (Some(data), true) if cfg.train.offline_ratio > 0.0 => {
             let from_offline = (rows as f64 * cfg.train.offline_ratio).round() as usize;
-            replay::sample(data, from_offline, n, rng)
-                .concat(replay.sample(rows - from_offline, n, rng))
+            replay::sample(data, from_offline, n, rng).concat(replay.sample(
+                rows - from_offline,
+                n,
+                rng,
+            ))
         }
         _ => replay.sample(rows, n, rng),
     }
@@ -524,7 +527,13 @@ fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Dataset, String> {
     if data.meta.tasks > 1 {
         let task = match spec.name.split_once('/') {
             Some((suite, name)) => env::suites::find(suite, name)?,
-            None => return Err(format!("{}: multitask data, but {} is not a task of its suite", path.display(), spec.name)),
+            None => {
+                return Err(format!(
+                    "{}: multitask data, but {} is not a task of its suite",
+                    path.display(),
+                    spec.name
+                ));
+            }
         };
         data = data.select_task(task.index as u32, spec.obs_dim, spec.action_dim)?;
     }

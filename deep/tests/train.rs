@@ -205,7 +205,10 @@ fn offline_protocols_train_from_a_dataset() {
     bad.config.train.protocol = "rlpd".into();
     bad.config.train.offline_data = Some(dir.path().join("missing").display().to_string());
     let err = run(&bad, false, &mut |_| {}).unwrap_err();
-    assert!(err.contains("missing") && err.contains("not a dataset"), "{err}");
+    assert!(
+        err.contains("missing") && err.contains("not a dataset"),
+        "{err}"
+    );
 }
 
 /// `episodes` uniform-random Pendulum episodes as an offline dataset.

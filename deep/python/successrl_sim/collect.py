@@ -53,7 +53,8 @@ def make_hook(args, env):
     if args.collect_minari is not None and args.collect_exorl is not None:
         raise ValueError("--collect-minari and --collect-exorl are exclusive")
     if args.action_repeat != 1:
-        raise ValueError(f"collection records simulator steps: needs --action-repeat 1, got {args.action_repeat}")
+        raise ValueError(
+            f"collection records simulator steps: needs --action-repeat 1, got {args.action_repeat}")
     if args.collect_minari is not None:
         if args.source != "gymnasium":
             raise ValueError(f"--collect-minari needs --source gymnasium, got {args.source}")
@@ -114,12 +115,11 @@ class MinariHook(Hook):
         import h5py
 
         with h5py.File(self.path / "data" / "main_data.hdf5", "r") as f:
-            recorded = [
-                (int(f[f"episode_{i}"].attrs["total_steps"]), bool(f[f"episode_{i}"]["terminations"][-1]))
-                for i in range(len(f))
-            ]
+            episodes = [f[f"episode_{i}"] for i in range(len(f))]
+            recorded = [(int(e.attrs["total_steps"]), bool(e["terminations"][-1])) for e in episodes]
         if recorded != self.served:
-            raise RuntimeError(f"Minari recorded episodes (steps, terminated) {recorded}, served {self.served}")
+            raise RuntimeError(
+                f"Minari recorded episodes (steps, terminated) {recorded}, served {self.served}")
 
 
 class ExorlHook(Hook):

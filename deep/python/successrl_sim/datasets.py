@@ -40,7 +40,7 @@ import sys
 import traceback
 import zipfile
 import zlib
-from typing import Iterator, NamedTuple
+from typing import NamedTuple
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -152,21 +152,26 @@ def _minari_spaces(meta_path, metadata):
         act_space = deserialize_space(metadata["action_space"])
     except KeyError as e:
         raise DataError(f"{meta_path}: missing key {e}") from None
+    except (ValueError, AssertionError, NotImplementedError) as e:
+        raise DataError(f"{meta_path}: unreadable space ({type(e).__name__}: {e})") from None
     if isinstance(obs_space, spaces.Dict):
         keys = [k for k in DICT_ORDER if k in obs_space.spaces]
         extra = sorted(set(obs_space.spaces) - set(keys))
         if extra:
-            raise DataError(f"{meta_path}: observation_space has unexpected keys {extra} (known: {DICT_ORDER})")
+            raise DataError(
+                f"{meta_path}: observation_space has unexpected keys {extra} (known: {DICT_ORDER})")
         subspaces = [obs_space[k] for k in keys]
     else:
         keys, subspaces = None, [obs_space]
     if not all(isinstance(s, spaces.Box) for s in subspaces):
-        raise DataError(f"{meta_path}: observation_space {obs_space} is not a Box or a Dict of Boxes")
+        raise DataError(f"{meta_path}: observation_space {obs_space} is not a Box or Dict of Boxes")
     if not isinstance(act_space, spaces.Box):
         raise DataError(f"{meta_path}: action_space {act_space} is not a Box")
-    low, high = act_space.low.astype(np.float64).ravel(), act_space.high.astype(np.float64).ravel()
+    low = act_space.low.astype(np.float64).ravel()
+    high = act_space.high.astype(np.float64).ravel()
     if not (np.isfinite(low).all() and np.isfinite(high).all() and (high > low).all()):
-        raise DataError(f"{meta_path}: action_space bounds [{low}, {high}] are not finite and increasing")
+        raise DataError(
+            f"{meta_path}: action_space bounds [{low}, {high}] are not finite and increasing")
     return keys, sum(int(np.prod(s.shape)) for s in subspaces), low, high
 
 
@@ -180,7 +185,8 @@ def _h5_array(where, group, key, kinds):
     if not isinstance(node, h5py.Dataset):
         raise DataError(f"{where}: key '{key}' is a group, expected an array")
     if node.dtype.kind not in kinds or node.ndim == 0:
-        raise DataError(f"{where}: key '{key}' has dtype {node.dtype} and shape {node.shape}, expected numeric rows")
+        raise DataError(
+            f"{where}: key '{key}' has dtype {node.dtype} and shape {node.shape}, expected numeric rows")
     return node[()]
 
 
@@ -190,9 +196,11 @@ def _minari_obs(where, group, keys, obs_dim):
         obs = _h5_array(where, group, "observations", "fiu")
         parts = [("observations", obs.reshape(len(obs), -1))]
     else:
+        import h5py
+
         sub = group.get("observations")
-        if sub is None:
-            raise DataError(f"{where}: missing key 'observations'")
+        if not isinstance(sub, h5py.Group):
+            raise DataError(f"{where}: key 'observations' is missing or not a group of {keys}")
         extra = sorted(set(sub.keys()) - set(keys))
         if extra:
             raise DataError(f"{where}: key 'observations' has unexpected subkeys {extra}")
@@ -205,7 +213,8 @@ def _minari_obs(where, group, keys, obs_dim):
         _rows(where, key, a, rows, f"{parts[0][0]} has {rows}")
     obs = np.concatenate([a.astype(np.float32) for _, a in parts], axis=1)
     if obs.shape[1] != obs_dim:
-        raise DataError(f"{where}: key 'observations' has {obs.shape[1]} values per row, observation_space says {obs_dim}")
+        raise DataError(f"{where}: key 'observations' has {obs.shape[1]} values per row, "
+                        f"observation_space says {obs_dim}")
     return obs
 
 
@@ -218,7 +227,8 @@ def _minari_episode(path, name, group, keys, obs_dim, low, high):
     if steps == 0:
         raise DataError(f"{where}: key 'actions' has no rows")
     if actions.shape[1] != len(low):
-        raise DataError(f"{where}: key 'actions' has {actions.shape[1]} values per row, action_space says {len(low)}")
+        raise DataError(f"{where}: key 'actions' has {actions.shape[1]} values per row, "
+                        f"action_space says {len(low)}")
     _rows(where, "observations", obs, steps + 1, f"actions has {steps}, plus the reset observation")
     flags = {}
     for key in ("rewards", "terminations", "truncations"):
@@ -275,7 +285,8 @@ def read_minari(source):
         raise DataError(f"{meta_path}: unreadable ({e})") from None
     data_format = metadata.get("data_format", "hdf5")
     if data_format != "hdf5":
-        raise DataError(f"{meta_path}: data_format {data_format!r} is not supported (only 'hdf5'; arrow needs pyarrow)")
+        raise DataError(f"{meta_path}: data_format {data_format!r} is not supported "
+                        "(only 'hdf5'; arrow would need pyarrow)")
     keys, obs_dim, low, high = _minari_spaces(meta_path, metadata)
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing")
@@ -345,7 +356,8 @@ def _exorl_episode(idx, length, path, env):
     a = _npz_arrays(where, path, ("observation", "action", "discount", "physics"))
     steps = len(a["observation"]) - 1 if a["observation"].ndim else -1
     if steps < 1 or length != steps:
-        raise DataError(f"{where}: key 'observation' has shape {a['observation'].shape}, the file name says {length} steps (T+1 rows)")
+        raise DataError(f"{where}: key 'observation' has shape {a['observation'].shape}, "
+                        f"the file name says {length} steps (T+1 rows)")
     widths = {"observation": env.obs_dim, "action": env.action_dim, "discount": 1,
               "physics": env.env.physics.get_state().size}
     for key, width in widths.items():
@@ -354,7 +366,8 @@ def _exorl_episode(idx, length, path, env):
             raise DataError(f"{where}: key '{key}' has shape {a[key].shape} dtype {a[key].dtype}")
         _rows(where, key, x, steps + 1, f"observation has {steps + 1}")
         if x.shape[1] != width:
-            raise DataError(f"{where}: key '{key}' has {x.shape[1]} values per row, the relabel task needs {width}")
+            raise DataError(
+                f"{where}: key '{key}' has {x.shape[1]} values per row, the relabel task needs {width}")
         a[key] = x
     terminated = (a["discount"][1:, 0] == 0).astype(np.uint8)
     if terminated[:-1].any():
@@ -369,7 +382,8 @@ def _exorl_episode(idx, length, path, env):
 
 def _relabel_env(relabel_source, relabel_name):
     if relabel_source is None or relabel_name is None:
-        raise DataError("ExORL rewards are relabelled for a task: pass --relabel-source dmc --relabel-name DOMAIN/TASK")
+        raise DataError("ExORL rewards are relabelled for a task: "
+                        "pass --relabel-source dmc --relabel-name DOMAIN/TASK")
     try:
         return DmControl(relabel_name, 1, 1)  # episode length and repeat unused here
     except (ValueError, KeyError) as e:
@@ -425,7 +439,8 @@ def _rebuild_tensor(storage, offset, size, stride, *_):
     size, stride = tuple(size), tuple(stride)
     last = offset + sum((n - 1) * s for n, s in zip(size, stride)) if all(size) else offset - 1
     if offset < 0 or min(stride, default=0) < 0 or last >= storage.size:
-        raise pickle.UnpicklingError(f"tensor view {size} stride {stride} at {offset} exceeds its storage of {storage.size}")
+        raise pickle.UnpicklingError(
+            f"tensor view {size} stride {stride} at {offset} exceeds its storage of {storage.size}")
     item = storage.itemsize
     return np.lib.stride_tricks.as_strided(
         storage[offset:], shape=size, strides=[s * item for s in stride], writeable=False
@@ -472,7 +487,8 @@ class _TorchUnpickler(pickle.Unpickler):
         except KeyError:
             raise DataError(f"{self.path}: missing storage entry {entry}") from None
         if info.file_size < numel * dtype.itemsize:
-            raise DataError(f"{self.path}: storage entry {entry} has {info.file_size} bytes, expected {numel * dtype.itemsize}")
+            raise DataError(f"{self.path}: storage entry {entry} has {info.file_size} bytes, "
+                            f"expected {numel * dtype.itemsize}")
         if numel == 0:
             return np.empty(0, dtype)
         if info.compress_type != zipfile.ZIP_STORED:
@@ -497,7 +513,7 @@ def load_pt(path):
     try:
         archive = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError) as e:
-        raise DataError(f"{path}: not a torch.save zip archive ({e})") from None
+        raise DataError(f"{path}: not a torch.save zip archive (legacy .pt files are not supported: {e})") from None
     with archive:
         pickles = [n for n in archive.namelist() if n.endswith("data.pkl") and n.count("/") <= 1]
         if len(pickles) != 1:

@@ -12,6 +12,8 @@ Run: python deep/python/tests/test_datasets.py   (no pytest needed; exit code 1 
 """
 
 import argparse
+import collections
+import io
 import json
 import os
 import pickle
@@ -22,6 +24,7 @@ import sys
 import tempfile
 import traceback
 import zipfile
+from typing import NamedTuple
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 PACKAGE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
@@ -254,6 +257,13 @@ def check_collect_refusals():
             assert words in str(e), (words, e)
         else:
             raise AssertionError(f"no refusal for {overrides}")
+    # The server reports a refusal through its error frame (status 3).
+    r = subprocess.run([sys.executable, "-m", "successrl_sim", "--source", "gymnasium", "--name", "Pendulum-v1",
+                        "--episode-steps", "5", "--collect-minari", PENDULUM_ID, "--collect-dir", PENDULUM_DIR],
+                       env=ENV, capture_output=True, timeout=60)
+    status, length = p.ERROR_HEAD.unpack_from(r.stdout)
+    assert r.returncode == 3 and status == p.ERROR, (r.returncode, r.stdout[:200])
+    assert b"already exists" in r.stdout[p.ERROR_HEAD.size:], r.stdout
 
 
 # ----------------------------------------------------------------------------- exorl
@@ -332,6 +342,95 @@ def check_tdmpc2_fixture():
     assert meta_dir["episodes"] == 6
     check_stream_matches(["--format", "tdmpc2", "--source", FIXTURE], meta, episodes)
     assert "torch" not in sys.modules
+
+
+class Global:
+    """A pickle global by name (torch and tensordict are not importable here)."""
+
+    def __init__(self, module, name):
+        self.module, self.name = module, name
+
+    def __call__(self, *args):  # pickle's save_reduce only accepts callables
+        raise NotImplementedError
+
+
+class Storage(NamedTuple):
+    kind: str  # torch storage class name
+    key: str
+    array: np.ndarray  # flat
+
+
+class Tensor(NamedTuple):
+    storage: Storage
+    offset: int
+    size: tuple
+    stride: tuple  # in elements
+
+
+class OldTensorDict(NamedTuple):
+    state: dict  # its __dict__: _tensordict, _batch_size, _device
+
+
+class TorchLikePickler(pickle._Pickler):
+    """Writes a data.pkl the way torch.save does (tensors as _rebuild_tensor_v2 over
+    persistent storages) and an older tensordict's state-dict pickle (the class, then
+    BUILD with its __dict__), without torch."""
+
+    dispatch = dict(pickle._Pickler.dispatch)
+    dispatch[Global] = lambda self, g: self.write(pickle.GLOBAL + f"{g.module}\n{g.name}\n".encode())
+
+    def persistent_id(self, obj):
+        if isinstance(obj, Storage):
+            return ("storage", Global("torch", obj.kind), obj.key, "cpu", obj.array.size)
+        return None
+
+    def reducer_override(self, obj):
+        if isinstance(obj, Tensor):
+            args = (obj.storage, obj.offset, obj.size, obj.stride, False, collections.OrderedDict())
+            return Global("torch._utils", "_rebuild_tensor_v2"), args
+        if isinstance(obj, OldTensorDict):
+            return Global("tensordict.tensordict", "TensorDict"), (), obj.state
+        return NotImplemented
+
+
+def check_tdmpc2_old_pickle_and_strides():
+    """An older state-dict TensorDict pickle, a strided (transposed) tensor, a storage
+    offset, and int64 / float64 storages."""
+    rows, width = 2, 3
+    n, t, j = np.meshgrid(np.arange(rows), np.arange(101), np.arange(width), indexing="ij")
+    obs = (n * 1000 + t + j / 64).astype(np.float32)
+    action = ((n[..., :2] + t[..., :2]) % 17 / 8 - 1).astype(np.float32)
+    action[:, 0] = np.nan
+    reward = (n[..., 0] + t[..., 0] / 128).astype(np.float64)
+    reward[:, 0] = np.nan
+    task = np.array([[3] * 101, [40] * 101], np.int64)
+    storages = [
+        Storage("FloatStorage", "0", np.ascontiguousarray(obs.transpose(2, 1, 0)).ravel()),
+        Storage("FloatStorage", "1", np.concatenate([np.zeros(5, np.float32), action.ravel()])),
+        Storage("DoubleStorage", "2", reward.ravel()),
+        Storage("LongStorage", "3", task.ravel()),
+    ]
+    td = OldTensorDict({"_tensordict": {
+        "obs": Tensor(storages[0], 0, obs.shape, (1, rows, 101 * rows)),
+        "action": Tensor(storages[1], 5, action.shape, (202, 2, 1)),
+        "reward": Tensor(storages[2], 0, reward.shape, (101, 1)),
+        "task": Tensor(storages[3], 0, task.shape, (101, 1)),
+    }, "_batch_size": (rows, 101), "_device": None})
+    stream = io.BytesIO()
+    TorchLikePickler(stream, protocol=2).dump(td)
+    path = os.path.join(TMP, "old_tensordict.pt")
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as z:
+        z.writestr("archive/data.pkl", stream.getvalue())
+        z.writestr("archive/byteorder", "little")
+        for s in storages:
+            z.writestr(f"archive/data/{s.key}", s.array.tobytes())
+    meta, episodes = open_dataset("tdmpc2", path)
+    assert (meta["obs_dim"], meta["action_dim"], meta["episodes"]) == (3, 2, 2), meta
+    for i, ep in enumerate(episodes):
+        assert ep.task == task[i, 0]
+        np.testing.assert_array_equal(ep.obs, obs[i])
+        np.testing.assert_array_equal(ep.actions, action[i, 1:])
+        np.testing.assert_array_equal(ep.rewards, reward[i, 1:])
 
 
 # ----------------------------------------------------------------------------- bad data
@@ -426,6 +525,7 @@ def main():
         check_collect_refusals,
         check_exorl_walker_via_server,
         check_tdmpc2_fixture,
+        check_tdmpc2_old_pickle_and_strides,
         check_bad_minari,
         check_bad_exorl,
         check_bad_tdmpc2,

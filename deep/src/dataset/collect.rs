@@ -49,9 +49,19 @@ pub struct Collected {
 /// Every transition as the runner saw it (the tests compare imports against it).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trace {
-    /// Per episode: observations `[(T + 1) · O]`, actions `[T · A]`, rewards `[T]`,
-    /// terminated at the end.
-    pub episodes: Vec<(Vec<f32>, Vec<f32>, Vec<f64>, bool)>,
+    pub episodes: Vec<Served>,
+}
+
+/// One episode as served.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Served {
+    /// `[(T + 1) · O]`: the reset observation, then one per step.
+    pub observations: Vec<f32>,
+    /// `[T · A]` as sent, in `[−1, 1]`.
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f64>,
+    /// Whether the episode ended in a terminal state.
+    pub terminated: bool,
 }
 
 /// Runs `req.episodes` whole episodes; `progress` gets the number finished.
@@ -118,21 +128,24 @@ pub fn run(
     let mut seen = Trace::default();
     for e in 0..req.episodes {
         let mut obs = env.reset(req.seed.wrapping_mul(1_000_003).wrapping_add(e as u64))?;
-        let mut ep = (obs.clone(), Vec::new(), Vec::new(), false);
+        let mut ep = Served {
+            observations: obs.clone(),
+            ..Served::default()
+        };
         loop {
             let action = match &req.policy {
                 Policy::Random => (0..a).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
                 Policy::Agent(agent) => agent.act(&obs, 0, &mut rng),
             };
             let step = env.step(&action)?;
-            ep.0.extend(&step.obs);
-            ep.1.extend(&action);
-            ep.2.push(step.reward);
+            ep.observations.extend(&step.obs);
+            ep.actions.extend(&action);
+            ep.rewards.push(step.reward);
             total_return += step.reward;
             steps += 1;
             obs = step.obs;
             if step.terminated || step.truncated {
-                ep.3 = step.terminated;
+                ep.terminated = step.terminated;
                 break;
             }
         }

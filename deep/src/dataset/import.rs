@@ -93,18 +93,26 @@ struct DoneFrame {
 /// removed) and the message names the source file, episode and key where known.
 pub fn run(req: &Request, progress: &mut dyn FnMut(Progress)) -> Result<Meta, String> {
     if !req.source.exists() {
-        return Err(format!("{}: no such file or directory", req.source.display()));
+        return Err(format!(
+            "{}: no such file or directory",
+            req.source.display()
+        ));
     }
     let options = BridgeOptions::from_env()?;
     let mut cmd = Command::new(&options.python);
-    cmd.args(["-m", "successrl_sim.datasets", "--format", req.format.name()])
-        .arg("--source")
-        .arg(&req.source)
-        .env("PYTHONPATH", &options.package_dir)
-        .env("MUJOCO_GL", "disable")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
+    cmd.args([
+        "-m",
+        "successrl_sim.datasets",
+        "--format",
+        req.format.name(),
+    ])
+    .arg("--source")
+    .arg(&req.source)
+    .env("PYTHONPATH", &options.package_dir)
+    .env("MUJOCO_GL", "disable")
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
     let relabel = match (req.format, &req.task) {
         (Format::Exorl, Some(task)) if task.source == "dmc" => Some(task),
         (Format::Exorl, Some(task)) => {
@@ -301,7 +309,10 @@ fn check_padding(
     let t = tasks
         .get(task as usize)
         .ok_or_else(|| format!("task index {task} is outside MT80's {}", tasks.len()))?;
-    for (key, values, width, native) in [("obs", obs, d, t.obs_dim), ("action", actions, a, t.action_dim)] {
+    for (key, values, width, native) in [
+        ("obs", obs, d, t.obs_dim),
+        ("action", actions, a, t.action_dim),
+    ] {
         if let Some(i) = values
             .chunks(width)
             .position(|row| row[native..].iter().any(|&x| x != 0.0))
@@ -317,8 +328,9 @@ fn check_padding(
 }
 
 fn frame(r: &mut impl Read, src: &str) -> Result<([u8; 4], Vec<u8>), Failure> {
-    let cut =
-        |e: std::io::Error| Failure::Stream(format!("{src}: the reader's output ended early ({e})"));
+    let cut = |e: std::io::Error| {
+        Failure::Stream(format!("{src}: the reader's output ended early ({e})"))
+    };
     let mut tag = [0u8; 4];
     r.read_exact(&mut tag).map_err(cut)?;
     let mut len = [0u8; 4];

@@ -102,8 +102,8 @@ impl Dataset {
                 }
             ));
         }
-        let text = fs::read_to_string(&meta_path)
-            .map_err(|e| format!("{}: {e}", meta_path.display()))?;
+        let text =
+            fs::read_to_string(&meta_path).map_err(|e| format!("{}: {e}", meta_path.display()))?;
         let meta: Meta =
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", meta_path.display()))?;
         if meta.format != FORMAT {
@@ -163,7 +163,11 @@ impl Dataset {
         if let Some(e) = starts.windows(2).position(|w| w[1] <= w[0]) {
             return Err(format!("{}: episode {e} is empty", file.display()));
         }
-        if let Some(e) = self.task_of().iter().position(|&t| t as usize >= self.meta.tasks) {
+        if let Some(e) = self
+            .task_of()
+            .iter()
+            .position(|&t| t as usize >= self.meta.tasks)
+        {
             return Err(format!(
                 "{}: episode {e} has task {} of {} slots",
                 self.dir.join("tasks.u32").display(),

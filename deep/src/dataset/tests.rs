@@ -87,10 +87,7 @@ fn every_transition_reads_back_exactly() {
     assert_eq!(sum.per_task.iter().sum::<usize>(), total);
     assert_eq!(sum.terminations + sum.truncations, 20);
     let all: Vec<f64> = eps.iter().flat_map(|e| e.rewards.clone()).collect();
-    assert_eq!(
-        sum.reward_max,
-        all.iter().copied().fold(f64::MIN, f64::max)
-    );
+    assert_eq!(sum.reward_max, all.iter().copied().fold(f64::MIN, f64::max));
 }
 
 /// The dataset and a replay buffer holding the same transitions give the same batches
@@ -132,11 +129,18 @@ fn a_task_is_selected_at_its_native_widths() {
     write(&dir, &eps, 4);
     let one = Dataset::open(&dir).unwrap().select_task(2, 2, 1).unwrap();
     assert_eq!(one.widths(), (2, 1));
-    let want: usize = eps.iter().filter(|e| e.task == 2).map(|e| e.rewards.len()).sum();
+    let want: usize = eps
+        .iter()
+        .filter(|e| e.task == 2)
+        .map(|e| e.rewards.len())
+        .sum();
     assert_eq!(one.starts(), want);
     let b = replay::sample(&one, 200, 2, &mut ChaCha8Rng::seed_from_u64(0));
     assert_eq!((b.obs.len(), b.action.len()), (400, 200));
-    assert!(b.task.iter().all(|&t| t == 0), "one task is task 0 of its agent");
+    assert!(
+        b.task.iter().all(|&t| t == 0),
+        "one task is task 0 of its agent"
+    );
     // Every sampled observation is the first two columns of a task-2 observation.
     let task2: Vec<&[f32]> = eps
         .iter()
@@ -174,7 +178,10 @@ fn bad_episodes_are_refused_with_the_key_and_step() {
     ep.rewards[1] = 0.0;
     ep.obs[5] = f32::INFINITY;
     let err = w.episode(&view(&ep)).unwrap_err();
-    assert!(err.contains("'observations': row 1 column 2 is inf"), "{err}");
+    assert!(
+        err.contains("'observations': row 1 column 2 is inf"),
+        "{err}"
+    );
     ep.obs[5] = 0.0;
     ep.terminated[0] = true;
     let err = w.episode(&view(&ep)).unwrap_err();
@@ -183,14 +190,21 @@ fn bad_episodes_are_refused_with_the_key_and_step() {
     ep.actions.pop();
     let err = w.episode(&view(&ep)).unwrap_err();
     assert!(
-        err.contains(&format!("'actions' has {} values, expected {}", 2 * t - 1, 2 * t)),
+        err.contains(&format!(
+            "'actions' has {} values, expected {}",
+            2 * t - 1,
+            2 * t
+        )),
         "{err}"
     );
     ep.actions.push(1.5);
     w.episode(&view(&ep)).unwrap();
     w.finish(None, Provenance::default()).unwrap();
     let data = Dataset::open(&dir).unwrap();
-    assert_eq!(data.meta.clipped_actions, 1, "the out-of-range action is counted");
+    assert_eq!(
+        data.meta.clipped_actions, 1,
+        "the out-of-range action is counted"
+    );
     assert_eq!(data.transition(t - 1).action[1], 1.0, "and clipped");
 
     let err = Writer::create(&dir, 3, 2, 1).err().unwrap();
@@ -229,5 +243,8 @@ fn an_unfinished_or_damaged_dataset_does_not_open() {
     let bytes = fs::read(&rewards).unwrap();
     fs::write(&rewards, &bytes[..bytes.len() - 8]).unwrap();
     let err = Dataset::open(&dir).err().unwrap();
-    assert!(err.contains("rewards.f64") && err.contains("truncated"), "{err}");
+    assert!(
+        err.contains("rewards.f64") && err.contains("truncated"),
+        "{err}"
+    );
 }

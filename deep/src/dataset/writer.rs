@@ -149,7 +149,11 @@ impl Writer {
             return Err("the episode has no steps".into());
         }
         let sizes = [
-            ("observations", ep.observations.len(), (t + 1) * self.obs_dim),
+            (
+                "observations",
+                ep.observations.len(),
+                (t + 1) * self.obs_dim,
+            ),
             ("actions", ep.actions.len(), t * self.action_dim),
             ("terminations", ep.terminated.len(), t),
             ("truncations", ep.truncated.len(), t),

@@ -17,9 +17,8 @@ Keys: ``obs`` f32 [6, 101, 39], ``action`` f32 [6, 101, 6], ``reward`` f32 [6, 1
 Values (every one exactly representable in f32, so another language can recompute them):
 
     obs[n, t, j]    = n*1000 + t + j/64          for j < native obs width, else 0
-    action[n, t, k] = ((n + t + k) % 17)/8 - 1   for t >= 1 and k < native action width,
-                                                 else 0 (k beyond the width, t >= 1)
-    reward[n, t]    = n + t/128                  for t >= 1
+    action[n, t, k] = ((n + t + k) % 17)/8 - 1   for k < native action width, else 0  (t >= 1)
+    reward[n, t]    = n + t/128                                                     (t >= 1)
     action[n, 0, :] = reward[n, 0] = NaN         (TD-MPC2's filler at index 0)
     task[n, t]      = the row's task index        for every t
 

@@ -25,6 +25,7 @@ Values (every one exactly representable in f32, so another language can recomput
 so transition t (0..99) of row n is (obs[n, t], action[n, t+1], reward[n, t+1], obs[n, t+1]).
 """
 
+import argparse
 import os
 
 import torch
@@ -34,14 +35,15 @@ ROWS = [(0, 24, 6), (7, 3, 1), (30, 39, 4), (65, 39, 4), (20, 24, 6), (12, 8, 2)
 OBS_MAX, ACT_MAX, LEN = 39, 6, 101
 
 
-def build():
-    n_rows = len(ROWS)
+def build(n_rows=len(ROWS)):
+    """The fixture's rows; more rows (the import benchmark) cycle through ROWS."""
     obs = torch.zeros(n_rows, LEN, OBS_MAX)
     action = torch.zeros(n_rows, LEN, ACT_MAX)
     reward = torch.zeros(n_rows, LEN)
     task = torch.zeros(n_rows, LEN, dtype=torch.int32)
     t = torch.arange(LEN, dtype=torch.float64)
-    for n, (index, obs_w, act_w) in enumerate(ROWS):
+    for n in range(n_rows):
+        index, obs_w, act_w = ROWS[n % len(ROWS)]
         j = torch.arange(obs_w, dtype=torch.float64)
         obs[n, :, :obs_w] = (n * 1000 + t[:, None] + j[None, :] / 64).float()
         k = torch.arange(act_w)
@@ -57,6 +59,12 @@ def build():
 
 
 if __name__ == "__main__":
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "chunk_0.pt")
-    torch.save(build(), path)
+    # No arguments: the fixture. `--rows N --out PATH`: a larger chunk of the same kind
+    # (BENCHMARKS.md, dataset import).
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rows", type=int, default=len(ROWS))
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "chunk_0.pt"))
+    args = ap.parse_args()
+    path = args.out
+    torch.save(build(args.rows), path)
     print(f"wrote {path} ({os.path.getsize(path)} bytes)")

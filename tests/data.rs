@@ -109,6 +109,43 @@ fn rlpd_on_a_collected_minari_dataset() {
         train(dir.path(), "d4rl", "hopper", &data, "rlpd"),
         ["online", "online"]
     );
+    // The trained actor collects the next dataset (expert-like data for D4RL).
+    let said = ok(&[
+        "data",
+        "collect",
+        "--suite",
+        "d4rl",
+        "--task",
+        "hopper",
+        "--policy",
+        path(&dir.path().join("run-rlpd")),
+        "--episodes",
+        "2",
+        "--out",
+        path(&root),
+    ]);
+    assert!(said.contains("successrl/hopper/policy-v0"), "{said}");
+    let o = successrl(&[
+        "data",
+        "import",
+        path(&root.join("successrl/hopper/policy-v0")),
+        "--format",
+        "minari",
+        "--suite",
+        "d4rl",
+        "--task",
+        "halfcheetah",
+        "--out",
+        path(&dir.path().join("wrong")),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o)
+            .contains("11-d observations and 3-d actions, task d4rl/halfcheetah has 17 and 6"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.path().join("wrong").exists());
     // The dataset belongs to hopper: another task is refused by name.
     let o = successrl(&[
         "train",

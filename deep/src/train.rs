@@ -679,4 +679,53 @@ mod tests {
         assert_eq!(bounded_reward(2.5, &spec(), true), Ok(2.0));
         assert_eq!(bounded_reward(-7.0, &spec(), true), Ok(-1.0));
     }
+
+    /// RLPD's batches: `offline_ratio` of the rows from the dataset (observations +1
+    /// here), the rest from the online buffer (−1); offline rows first.
+    #[test]
+    fn rlpd_batches_mix_offline_and_online_rows_in_the_configured_ratio() {
+        use crate::dataset::writer::{Episode, Writer};
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("data");
+        let mut w = Writer::create(&dir, 1, 1, 1).unwrap();
+        w.episode(&Episode {
+            observations: &[1.0; 6],
+            actions: &[0.0; 5],
+            rewards: &[0.0; 5],
+            terminated: &[false; 5],
+            truncated: &[false; 5],
+            task: 0,
+        })
+        .unwrap();
+        w.finish(None, Default::default()).unwrap();
+        let data = Dataset::open(&dir).unwrap();
+        let mut replay = Replay::new(1, 1, 10);
+        for _ in 0..5 {
+            replay.push(Transition {
+                obs: &[-1.0],
+                action: &[0.0],
+                reward: 0.0,
+                next_obs: &[-1.0],
+                terminated: false,
+                episode_end: false,
+                task: 0,
+            });
+        }
+        let mut cfg = Config::preset("pendulum").unwrap();
+        cfg.agent.batch_size = 10;
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for (ratio, online, offline_rows) in [
+            (0.5, true, 5),
+            (0.3, true, 3),
+            (0.0, true, 0),
+            (0.5, false, 10),
+        ] {
+            cfg.train.offline_ratio = ratio;
+            let b = sample(&replay, Some(&data), online, &cfg, &mut rng);
+            let want: Vec<f32> = (0..10)
+                .map(|i| if i < offline_rows { 1.0 } else { -1.0 })
+                .collect();
+            assert_eq!(b.obs, want, "ratio {ratio}, online phase {online}");
+        }
+    }
 }

@@ -60,7 +60,7 @@ pub struct CollectArgs {
     /// minari (gymnasium tasks) or exorl (dm_control tasks); default by the task's source.
     #[arg(long, value_parser = ["minari", "exorl"])]
     format: Option<String>,
-    /// Minari dataset id (default successrl/<task>/<policy>-v0) or ExORL algorithm name
+    /// Minari dataset id (default `successrl/<task>/<policy>-v0`) or ExORL algorithm name
     /// (default random / policy).
     #[arg(long)]
     name: Option<String>,

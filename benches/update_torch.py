@@ -139,6 +139,8 @@ def main():
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu", help="cpu or cuda (fp32 matmuls; --tf32 allows TF32)")
     p.add_argument("--tf32", action="store_true")
+    p.add_argument("--compile", action="store_true", help="torch.compile the losses, fused Adam on CUDA")
+    p.add_argument("--compile-mode", default="default", help="torch.compile mode (default, max-autotune, ...)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     # Every tensor and module below is created on the device.
@@ -158,35 +160,49 @@ def main():
     )
     target.load_state_dict(critics.state_dict())
     log_alpha = torch.zeros(1, requires_grad=True)
-    opt_c = torch.optim.Adam(critics.parameters(), lr=3e-4)
-    opt_a = torch.optim.Adam(actor.parameters(), lr=3e-4)
+    fused = a.compile and a.device.startswith("cuda")
+    opt_c = torch.optim.Adam(critics.parameters(), lr=3e-4, fused=fused)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=3e-4, fused=fused)
     opt_t = torch.optim.Adam([log_alpha], lr=3e-4)
+    target_params, critic_params = list(target.parameters()), list(critics.parameters())
     n = a.batch
     data = [torch.randn(4096, o), torch.rand(4096, act) * 2 - 1, torch.rand(4096) * 2 - 1, torch.randn(4096, o)]
 
-    def update():
-        i = torch.randint(0, 4096, (n,))
-        obs, action, r, nobs = (d[i] for d in data)
-        done = torch.zeros(n)
+    def critic_loss(obs, action, r, done, nobs):
         with torch.no_grad():
             na, _ = sample(actor, nobs)
             x = torch.cat([nobs, na], 1)
             nxt = torch.stack([rule.next(t(x)) for t in target]).mean(0)
             y = rule.target(r, done, nxt)
         x = torch.cat([obs, action], 1)
-        loss = sum(rule.loss(c(x), y).mean() for c in critics)
+        return sum(rule.loss(c(x), y).mean() for c in critics)
+
+    def actor_loss(obs, alpha):
+        a_, logp = sample(actor, obs)
+        x = torch.cat([obs, a_], 1)
+        readout = torch.stack([rule.readout(c(x)) for c in critics]).mean(0)
+        return (alpha * logp - readout).mean(), logp
+
+    if a.compile:
+        # The losses (networks, heads, sampling) are compiled with their backward passes
+        # (AOTAutograd); optimiser steps use fused Adam kernels.
+        critic_loss = torch.compile(critic_loss, mode=a.compile_mode)
+        actor_loss = torch.compile(actor_loss, mode=a.compile_mode)
+
+    def update():
+        i = torch.randint(0, 4096, (n,))
+        obs, action, r, nobs = (d[i] for d in data)
+        done = torch.zeros(n)
+        loss = critic_loss(obs, action, r, done, nobs)
         opt_c.zero_grad(set_to_none=True)
         loss.backward()
         opt_c.step()
         for prm in critics.parameters():
             prm.requires_grad_(False)
-        a_, logp = sample(actor, obs)
-        x = torch.cat([obs, a_], 1)
-        readout = torch.stack([rule.readout(c(x)) for c in critics]).mean(0)
         alpha = log_alpha.exp().detach()
-        actor_loss = (alpha * logp - readout).mean()
+        actor_loss_value, logp = actor_loss(obs, alpha)
         opt_a.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        actor_loss_value.backward()
         opt_a.step()
         for prm in critics.parameters():
             prm.requires_grad_(True)
@@ -196,12 +212,13 @@ def main():
         t_loss.backward()
         opt_t.step()
         with torch.no_grad():
-            for pt, pc in zip(target.parameters(), critics.parameters()):
-                pt.lerp_(pc, 0.005)
-        return loss.item() + actor_loss.item()
+            torch._foreach_lerp_(target_params, critic_params, 0.005)
+        return loss.item() + actor_loss_value.item()
 
+    cold = time.perf_counter()
     for _ in range(a.warmup):
         update()
+    warmup_s = time.perf_counter() - cold
     start = time.perf_counter()
     for _ in range(a.updates):
         update()
@@ -210,7 +227,7 @@ def main():
     extra = {}
     if a.device.startswith("cuda"):
         extra = {"gpu": torch.cuda.get_device_name(), "peak_memory_gib": torch.cuda.max_memory_allocated() / 2**30}
-    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, **extra}))
+    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, "compile": a.compile and a.compile_mode, "warmup_s": warmup_s, **extra}))
 
 
 if __name__ == "__main__":

@@ -37,6 +37,13 @@ pub struct UpdateBench {
     /// Override the critic depth (the actor keeps the preset's).
     #[arg(long)]
     depth: Option<usize>,
+    /// Override the number of bins (HL-Gauss, C51).
+    #[arg(long)]
+    bins: Option<usize>,
+    /// Peak dense bf16 throughput of the device in TFLOP/s, for the FLOP-limit ratio
+    /// (989: H100 SXM; H200 the same).
+    #[arg(long, default_value_t = 989.0)]
+    peak_tflops: f64,
     /// Observation and action widths of the synthetic data (HalfCheetah's by default).
     #[arg(long, default_value_t = 17)]
     obs_dim: usize,
@@ -75,6 +82,9 @@ pub fn run(args: &UpdateBench) -> CliResult {
     }
     if let Some(d) = args.depth {
         a.critic.depth = d;
+    }
+    if let Some(k) = args.bins {
+        a.bins = k;
     }
     if a.rule == "psplus-beta" {
         a.n_step = 1;
@@ -127,6 +137,18 @@ pub fn run(args: &UpdateBench) -> CliResult {
         "successrl  {ups:>10.2} updates/s  ({} warm-up updates took {warmup_s:.1} s)",
         args.warmup
     );
+    let outputs = successrl_deep::agent::resolve_rule(a, &spec)
+        .map_err(CliError)?
+        .outputs();
+    let flops = update_flops(&config, args.obs_dim, args.action_dim, outputs);
+    let limit = args.peak_tflops * 1e12 / flops;
+    println!(
+        "model      {:>10.2} GFLOP/update; at {} TFLOP/s the FLOP limit is {limit:.0} updates/s \
+         (successrl at {:.3}% of it)",
+        flops / 1e9,
+        args.peak_tflops,
+        100.0 * ups / limit
+    );
     if let Some(py) = &args.python {
         let t = torch(py, args, &config)?;
         println!(
@@ -136,6 +158,22 @@ pub fn run(args: &UpdateBench) -> CliResult {
         println!("ratio successrl/pytorch: {:.2}", ups / t.updates_per_s);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Matrix-multiply FLOPs of one update (2 per multiply-add; LayerNorm, activations and
+/// the optimiser are ignored): with `C` and `P` the multiply-adds of one critic and of
+/// the actor per row, the target pass costs `P + N·C` (next actions, target critics), the
+/// critic step `3·N·C` (forward, then gradients w.r.t. inputs and weights), the actor
+/// step `3·P` for the actor and `2·N·C` through the frozen critics (forward, input
+/// gradients): `B · (4·P + 6·N·C)` in all.
+fn update_flops(config: &Config, obs: usize, act: usize, outputs: usize) -> f64 {
+    let a = &config.agent;
+    let macs = |inputs: usize, s: MlpShape, out: usize| {
+        (inputs * s.width + 2 * s.blocks() * s.width * s.width + s.width * out) as f64
+    };
+    let critic = macs(obs + act, a.critic, outputs);
+    let actor = macs(obs, a.actor, 2 * act);
+    2.0 * a.batch_size as f64 * (4.0 * actor + 6.0 * a.critics as f64 * critic)
 }
 
 /// Uniform random transitions (no terminals): the update's cost does not depend on them.

@@ -232,11 +232,14 @@ impl Agent {
             .map(|o| self.head.loss(o, &target).mean())
             .reduce(|a, b| a + b)
             .expect("an ensemble has members");
-        let critic_loss_value = scalar(&critic_loss);
+        // Values are read after the backward pass is queued, so a device does not idle
+        // while the host waits (each read is a synchronisation).
+        let critic_loss_read = critic_loss.clone();
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
+        let critic_loss_value = scalar(&critic_loss_read);
         if !critic_loss_value.is_finite() {
             return Err(fail("critic loss"));
         }
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
         let lr = self.config.learning_rate;
         let clip = self.config.grad_clip_norm;
         let (online, critic_grad_norm) = self
@@ -265,11 +268,12 @@ impl Agent {
             .exp()
             .select(0, b.task.clone());
         let actor_loss = (sample.log_prob.clone() * alpha.clone() - readout).mean();
-        let actor_loss_value = scalar(&actor_loss);
+        let actor_loss_read = actor_loss.clone();
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        let actor_loss_value = scalar(&actor_loss_read);
         if !actor_loss_value.is_finite() {
             return Err(fail("actor loss"));
         }
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
         self.actor = self
             .actor_opt
             .step(&self.actor, &grads, lr, clip)
@@ -306,18 +310,24 @@ impl Agent {
         // 4. Polyak-averaged target critics.
         self.target = polyak(self.target.clone(), &self.online.critic, self.config.tau);
 
-        let floor_fraction = match &target {
-            Target::Beta { at_floor, .. } => scalar(&at_floor.clone().mean()),
-            _ => 0.0,
-        };
+        // The statistics in one read.
+        let mut stats = vec![alpha.mean(), entropy.mean(), value];
+        if let Target::Beta { at_floor, .. } = &target {
+            stats.push(at_floor.clone().mean());
+        }
+        let stats = Tensor::cat(stats, 0)
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("float tensors read back as f32");
         Ok(UpdateStats {
             critic_loss: critic_loss_value,
             actor_loss: actor_loss_value,
-            temperature: scalar(&alpha.mean()),
-            entropy: scalar(&entropy.mean()),
-            value: scalar(&value),
+            temperature: stats[0] as f64,
+            entropy: stats[1] as f64,
+            value: stats[2] as f64,
             critic_grad_norm,
-            floor_fraction,
+            floor_fraction: stats.get(3).map_or(0.0, |&f| f as f64),
         })
     }
 

@@ -64,15 +64,26 @@ impl Adam {
     ) -> Result<(M, f64), String> {
         let mut norm = GradNorm {
             grads,
-            total: 0.0,
             path: Vec::new(),
-            non_finite: None,
+            squares: Vec::new(),
+            paths: Vec::new(),
         };
         module.visit(&mut norm);
-        if let Some(path) = norm.non_finite {
-            return Err(path);
+        // One device read for all parameters (a read per parameter would stall the GPU
+        // hundreds of times per update); summed in traversal order in f64.
+        let squares: Vec<f32> = if norm.squares.is_empty() {
+            Vec::new()
+        } else {
+            Tensor::cat(norm.squares, 0)
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("float tensors read back as f32")
+        };
+        if let Some(i) = squares.iter().position(|s| !s.is_finite()) {
+            return Err(norm.paths.swap_remove(i));
         }
-        let grad_norm = norm.total.sqrt();
+        let grad_norm = squares.iter().map(|&s| s as f64).sum::<f64>().sqrt();
         let scale = match clip {
             Some(max) if grad_norm > max => max / (grad_norm + 1e-6),
             _ => 1.0,
@@ -142,11 +153,12 @@ impl Adam {
     }
 }
 
+/// Collects each gradient's sum of squares (on the device) and its parameter's path.
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
-    total: f64,
     path: Vec<String>,
-    non_finite: Option<String>,
+    squares: Vec<Tensor<1>>,
+    paths: Vec<String>,
 }
 
 impl ModuleVisitor for GradNorm<'_> {
@@ -158,11 +170,8 @@ impl ModuleVisitor for GradNorm<'_> {
     }
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
-            let sq = g.square().sum().into_scalar::<f32>() as f64;
-            if !sq.is_finite() && self.non_finite.is_none() {
-                self.non_finite = Some(self.path.join("."));
-            }
-            self.total += sq;
+            self.squares.push(g.square().sum());
+            self.paths.push(self.path.join("."));
         }
     }
 }

@@ -5,7 +5,7 @@
 # update on the same GPU in the same call.
 # Usage: benches/gpu_update.sh BINARY OUTDIR [PRESETS] [RULES]. Peak memory is sampled
 # with nvidia-smi (memory.used of the whole GPU, so it includes the CUDA context);
-# each measurement has a time limit (rc 124).
+# each measurement has a time limit (rc 124; torch.compile: $COMPILE_LIMIT s, default 240).
 set -u
 bin=$1 out=$2 presets=${3:-"d4rl exorl mt80"} rules=${4:-"psplus c51"}
 . "$(dirname "$0")/gpu_common.sh"
@@ -26,6 +26,6 @@ for preset in $presets; do
     peak "burn-$preset-$rule" 150 "$bin" bench update --backend cuda --rule "$rule" --bins $bins \
       --preset "$preset" --warmup 2 --updates 10
     peak "eager-$preset-$rule" 90 "${torch[@]}" --warmup 3 --updates 20
-    peak "compile-$preset-$rule" 300 "${torch[@]}" --compile --warmup 3 --updates 20
+    peak "compile-$preset-$rule" "${COMPILE_LIMIT:-240}" "${torch[@]}" --compile --warmup 3 --updates 20
   done
 done

@@ -139,6 +139,7 @@ def main():
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu", help="cpu or cuda (fp32 matmuls; --tf32 allows TF32)")
     p.add_argument("--tf32", action="store_true")
+    p.add_argument("--bf16", action="store_true", help="bf16 autocast of the losses (matrix products in bf16)")
     p.add_argument("--compile", action="store_true", help="torch.compile the losses, fused Adam on CUDA")
     p.add_argument("--compile-mode", default="default", help="torch.compile mode (default, max-autotune, ...)")
     a = p.parse_args()
@@ -168,7 +169,19 @@ def main():
     n = a.batch
     data = [torch.randn(4096, o), torch.rand(4096, act) * 2 - 1, torch.rand(4096) * 2 - 1, torch.randn(4096, o)]
 
+    # bf16 autocast: matrix products in bf16, the rest f32 (successrl's matmul_precision).
+    autocast = lambda: torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16)  # noqa: E731
+
     def critic_loss(obs, action, r, done, nobs):
+        with autocast():
+            return critic_loss_f32(obs, action, r, done, nobs).float()
+
+    def actor_loss(obs, alpha):
+        with autocast():
+            loss, logp = actor_loss_f32(obs, alpha)
+            return loss.float(), logp.float()
+
+    def critic_loss_f32(obs, action, r, done, nobs):
         with torch.no_grad():
             na, _ = sample(actor, nobs)
             x = torch.cat([nobs, na], 1)
@@ -177,7 +190,7 @@ def main():
         x = torch.cat([obs, action], 1)
         return sum(rule.loss(c(x), y).mean() for c in critics)
 
-    def actor_loss(obs, alpha):
+    def actor_loss_f32(obs, alpha):
         a_, logp = sample(actor, obs)
         x = torch.cat([obs, a_], 1)
         readout = torch.stack([rule.readout(c(x)) for c in critics]).mean(0)
@@ -227,7 +240,7 @@ def main():
     extra = {}
     if a.device.startswith("cuda"):
         extra = {"gpu": torch.cuda.get_device_name(), "peak_memory_gib": torch.cuda.max_memory_allocated() / 2**30}
-    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, "compile": a.compile and a.compile_mode, "warmup_s": warmup_s, **extra}))
+    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, "compile": a.compile and a.compile_mode, "bf16": a.bf16, "warmup_s": warmup_s, **extra}))
 
 
 if __name__ == "__main__":

@@ -37,6 +37,9 @@ pub struct UpdateBench {
     /// Override the critic depth (the actor keeps the preset's).
     #[arg(long)]
     depth: Option<usize>,
+    /// Matrix-product precision of the dense layers: f32 or bf16 (agent.matmul_precision).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "bf16"])]
+    precision: String,
     /// Override the number of bins (HL-Gauss, C51).
     #[arg(long)]
     bins: Option<usize>,
@@ -86,6 +89,9 @@ pub fn run(args: &UpdateBench) -> CliResult {
     if let Some(k) = args.bins {
         a.bins = k;
     }
+    if args.precision == "bf16" {
+        a.matmul_precision = successrl_deep::nets::Precision::Bf16;
+    }
     if a.rule == "psplus-beta" {
         a.n_step = 1;
     }
@@ -123,10 +129,11 @@ pub fn run(args: &UpdateBench) -> CliResult {
     let ups = args.updates as f64 / start.elapsed().as_secs_f64();
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
-        "rule {} preset {} backend {}: batch {}, critics {}x{}, actor {}, n-step {}",
+        "rule {} preset {} backend {} ({} matmuls): batch {}, critics {}x{}, actor {}, n-step {}",
         a.rule,
         args.preset,
         args.backend,
+        args.precision,
         a.batch_size,
         a.critics,
         shape(a.critic),

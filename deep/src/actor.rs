@@ -1,7 +1,7 @@
 //! The tanh-squashed Gaussian actor of SAC (Haarnoja et al. 2018), as used by RLPD and the
 //! paper (Appendix A.2–A.3).
 
-use crate::nets::{MlpShape, ResidualMlp};
+use crate::nets::{MlpShape, Precision, ResidualMlp};
 use burn::module::Module;
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor};
@@ -29,11 +29,12 @@ impl Actor {
         inputs: usize,
         action_dim: usize,
         shape: MlpShape,
+        precision: Precision,
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
         Self {
-            net: ResidualMlp::new(inputs, 2 * action_dim, shape, rng, device),
+            net: ResidualMlp::new(inputs, 2 * action_dim, shape, precision, rng, device),
         }
     }
 

@@ -140,12 +140,14 @@ impl Agent {
             0
         };
         let (obs, act) = (spec.obs_dim + embed, spec.action_dim);
-        let actor = Actor::new(obs, act, config.actor, rng, &train_device);
+        let precision = config.matmul_precision;
+        let actor = Actor::new(obs, act, config.actor, precision, rng, &train_device);
         let critic = Critic::new(
             obs + act,
             head.outputs(),
             config.critics,
             config.critic,
+            precision,
             rng,
             &train_device,
         );

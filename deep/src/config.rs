@@ -2,7 +2,7 @@
 //! The presets in `configs/deep/` carry Tables 1–3 (D4RL, ExORL, MT80) and a small
 //! Pendulum setup for CPU; a config file may set any subset of keys over a preset.
 
-use crate::nets::MlpShape;
+use crate::nets::{MlpShape, Precision};
 use serde::{Deserialize, Serialize};
 
 /// The agent: rule, networks, optimiser and the SAC-style update (Appendix A.2–A.3).
@@ -42,6 +42,10 @@ pub struct AgentConfig {
     pub grad_clip_norm: Option<f64>,
     /// Task-embedding width of multitask runs (96 on MT80).
     pub task_embedding_dim: usize,
+    /// `f32` or `bf16` matrix products in the dense layers (Appendix A.2's bf16 forward
+    /// pass on GPUs; see [`Precision`]).
+    #[serde(default)]
+    pub matmul_precision: Precision,
 }
 
 /// The training protocol and its bookkeeping.

@@ -1,7 +1,7 @@
 //! Critic ensembles (Appendix A.3: 2 members with mean aggregation on D4RL, 1 on ExORL
 //! and MT80) and the learnable task embedding of the multitask protocol (96-d, ‖e‖₂ ≤ 1).
 
-use crate::nets::{MlpShape, ResidualMlp};
+use crate::nets::{MlpShape, Precision, ResidualMlp};
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
@@ -18,12 +18,13 @@ impl Critic {
         outputs: usize,
         members: usize,
         shape: MlpShape,
+        precision: Precision,
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
         Self {
             members: (0..members)
-                .map(|_| ResidualMlp::new(inputs, outputs, shape, rng, device))
+                .map(|_| ResidualMlp::new(inputs, outputs, shape, precision, rng, device))
                 .collect(),
         }
     }

@@ -5,20 +5,42 @@
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, FloatDType, Tensor, TensorData};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Number format of the dense layers' matrix products. Appendix A.2 trains with a bf16
+/// forward pass: with `bf16`, inputs, weights and biases are rounded to bf16 for the
+/// product (tensor cores) and the result is returned in f32; parameters, LayerNorm,
+/// heads, losses and the optimiser stay f32 (mixed precision, as `torch.autocast`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    F32,
+    Bf16,
+}
 
 /// A dense layer `y = x W + b`, `W` stored `[in, out]` (burn's layout).
 #[derive(Module, Debug)]
 pub struct Dense {
     pub weight: Param<Tensor<2>>,
     pub bias: Param<Tensor<1>>,
+    #[module(skip)]
+    pub precision: Precision,
 }
 
 impl Dense {
     /// PyTorch's `nn.Linear` initialisation: `U(−k, k)`, `k = 1/√in`, for weights and bias.
-    pub fn new(inputs: usize, outputs: usize, rng: &mut impl Rng, device: &Device) -> Self {
-        Self::uniform(inputs, outputs, 1.0 / (inputs as f64).sqrt(), rng, device)
+    pub fn new(
+        inputs: usize,
+        outputs: usize,
+        precision: Precision,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        let k = 1.0 / (inputs as f64).sqrt();
+        Self::uniform(inputs, outputs, k, precision, rng, device)
     }
 
     /// `U(−k, k)` weights and biases (a small `k` for output layers).
@@ -26,6 +48,7 @@ impl Dense {
         inputs: usize,
         outputs: usize,
         k: f64,
+        precision: Precision,
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
@@ -39,11 +62,20 @@ impl Dense {
         Self {
             weight: Param::from_data(weight, device),
             bias: Param::from_data(bias, device),
+            precision,
         }
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        burn::tensor::module::linear(x, self.weight.val(), Some(self.bias.val()))
+        use burn::tensor::module::linear;
+        let (w, b) = (self.weight.val(), self.bias.val());
+        match self.precision {
+            Precision::F32 => linear(x, w, Some(b)),
+            Precision::Bf16 => {
+                let bf = FloatDType::BF16;
+                linear(x.cast(bf), w.cast(bf), Some(b.cast(bf))).cast(FloatDType::F32)
+            }
+        }
     }
 }
 
@@ -57,11 +89,11 @@ pub struct ResidualBlock {
 }
 
 impl ResidualBlock {
-    fn new(width: usize, rng: &mut impl Rng, device: &Device) -> Self {
+    fn new(width: usize, precision: Precision, rng: &mut impl Rng, device: &Device) -> Self {
         Self {
-            first: Dense::new(width, width, rng, device),
+            first: Dense::new(width, width, precision, rng, device),
             first_norm: LayerNormConfig::new(width).init(device),
-            second: Dense::new(width, width, rng, device),
+            second: Dense::new(width, width, precision, rng, device),
             second_norm: LayerNormConfig::new(width).init(device),
         }
     }
@@ -104,14 +136,15 @@ impl ResidualMlp {
         inputs: usize,
         outputs: usize,
         shape: MlpShape,
+        precision: Precision,
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let input = Dense::new(inputs, shape.width, rng, device);
+        let input = Dense::new(inputs, shape.width, precision, rng, device);
         let blocks = (0..shape.blocks())
-            .map(|_| ResidualBlock::new(shape.width, rng, device))
+            .map(|_| ResidualBlock::new(shape.width, precision, rng, device))
             .collect();
-        let output = Dense::uniform(shape.width, outputs, 1e-3, rng, device);
+        let output = Dense::uniform(shape.width, outputs, 1e-3, precision, rng, device);
         Self {
             input,
             input_norm: LayerNormConfig::new(shape.width).init(device),

@@ -10,7 +10,7 @@ use successrl_deep::agent::{Agent, resolve_rule};
 use successrl_deep::config::Config;
 use successrl_deep::env::{Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Segments, Target};
-use successrl_deep::nets::{MlpShape, ResidualMlp};
+use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
 use successrl_deep::params::{first_non_finite, load, snapshot};
 use successrl_deep::replay::{Replay, Transition};
 
@@ -82,6 +82,7 @@ fn critic_gradients_match_finite_differences() {
             4,
             head.outputs(),
             MlpShape { width: 8, depth: 3 },
+            Precision::F32,
             &mut rng,
             &ad,
         );
@@ -92,6 +93,7 @@ fn critic_gradients_match_finite_differences() {
             4,
             head.outputs(),
             MlpShape { width: 8, depth: 3 },
+            Precision::F32,
             &mut rng,
             &Device::flex(),
         );
@@ -339,4 +341,69 @@ fn a_non_finite_parameter_is_found_and_named() {
     let name = tensors[i].path.clone();
     agent.restore(tensors, agent.adam_steps()).unwrap();
     assert_eq!(agent.first_non_finite_parameter(), Some(name));
+}
+
+/// bf16 matrix products (Appendix A.2's forward pass, `agent.matmul_precision = "bf16"`)
+/// compute the f32 update up to bf16 rounding: from the same initial weights with the same
+/// batches and noise, after 50 updates the bf16 parameters lie within 10% of the distance
+/// the f32 ones travelled (observed: 1.0% Ps⁺, 2.1% C51) and the mean critic loss of the
+/// last 12 updates agrees within 1%. Negative control: another initial seed ends 17–25×
+/// that distance away. (Over longer runs the two trajectories separate like any two
+/// perturbed runs: 38% at 200 updates, 52% at 400, for Ps⁺.)
+#[test]
+fn bf16_matmuls_track_the_f32_update() {
+    let replay = random_replay(1000, &mut ChaCha8Rng::seed_from_u64(11));
+    let spec = Pendulum::new().spec().clone();
+    for rule in ["psplus", "c51"] {
+        let run = |precision: Precision, init: u64| {
+            let mut config = small_config(rule);
+            config.agent.matmul_precision = precision;
+            let mut rng = ChaCha8Rng::seed_from_u64(init);
+            let mut agent =
+                Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+            let weights = |agent: &Agent| -> Vec<f64> {
+                agent
+                    .snapshot()
+                    .into_iter()
+                    .filter(|t| t.path.starts_with("actor/") || t.path.starts_with("online/"))
+                    .flat_map(|t| t.values)
+                    .map(f64::from)
+                    .collect()
+            };
+            let start = weights(&agent);
+            let mut data = ChaCha8Rng::seed_from_u64(12);
+            let mut losses = Vec::new();
+            for _ in 0..50 {
+                let batch = replay.sample(32, config.agent.n_step, &mut data);
+                losses.push(agent.update(&batch, &mut data).unwrap().critic_loss);
+            }
+            let late = losses[38..].iter().sum::<f64>() / 12.0;
+            (start, weights(&agent), late)
+        };
+        let dist = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let (start, f32_end, f32_loss) = run(Precision::F32, 1);
+        let (_, bf16_end, bf16_loss) = run(Precision::Bf16, 1);
+        let travelled = dist(&f32_end, &start);
+        let apart = dist(&bf16_end, &f32_end);
+        assert!(
+            apart < 0.1 * travelled,
+            "{rule}: bf16 ends {apart:.4} from f32, which travelled {travelled:.4}"
+        );
+        let rel = (bf16_loss - f32_loss).abs() / f32_loss.abs();
+        assert!(
+            rel < 0.01,
+            "{rule}: late critic loss {bf16_loss} vs {f32_loss}"
+        );
+        let (_, other_end, _) = run(Precision::F32, 2);
+        assert!(
+            dist(&other_end, &f32_end) > 4.0 * travelled,
+            "{rule}: the control must be far"
+        );
+    }
 }

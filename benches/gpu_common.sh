@@ -21,5 +21,6 @@ peak() {
   timed "$@"
   kill "$sampler" 2>/dev/null; wait "$sampler" 2>/dev/null
   sort -n "$out/$name.samples" | tail -1 >"$out/$name.mem"
+  rm -f "$out/$name.samples"
   echo "== $name: peak GPU memory.used $(cat "$out/$name.mem") MiB"
 }

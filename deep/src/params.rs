@@ -25,9 +25,12 @@ pub struct Adam {
     pub eps: f64,
     /// Completed steps (the bias-correction exponent).
     pub steps: u64,
-    /// First and second moments per parameter (flattened, in traversal order; `None`
-    /// until the parameter first gets a gradient).
-    moments: Vec<Option<(Tensor<1>, Tensor<1>)>>,
+    /// First and second moments of every parameter that has had a gradient, flattened and
+    /// concatenated in traversal order: a step is a dozen operations on two long vectors
+    /// rather than a dozen per parameter (hundreds of small kernels on a GPU).
+    moments: Option<(Tensor<1>, Tensor<1>)>,
+    /// `(traversal index, length)` of each parameter in the flat moments.
+    layout: Vec<(usize, usize)>,
 }
 
 impl Default for Adam {
@@ -37,7 +40,8 @@ impl Default for Adam {
             beta2: 0.999,
             eps: 1e-8,
             steps: 0,
-            moments: Vec::new(),
+            moments: None,
+            layout: Vec::new(),
         }
     }
 }
@@ -67,6 +71,9 @@ impl Adam {
             path: Vec::new(),
             squares: Vec::new(),
             paths: Vec::new(),
+            flat: Vec::new(),
+            layout: Vec::new(),
+            index: 0,
         };
         module.visit(&mut norm);
         // One device read for all parameters (a read per parameter would stall the GPU
@@ -88,28 +95,84 @@ impl Adam {
             Some(max) if grad_norm > max => max / (grad_norm + 1e-6),
             _ => 1.0,
         };
+        if norm.flat.is_empty() {
+            return Ok((module.clone(), grad_norm));
+        }
         self.steps += 1;
         let t = self.steps as i32;
+        let (b1, b2) = (self.beta1, self.beta2);
+        let step_size = lr / (1.0 - b1.powi(t));
+        let root_correction = (1.0 - b2.powi(t)).sqrt();
+        let grad = Tensor::cat(norm.flat, 0).mul_scalar(scale);
+        let (m, v) = self.moments_for(&norm.layout, &grad);
+        let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
+        let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
+        let denom = v
+            .clone()
+            .sqrt()
+            .div_scalar(root_correction)
+            .add_scalar(self.eps);
+        let update = (m.clone() / denom).mul_scalar(step_size);
+        self.moments = Some((m, v));
         let mut mapper = AdamMapper {
             grads,
-            scale,
-            step_size: lr / (1.0 - self.beta1.powi(t)),
-            root_correction: (1.0 - self.beta2.powi(t)).sqrt(),
-            adam: self,
-            index: 0,
+            update,
+            offset: 0,
         };
         Ok((module.clone().map(&mut mapper), grad_norm))
+    }
+
+    /// The flat moments for `layout`: the stored ones, or (when parameters got their first
+    /// gradient) the stored ones rearranged with zeros for the new parameters.
+    fn moments_for(
+        &mut self,
+        layout: &[(usize, usize)],
+        like: &Tensor<1>,
+    ) -> (Tensor<1>, Tensor<1>) {
+        if self.layout == layout
+            && let Some(m) = &self.moments
+        {
+            return m.clone();
+        }
+        let old = self.per_parameter();
+        let pick = |which: usize| {
+            let parts: Vec<Tensor<1>> = layout
+                .iter()
+                .map(|&(i, n)| match old.iter().find(|(j, _, _)| *j == i) {
+                    Some((_, m, v)) => [m, v][which].clone(),
+                    None => Tensor::zeros([n], &like.device()),
+                })
+                .collect();
+            Tensor::cat(parts, 0)
+        };
+        self.layout = layout.to_vec();
+        (pick(0), pick(1))
+    }
+
+    /// The moments split back per parameter: `(traversal index, m, v)`.
+    fn per_parameter(&self) -> Vec<(usize, Tensor<1>, Tensor<1>)> {
+        let Some((m, v)) = &self.moments else {
+            return Vec::new();
+        };
+        let mut offset = 0;
+        self.layout
+            .iter()
+            .map(|&(i, n)| {
+                let part = |t: &Tensor<1>| t.clone().slice(offset..offset + n);
+                let out = (i, part(m), part(v));
+                offset += n;
+                out
+            })
+            .collect()
     }
 
     /// The moments as named tensors (`m.<i>`, `v.<i>`, `i` the parameter's traversal
     /// index) for a checkpoint.
     pub fn snapshot(&self) -> Vec<NamedTensor> {
         let mut out = Vec::new();
-        for (i, moments) in self.moments.iter().enumerate() {
-            if let Some((m, v)) = moments {
-                out.push(named(format!("m.{i}"), m.clone()));
-                out.push(named(format!("v.{i}"), v.clone()));
-            }
+        for (i, m, v) in self.per_parameter() {
+            out.push(named(format!("m.{i}"), m));
+            out.push(named(format!("v.{i}"), v));
         }
         out
     }
@@ -128,7 +191,7 @@ impl Adam {
             ));
         }
         self.steps = steps;
-        self.moments = Vec::new();
+        let mut moments = Vec::new();
         for pair in tensors.chunks(2) {
             let index: usize = pair[0]
                 .path
@@ -144,21 +207,30 @@ impl Adam {
             let load = |t: &NamedTensor| {
                 Tensor::from_data(TensorData::new(t.values.clone(), [t.values.len()]), device)
             };
-            if self.moments.len() <= index {
-                self.moments.resize(index + 1, None);
-            }
-            self.moments[index] = Some((load(&pair[0]), load(&pair[1])));
+            moments.push((index, load(&pair[0]), load(&pair[1])));
         }
+        moments.sort_by_key(|(i, _, _)| *i);
+        self.layout = moments.iter().map(|(i, m, _)| (*i, m.dims()[0])).collect();
+        self.moments = if moments.is_empty() {
+            None
+        } else {
+            let (ms, vs): (Vec<_>, Vec<_>) = moments.into_iter().map(|(_, m, v)| (m, v)).unzip();
+            Some((Tensor::cat(ms, 0), Tensor::cat(vs, 0)))
+        };
         Ok(())
     }
 }
 
-/// Collects each gradient's sum of squares (on the device) and its parameter's path.
+/// Collects each gradient's sum of squares (on the device) and its parameter's path, and
+/// the flattened gradients with their `(traversal index, length)`.
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
     path: Vec<String>,
     squares: Vec<Tensor<1>>,
     paths: Vec<String>,
+    flat: Vec<Tensor<1>>,
+    layout: Vec<(usize, usize)>,
+    index: usize,
 }
 
 impl ModuleVisitor for GradNorm<'_> {
@@ -170,48 +242,33 @@ impl ModuleVisitor for GradNorm<'_> {
     }
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
-            self.squares.push(g.square().sum());
+            let n = g.dims().iter().product::<usize>();
+            self.squares.push(g.clone().square().sum());
             self.paths.push(self.path.join("."));
+            self.flat.push(g.reshape([n]));
+            self.layout.push((self.index, n));
         }
+        self.index += 1;
     }
 }
 
+/// Subtracts each parameter's slice of the flat Adam update.
 struct AdamMapper<'a> {
-    adam: &'a mut Adam,
     grads: &'a GradientsParams,
-    scale: f64,
-    step_size: f64,
-    root_correction: f64,
-    index: usize,
+    update: Tensor<1>,
+    offset: usize,
 }
 
 impl ModuleMapper for AdamMapper<'_> {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let index = self.index;
-        self.index += 1;
         let (id, tensor, mapper) = param.consume();
-        let Some(grad) = self.grads.get::<D>(id) else {
+        if self.grads.get::<D>(id).is_none() {
             return Param::from_mapped_value(id, tensor, mapper);
-        };
+        }
         let shape = tensor.dims();
         let n = shape.iter().product::<usize>();
-        let grad = grad.reshape([n]).mul_scalar(self.scale);
-        let (b1, b2) = (self.adam.beta1, self.adam.beta2);
-        if self.adam.moments.len() <= index {
-            self.adam.moments.resize(index + 1, None);
-        }
-        let (m, v) = self.adam.moments[index]
-            .clone()
-            .unwrap_or_else(|| (grad.zeros_like(), grad.zeros_like()));
-        let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
-        let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
-        let denom = v
-            .clone()
-            .sqrt()
-            .div_scalar(self.root_correction)
-            .add_scalar(self.adam.eps);
-        let update = (m.clone() / denom).mul_scalar(self.step_size);
-        self.adam.moments[index] = Some((m, v));
+        let update = self.update.clone().slice(self.offset..self.offset + n);
+        self.offset += n;
         let value = tensor.inner() - update.reshape(shape);
         let value = Tensor::from_inner(value).require_grad();
         Param::from_mapped_value(id, value, mapper)

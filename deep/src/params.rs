@@ -413,3 +413,110 @@ pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
         .find(|t| t.values.iter().any(|v| !v.is_finite()))
         .map(|t| t.path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::{Dense, Precision};
+    use burn::tensor::Device;
+    use rand::SeedableRng;
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
+        let v: Vec<f32> = t.into_data().convert::<f32>().try_into_vec().unwrap();
+        v.into_iter().map(f64::from).collect()
+    }
+
+    /// One step of `torch.optim.Adam` after `clip_grad_norm_`, per element in f64.
+    struct Reference {
+        p: Vec<f64>,
+        m: Vec<f64>,
+        v: Vec<f64>,
+        t: i32,
+    }
+
+    impl Reference {
+        fn step(&mut self, g: &[f64], lr: f64, clip: f64, eps: f64) {
+            let norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let s = if norm > clip {
+                clip / (norm + 1e-6)
+            } else {
+                1.0
+            };
+            self.t += 1;
+            let (b1, b2) = (0.9f64, 0.999f64);
+            for i in 0..g.len() {
+                let gi = g[i] * s;
+                self.m[i] = b1 * self.m[i] + (1.0 - b1) * gi;
+                self.v[i] = b2 * self.v[i] + (1.0 - b2) * gi * gi;
+                let denom = self.v[i].sqrt() / (1.0 - b2.powi(self.t)).sqrt() + eps;
+                self.p[i] -= lr / (1.0 - b1.powi(self.t)) * self.m[i] / denom;
+            }
+        }
+    }
+
+    /// The flat-moment Adam equals the per-element PyTorch formulas (with clipping) over
+    /// several steps, and a snapshot restored into a fresh optimiser continues identically.
+    #[test]
+    fn adam_matches_the_torch_formulas_and_resumes_from_a_snapshot() {
+        let device = Device::flex().autodiff();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut dense = Dense::new(2, 3, Precision::F32, &mut rng, &device);
+        let x = Tensor::<2>::from_data(
+            TensorData::new(vec![0.5f32, -1.5, 2.0, 0.25], [2, 2]),
+            &device,
+        );
+        let flat = |d: &Dense| -> Vec<f64> {
+            let mut p = values(d.weight.val().inner());
+            p.extend(values(d.bias.val().inner()));
+            p
+        };
+        let mut reference = Reference {
+            p: flat(&dense),
+            m: vec![0.0; 9],
+            v: vec![0.0; 9],
+            t: 0,
+        };
+        let mut adam = Adam::with_eps(1e-8);
+        let (lr, clip) = (0.1, 1.0);
+        let mut resumed = None;
+        for step in 0..4 {
+            let loss = dense.forward(x.clone()).square().sum().mul_scalar(0.7);
+            let grads = GradientsParams::from_grads(loss.backward(), &dense);
+            let mut g = values(grads.get::<2>(dense.weight.id).unwrap());
+            g.extend(values(grads.get::<1>(dense.bias.id).unwrap()));
+            reference.step(&g, lr, clip, 1e-8);
+            if step == 2 {
+                let mut fresh = Adam::with_eps(1e-8);
+                fresh
+                    .restore(adam.steps, &adam.snapshot(), &device)
+                    .unwrap();
+                resumed = Some(fresh.step(&dense, &grads, lr, Some(clip)).unwrap().0);
+            }
+            let (next, norm) = adam.step(&dense, &grads, lr, Some(clip)).unwrap();
+            let want = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if step == 0 {
+                assert!(want > clip, "the first step must exercise clipping ({want})");
+            }
+            assert!(
+                (norm - want).abs() <= 1e-6 * want,
+                "step {step}: norm {norm} vs {want}"
+            );
+            dense = next;
+            for (i, (got, want)) in flat(&dense).iter().zip(&reference.p).enumerate() {
+                assert!(
+                    (got - want).abs() <= 1e-6 + 1e-5 * want.abs(),
+                    "step {step} parameter {i}: {got} vs {want}"
+                );
+            }
+            if step == 2 {
+                let resumed = resumed.take().unwrap();
+                assert_eq!(
+                    flat(&resumed),
+                    flat(&dense),
+                    "restored moments continue exactly"
+                );
+            }
+        }
+        assert!(reference.t == 4 && adam.steps == 4);
+    }
+}

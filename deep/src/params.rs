@@ -495,7 +495,10 @@ mod tests {
             let (next, norm) = adam.step(&dense, &grads, lr, Some(clip)).unwrap();
             let want = g.iter().map(|x| x * x).sum::<f64>().sqrt();
             if step == 0 {
-                assert!(want > clip, "the first step must exercise clipping ({want})");
+                assert!(
+                    want > clip,
+                    "the first step must exercise clipping ({want})"
+                );
             }
             assert!(
                 (norm - want).abs() <= 1e-6 * want,

@@ -444,12 +444,12 @@ mod tests {
             };
             self.t += 1;
             let (b1, b2) = (0.9f64, 0.999f64);
-            for i in 0..g.len() {
-                let gi = g[i] * s;
-                self.m[i] = b1 * self.m[i] + (1.0 - b1) * gi;
-                self.v[i] = b2 * self.v[i] + (1.0 - b2) * gi * gi;
-                let denom = self.v[i].sqrt() / (1.0 - b2.powi(self.t)).sqrt() + eps;
-                self.p[i] -= lr / (1.0 - b1.powi(self.t)) * self.m[i] / denom;
+            let (c1, c2) = (1.0 - b1.powi(self.t), (1.0 - b2.powi(self.t)).sqrt());
+            for (((p, m), v), gi) in self.p.iter_mut().zip(&mut self.m).zip(&mut self.v).zip(g) {
+                let gi = gi * s;
+                *m = b1 * *m + (1.0 - b1) * gi;
+                *v = b2 * *v + (1.0 - b2) * gi * gi;
+                *p -= lr / c1 * *m / (v.sqrt() / c2 + eps);
             }
         }
     }

@@ -24,7 +24,8 @@ pub enum DataCommand {
 
 #[derive(Args)]
 pub struct ImportArgs {
-    /// A Minari dataset directory, a directory of ExORL `.npz` episodes, or a TD-MPC2
+    /// A Minari dataset directory or id (looked up under `$MINARI_DATASETS_PATH`, else
+    /// `~/.minari/datasets`), a directory of ExORL `.npz` episodes, or a TD-MPC2
     /// `chunk_*.pt` file or directory.
     source: PathBuf,
     #[arg(long, value_parser = ["minari", "exorl", "tdmpc2"])]

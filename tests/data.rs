@@ -96,6 +96,24 @@ fn rlpd_on_a_collected_minari_dataset() {
         "--out",
         path(&data),
     ]);
+    // The same dataset by its Minari id, looked up under MINARI_DATASETS_PATH.
+    let by_id = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args([
+            "data",
+            "import",
+            "successrl/hopper/random-v0",
+            "--format",
+            "minari",
+        ])
+        .args(["--out", path(&dir.path().join("by-id"))])
+        .env("MINARI_DATASETS_PATH", &root)
+        .output()
+        .unwrap();
+    assert!(by_id.status.success(), "{}", stderr(&by_id));
+    assert_eq!(
+        std::fs::read(dir.path().join("by-id/observations.f32")).unwrap(),
+        std::fs::read(data.join("observations.f32")).unwrap()
+    );
     let shown = ok(&["data", "inspect", path(&data)]);
     for needle in [
         "episodes      3",

@@ -92,12 +92,13 @@ struct DoneFrame {
 /// Runs the import; on any error nothing is left at `out` (the partial directory is
 /// removed) and the message names the source file, episode and key where known.
 pub fn run(req: &Request, progress: &mut dyn FnMut(Progress)) -> Result<Meta, String> {
-    if !req.source.exists() {
-        return Err(format!(
-            "{}: no such file or directory",
-            req.source.display()
-        ));
-    }
+    let source = locate(req)?;
+    let req = &Request {
+        source,
+        format: req.format,
+        out: req.out.clone(),
+        task: req.task.clone(),
+    };
     let options = BridgeOptions::from_env()?;
     let mut cmd = Command::new(&options.python);
     cmd.args([
@@ -165,6 +166,32 @@ pub fn run(req: &Request, progress: &mut dyn FnMut(Progress)) -> Result<Meta, St
         )),
         Ok(meta) => Ok(meta),
     }
+}
+
+/// The source path; for Minari also a dataset id (`D4RL/pen/expert-v2`) looked up where
+/// Minari keeps datasets: `$MINARI_DATASETS_PATH`, else `~/.minari/datasets`.
+fn locate(req: &Request) -> Result<PathBuf, String> {
+    if req.source.exists() {
+        return Ok(req.source.clone());
+    }
+    let mut tried = vec![req.source.display().to_string()];
+    if req.format == Format::Minari && req.source.is_relative() {
+        let roots = [
+            std::env::var_os("MINARI_DATASETS_PATH").map(PathBuf::from),
+            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".minari/datasets")),
+        ];
+        for root in roots.into_iter().flatten() {
+            let path = root.join(&req.source);
+            if path.exists() {
+                return Ok(path);
+            }
+            tried.push(path.display().to_string());
+        }
+    }
+    Err(format!(
+        "{}: no such file or directory",
+        tried.join(", nor ")
+    ))
 }
 
 /// Why a conversion stopped: the reader's stream broke off (its stderr says why), or the

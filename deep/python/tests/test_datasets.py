@@ -22,7 +22,6 @@ import struct
 import subprocess
 import sys
 import tempfile
-import traceback
 import zipfile
 from typing import NamedTuple
 
@@ -33,6 +32,7 @@ sys.path.insert(0, PACKAGE_DIR)
 import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
+from checks import run  # noqa: E402
 from successrl_sim import collect  # noqa: E402
 from successrl_sim import protocol as p  # noqa: E402
 from successrl_sim.datasets import DataError, open_dataset  # noqa: E402
@@ -531,19 +531,10 @@ def main():
         check_bad_tdmpc2,
     ]
     os.makedirs(os.path.join(TMP, "bad"))
-    failed = 0
     try:
-        for check in checks:
-            try:
-                check()
-                print(f"ok   {check.__name__}")
-            except Exception:
-                failed += 1
-                print(f"FAIL {check.__name__}\n{traceback.format_exc()}")
+        return run(checks)
     finally:
         shutil.rmtree(TMP, ignore_errors=True)
-    print(f"{len(checks) - failed}/{len(checks)} checks passed")
-    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-import traceback
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
@@ -16,6 +15,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 
+from checks import run  # noqa: E402
 from successrl_sim.dmc_custom import CUSTOM_TASKS, load  # noqa: E402
 
 EXPECTED_TASKS = (
@@ -374,18 +374,7 @@ def main() -> int:
         ("reward cup-spin", check_cup),
         ("reward pendulum-spin", check_pendulum),
     ]
-    failed = 0
-    for label, fn in checks:
-        try:
-            fn()
-        except Exception:  # noqa: BLE001 - report every failure, then exit nonzero
-            failed += 1
-            print(f"FAIL {label}")
-            traceback.print_exc()
-        else:
-            print(f"ok   {label}")
-    print(f"{len(checks) - failed}/{len(checks)} checks passed")
-    return 1 if failed else 0
+    return run(checks)
 
 
 if __name__ == "__main__":

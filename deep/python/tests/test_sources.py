@@ -6,7 +6,6 @@ Run: python deep/python/tests/test_sources.py   (no pytest needed; exit code 1 o
 
 import os
 import sys
-import traceback
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
@@ -15,6 +14,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 
+from checks import run  # noqa: E402
 from successrl_sim.sources import DmControl, Gymnasium, MetaWorld, _scale  # noqa: E402
 
 
@@ -76,16 +76,7 @@ def main():
         check_dmc_time_limit_with_action_repeat,
         check_metaworld_reset_and_limit,
     ]
-    failed = 0
-    for check in checks:
-        try:
-            check()
-            print(f"ok   {check.__name__}")
-        except Exception:
-            failed += 1
-            print(f"FAIL {check.__name__}\n{traceback.format_exc()}")
-    print(f"{len(checks) - failed}/{len(checks)} checks passed")
-    return 1 if failed else 0
+    return run(checks)
 
 
 if __name__ == "__main__":

@@ -100,7 +100,8 @@ pub fn read_tensors(path: &Path) -> Result<Vec<NamedTensor>, String> {
 }
 
 impl Replay {
-    /// Writes the buffer (also the offline-data format of the offline protocols).
+    /// Writes the buffer (`checkpoint/replay.bin`; offline data has its own format,
+    /// [`crate::dataset`]).
     pub fn save(&self, path: &Path) -> io::Result<()> {
         let mut w = BufWriter::new(fs::File::create(path)?);
         w.write_all(REPLAY_MAGIC)?;

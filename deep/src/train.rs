@@ -362,9 +362,7 @@ pub fn run(
 /// A resumed run must keep the agent it was started with (rule, networks, update); the
 /// `[train]` keys (e.g. a longer `total_steps`) may change.
 fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
-    let path = out.join("config.toml");
-    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let saved = Config::parse(&text, &path.display().to_string())?;
+    let (saved, path) = read_config(out)?;
     let table = |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| e.to_string());
     let (before, now) = (table(&saved)?, table(cfg)?);
     match before.iter().find(|(k, v)| now.get(*k) != Some(*v)) {
@@ -377,8 +375,15 @@ fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     }
 }
 
-/// The seed of training episode `episode` (distinct per run seed).
-fn episode_seed(seed: u64, episode: u64) -> u64 {
+/// A run directory's resolved `config.toml`, and its path.
+fn read_config(out: &Path) -> Result<(Config, PathBuf), String> {
+    let path = out.join("config.toml");
+    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((Config::parse(&text, &path.display().to_string())?, path))
+}
+
+/// The seed of episode `episode` of a run or collection seeded `seed` (distinct per seed).
+pub(crate) fn episode_seed(seed: u64, episode: u64) -> u64 {
     seed.wrapping_mul(1_000_003).wrapping_add(episode)
 }
 
@@ -500,9 +505,7 @@ pub fn load_agent(run_dir: &Path, device: &Device) -> Result<(Agent, String), St
     let dir = checkpoint::latest(run_dir)
         .ok_or_else(|| format!("{}: no checkpoint (not a training run?)", run_dir.display()))?;
     let state = read_state(&dir)?;
-    let path = run_dir.join("config.toml");
-    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let cfg = Config::parse(&text, &path.display().to_string())?;
+    let (cfg, _) = read_config(run_dir)?;
     let spec = env::describe(&state.env)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = Agent::new(&cfg.agent, &spec, &[spec.action_dim], device, &mut rng)?;

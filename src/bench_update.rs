@@ -11,9 +11,11 @@ use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 use std::time::Instant;
 use successrl_deep::agent::Agent;
+use successrl_deep::backend::Device;
 use successrl_deep::config::Config;
 use successrl_deep::env::EnvSpec;
 use successrl_deep::nets::MlpShape;
+use successrl_deep::params::NamedTensor;
 use successrl_deep::replay::{Replay, Transition};
 use successrl_tabular::reward_range::RewardRange;
 
@@ -52,6 +54,10 @@ pub struct UpdateBench {
     obs_dim: usize,
     #[arg(long, default_value_t = 6)]
     action_dim: usize,
+    /// Record the update as a device graph and replay it (agent.capture_update), then
+    /// check the result against the same updates issued eagerly.
+    #[arg(long)]
+    capture: bool,
     /// Untimed updates first (kernel compilation and autotuning on GPU).
     #[arg(long, default_value_t = 3)]
     warmup: usize,
@@ -106,26 +112,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
         reports_success: false,
     };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent =
-        Agent::new(a, &spec, &[args.action_dim], &device, &mut rng).map_err(CliError)?;
-    let replay = synthetic(&spec, 4096, &mut rng);
-    let mut step = || -> Result<(), CliError> {
-        let batch = replay.sample(a.batch_size, a.n_step, &mut rng);
-        agent
-            .update(&batch, &mut rng)
-            .map(|_| ())
-            .map_err(CliError::new)
-    };
+    let mut run = Session::new(&config, &spec, &device, args.capture)?;
     let cold = Instant::now();
-    for _ in 0..args.warmup {
-        step()?;
-    }
+    run.steps(args.warmup)?;
     let warmup_s = cold.elapsed().as_secs_f64();
     let start = Instant::now();
-    for _ in 0..args.updates {
-        step()?;
-    }
+    run.steps(args.updates)?;
     let ups = args.updates as f64 / start.elapsed().as_secs_f64();
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
@@ -156,6 +148,18 @@ pub fn run(args: &UpdateBench) -> CliResult {
         args.peak_tflops,
         100.0 * ups / limit
     );
+    if args.capture {
+        // The same updates (same seed, batches and noise) issued one by one.
+        let mut eager = Session::new(&config, &spec, &device, false)?;
+        let start = eager.agent.snapshot();
+        eager.steps(args.warmup + args.updates)?;
+        let (diff, travel) = distances(&run.agent.snapshot(), &eager.agent.snapshot(), &start);
+        println!(
+            "capture    max |θ_graph − θ_eager| = {diff:.3e} after {} updates (largest \
+             parameter change {travel:.3e})",
+            args.warmup + args.updates
+        );
+    }
     if let Some(py) = &args.python {
         let t = torch(py, args, &config)?;
         println!(
@@ -165,6 +169,60 @@ pub fn run(args: &UpdateBench) -> CliResult {
         println!("ratio successrl/pytorch: {:.2}", ups / t.updates_per_s);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// An agent on synthetic data with the generator that drives its batches and noise.
+struct Session {
+    agent: Agent,
+    replay: Replay,
+    rng: ChaCha8Rng,
+    batch: usize,
+    n_step: usize,
+}
+
+impl Session {
+    fn new(
+        config: &Config,
+        spec: &EnvSpec,
+        device: &Device,
+        capture: bool,
+    ) -> Result<Self, CliError> {
+        let mut a = config.agent.clone();
+        a.capture_update = capture;
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let agent = Agent::new(&a, spec, &[spec.action_dim], device, &mut rng).map_err(CliError)?;
+        let replay = synthetic(spec, 4096, &mut rng);
+        Ok(Self {
+            agent,
+            replay,
+            rng,
+            batch: a.batch_size,
+            n_step: a.n_step,
+        })
+    }
+
+    fn steps(&mut self, n: usize) -> Result<(), CliError> {
+        for _ in 0..n {
+            let batch = self.replay.sample(self.batch, self.n_step, &mut self.rng);
+            self.agent
+                .update(&batch, &mut self.rng)
+                .map_err(CliError::new)?;
+        }
+        Ok(())
+    }
+}
+
+/// The largest elementwise difference between two snapshots, and the largest change of
+/// `b` from `start` (the scale the difference is to be read against).
+fn distances(a: &[NamedTensor], b: &[NamedTensor], start: &[NamedTensor]) -> (f64, f64) {
+    let max_diff = |x: &[NamedTensor], y: &[NamedTensor]| {
+        x.iter()
+            .zip(y)
+            .flat_map(|(p, q)| p.values.iter().zip(&q.values))
+            .map(|(u, v)| (*u as f64 - *v as f64).abs())
+            .fold(0.0, f64::max)
+    };
+    (max_diff(a, b), max_diff(b, start))
 }
 
 /// Matrix-multiply FLOPs of one update (2 per multiply-add; LayerNorm, activations and

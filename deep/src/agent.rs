@@ -8,8 +8,10 @@ use crate::config::AgentConfig;
 use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule, Segments, Target};
-use crate::noise::normal_tensor;
-use crate::params::{Adam, NamedTensor, first_non_finite, load, polyak, snapshot};
+use crate::noise::{normal_data, normal_tensor};
+use crate::params::{
+    Adam, GradSquares, NamedTensor, first_non_finite, load, overwrite, polyak, snapshot,
+};
 use crate::replay::Batch;
 use burn::module::{Module, Param};
 use burn::optim::GradientsParams;
@@ -76,6 +78,8 @@ pub struct Agent {
     /// The plain device (batches, target critic) and its autodiff twin (parameters).
     pub device: Device,
     pub train_device: Device,
+    inputs: Inputs,
+    capture: Capture,
 }
 
 /// The rule of `config` on an environment with `spec` (supports from the reward range).
@@ -177,6 +181,8 @@ impl Agent {
             config: config.clone(),
             device: device.clone(),
             train_device,
+            inputs: Inputs::default(),
+            capture: Capture::initial(config),
         })
     }
 
@@ -192,26 +198,121 @@ impl Agent {
         }
     }
 
-    /// One SAC-style update on `batch` (Appendix A.2). A non-finite loss or gradient is
-    /// returned as an error before its step is applied (the steps before it in this
-    /// update stay applied; the training loop then stops and keeps its last checkpoint).
+    /// One SAC-style update on `batch` (Appendix A.2): the host writes the batch and the
+    /// noise into the update's input buffers ([`Inputs`]), the device runs the update
+    /// (recorded once as a graph and replayed, with `agent.capture_update`; see
+    /// [`crate::capture`]), and one read brings back the losses, gradient norms and
+    /// statistics. A non-finite loss or gradient is found in that read, after the step: the
+    /// error names the first one (critic loss, critic gradient, actor loss, actor gradient,
+    /// temperature gradient, in update order) and the agent's state is then not usable (the
+    /// training loop stops and keeps its last checkpoint).
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<UpdateStats, NonFinite> {
+        self.feed(batch, rng);
+        let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
+            Capture::Off => self.queue(),
+            Capture::WarmingUp(done) => {
+                if done == 0 {
+                    crate::capture::prepare(&self.device);
+                }
+                let outputs = self.queue();
+                self.capture = Capture::WarmingUp(done + 1);
+                if done + 1 == crate::capture::WARMUP_UPDATES {
+                    self.capture = Capture::Record;
+                }
+                outputs
+            }
+            Capture::Record => self.record(),
+            Capture::Recorded(recorded) => {
+                recorded.replay(&self.device);
+                let outputs = recorded.outputs.clone();
+                self.capture = Capture::Recorded(recorded);
+                outputs
+            }
+        };
+        self.read(outputs)
+    }
+
+    /// Records the update (its inputs already written) as a graph and runs it; on a
+    /// backend without graphs, or a recording that fails (named on stderr once), restores
+    /// the state from before the attempt and goes on without.
+    fn record(&mut self) -> Outputs {
+        let before = self.snapshot();
+        let steps = self.adam_steps();
+        let device = self.device.clone();
+        match crate::capture::record(&device, || self.queue()) {
+            Ok((graph, outputs)) => {
+                let recorded = crate::capture::Recorded { graph, outputs };
+                recorded.replay(&self.device);
+                let outputs = recorded.outputs.clone();
+                self.capture = Capture::Recorded(Box::new(recorded));
+                outputs
+            }
+            Err(reason) => {
+                if let Some(reason) = reason {
+                    eprintln!("warning: update graph not recorded, updating without: {reason}");
+                }
+                self.restore(before, steps)
+                    .expect("a snapshot restores into its own agent");
+                self.capture = Capture::Off;
+                self.queue()
+            }
+        }
+    }
+
+    /// Writes the update's host-made inputs: the batch, the noise of the two actor samples,
+    /// the rows' target entropies, and each optimiser's bias corrections.
+    fn feed(&mut self, batch: &Batch, rng: &mut impl Rng) {
         let dev = self.device.clone();
         let rows = batch.rows;
-        let b = BatchTensors::new(batch, &dev);
-        let rule = self.head.rule.name();
-        let fail = |tensor: &str| NonFinite {
-            rule,
-            tensor: tensor.to_string(),
-        };
+        let i = &mut self.inputs;
+        let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
+        overwrite(&mut i.obs, mat(&batch.obs), &dev);
+        overwrite(&mut i.action, mat(&batch.action), &dev);
+        overwrite(&mut i.next_obs, mat(&batch.next_obs), &dev);
+        overwrite(&mut i.rewards, mat(&batch.rewards), &dev);
+        overwrite(&mut i.mask, mat(&batch.mask), &dev);
+        overwrite(
+            &mut i.terminal,
+            TensorData::new(batch.terminal.clone(), [rows]),
+            &dev,
+        );
+        let task: Vec<i64> = batch.task.iter().map(|&t| t as i64).collect();
+        overwrite(&mut i.task, TensorData::new(task, [rows]), &dev);
+        let entropy: Vec<f32> = batch
+            .task
+            .iter()
+            .map(|&t| self.target_entropy[t as usize] as f32)
+            .collect();
+        overwrite(
+            &mut i.target_entropy,
+            TensorData::new(entropy, [rows]),
+            &dev,
+        );
+        // Drawn in the order the update uses them: next-state actions, then the actor's.
+        overwrite(
+            &mut i.next_noise,
+            normal_data(rows, self.action_dim, rng),
+            &dev,
+        );
+        overwrite(&mut i.noise, normal_data(rows, self.action_dim, rng), &dev);
+        let lr = self.config.learning_rate;
+        self.critic_opt.schedule(lr, &dev);
+        self.actor_opt.schedule(lr, &dev);
+        self.temperature_opt.schedule(lr, &dev);
+    }
+
+    /// The update itself, on the device only (no read, no host copy: it can be recorded).
+    /// Every module is updated by value, so parameters keep their buffers.
+    fn queue(&mut self) -> Outputs {
+        let b = self.inputs.tensors();
+        let clip = self.config.grad_clip_norm;
 
         // 1. Critic: targets from the target critics at a' ~ π(·|s'), mean over members.
         let next_in = self.inputs(b.next_obs.clone(), &b.task, false).inner();
-        let next_noise = normal_tensor(rows, self.action_dim, rng, &dev);
         let next_action = self
             .actor
             .valid()
-            .sample(next_in.clone(), next_noise)
+            .sample(next_in.clone(), b.next_noise)
             .action;
         let next = Head::aggregate(
             self.target
@@ -234,26 +335,15 @@ impl Agent {
             .map(|o| self.head.loss(o, &target).mean())
             .reduce(|a, b| a + b)
             .expect("an ensemble has members");
-        // Values are read after the backward pass is queued, so a device does not idle
-        // while the host waits (each read is a synchronisation).
-        let critic_loss_read = critic_loss.clone();
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
-        let critic_loss_value = scalar(&critic_loss_read);
-        if !critic_loss_value.is_finite() {
-            return Err(fail("critic loss"));
-        }
-        let lr = self.config.learning_rate;
-        let clip = self.config.grad_clip_norm;
-        let (online, critic_grad_norm) = self
-            .critic_opt
-            .step(&self.online, &grads, lr, clip)
-            .map_err(|path| fail(&format!("critic gradient ({path})")))?;
-        self.online = online;
+        let critic_squares = by_value(&mut self.online, |online| {
+            self.critic_opt.step(online, &grads, clip)
+        });
+        drop(grads);
 
         // 2. Actor: maximise the readout at a reparameterised sample minus α log π.
         let obs_in = self.inputs(b.obs.clone(), &b.task, false);
-        let noise = normal_tensor(rows, self.action_dim, rng, &dev);
-        let sample = self.actor.sample(obs_in.clone(), noise);
+        let sample = self.actor.sample(obs_in.clone(), b.noise);
         let frozen = self.online.critic.clone().no_grad();
         let readout = frozen
             .forward(obs_in, sample.action)
@@ -262,6 +352,7 @@ impl Agent {
             .reduce(|a, b| a + b)
             .expect("an ensemble has members")
             .div_scalar(self.config.critics as f64);
+        drop(frozen);
         let alpha = self
             .temperature
             .log_alpha
@@ -270,66 +361,89 @@ impl Agent {
             .exp()
             .select(0, b.task.clone());
         let actor_loss = (sample.log_prob.clone() * alpha.clone() - readout).mean();
-        let actor_loss_read = actor_loss.clone();
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        let actor_loss_value = scalar(&actor_loss_read);
-        if !actor_loss_value.is_finite() {
-            return Err(fail("actor loss"));
-        }
-        self.actor = self
-            .actor_opt
-            .step(&self.actor, &grads, lr, clip)
-            .map_err(|path| fail(&format!("actor gradient ({path})")))?
-            .0;
+        let actor_squares = by_value(&mut self.actor, |actor| {
+            self.actor_opt.step(actor, &grads, clip)
+        });
+        drop(grads);
 
         // 3. Temperature: the dual step on α (H − H̄) per task.
         let entropy = sample.log_prob.inner().neg();
-        let target_entropy = Tensor::<1>::from_data(
-            TensorData::new(
-                batch
-                    .task
-                    .iter()
-                    .map(|&t| self.target_entropy[t as usize] as f32)
-                    .collect::<Vec<_>>(),
-                [rows],
-            ),
-            &dev,
-        );
         let alpha_live = self
             .temperature
             .log_alpha
             .val()
             .exp()
             .select(0, b.task.clone());
-        let temperature_loss = (alpha_live * (entropy.clone() - target_entropy)).mean();
+        let temperature_loss = (alpha_live * (entropy.clone() - b.target_entropy)).mean();
         let grads = GradientsParams::from_grads(temperature_loss.backward(), &self.temperature);
-        self.temperature = self
-            .temperature_opt
-            .step(&self.temperature, &grads, lr, None)
-            .map_err(|path| fail(&format!("temperature gradient ({path})")))?
-            .0;
+        let temperature_squares = by_value(&mut self.temperature, |t| {
+            self.temperature_opt.step(t, &grads, None)
+        });
+        drop(grads);
 
         // 4. Polyak-averaged target critics.
-        self.target = polyak(self.target.clone(), &self.online.critic, self.config.tau);
+        let tau = self.config.tau;
+        by_value(&mut self.target, |target| {
+            (polyak(target, &self.online.critic, tau), ())
+        });
 
-        // The statistics in one read.
-        let mut stats = vec![alpha.mean(), entropy.mean(), value];
+        let mut scalars = vec![
+            critic_loss.inner(),
+            actor_loss.inner(),
+            alpha.mean(),
+            entropy.mean(),
+            value,
+        ];
         if let Target::Beta { at_floor, .. } = &target {
-            stats.push(at_floor.clone().mean());
+            scalars.push(at_floor.clone().mean());
         }
-        let stats = Tensor::cat(stats, 0)
+        Outputs {
+            scalars: Tensor::cat(scalars, 0),
+            squares: [critic_squares, actor_squares, temperature_squares],
+        }
+    }
+
+    /// The update's results in one read, checked in update order.
+    fn read(&self, outputs: Outputs) -> Result<UpdateStats, NonFinite> {
+        let rule = self.head.rule.name();
+        let fail = |tensor: String| NonFinite { rule, tensor };
+        let mut parts = vec![outputs.scalars];
+        parts.extend(outputs.squares.iter().filter_map(|s| s.squares.clone()));
+        let values = Tensor::cat(parts, 0)
             .into_data()
             .convert::<f32>()
             .try_into_vec::<f32>()
             .expect("float tensors read back as f32");
+        let scalars = if matches!(self.head.rule, Rule::BetaKl { .. }) {
+            6
+        } else {
+            5
+        };
+        let (s, mut rest) = values.split_at(scalars);
+        let mut norms = [0.0; 3];
+        for (k, squares) in outputs.squares.iter().enumerate() {
+            let (mine, others) = rest.split_at(squares.paths.len());
+            rest = others;
+            let loss = ["critic loss", "actor loss"].get(k);
+            if let Some(name) = loss
+                && !s[k].is_finite()
+            {
+                return Err(fail(name.to_string()));
+            }
+            let part = ["critic", "actor", "temperature"][k];
+            norms[k] = squares
+                .norm(mine)
+                .map_err(|path| fail(format!("{part} gradient ({path})")))?;
+        }
         Ok(UpdateStats {
-            critic_loss: critic_loss_value,
-            actor_loss: actor_loss_value,
-            temperature: stats[0] as f64,
-            entropy: stats[1] as f64,
-            value: stats[2] as f64,
-            critic_grad_norm,
-            floor_fraction: stats.get(3).map_or(0.0, |&f| f as f64),
+            critic_loss: s[0] as f64,
+            actor_loss: s[1] as f64,
+            temperature: s[2] as f64,
+            entropy: s[3] as f64,
+            value: s[4] as f64,
+            critic_grad_norm: norms[0],
+            floor_fraction: s.get(5).map_or(0.0, |&f| f as f64),
         })
     }
 
@@ -435,6 +549,8 @@ impl Agent {
             t.path = rest.to_string();
             parts[i].push(t);
         }
+        // New parameter buffers: a recorded graph would update the old ones.
+        self.capture = Capture::initial(&self.config);
         let named = |i: usize, e: String| format!("{}: {e}", PARTS[i]);
         self.actor = load(self.actor.clone(), &parts[0]).map_err(|e| named(0, e))?;
         self.online = load(self.online.clone(), &parts[1]).map_err(|e| named(1, e))?;
@@ -454,41 +570,106 @@ impl Agent {
     }
 }
 
-/// A batch as tensors on the plain device.
+/// The host-made tensors of an update, written into the same device buffers every step
+/// (a recorded update graph reads them there; see [`crate::params::overwrite`]).
+#[derive(Default)]
+struct Inputs {
+    obs: Option<Tensor<2>>,
+    action: Option<Tensor<2>>,
+    next_obs: Option<Tensor<2>>,
+    rewards: Option<Tensor<2>>,
+    mask: Option<Tensor<2>>,
+    terminal: Option<Tensor<1>>,
+    task: Option<Tensor<1, Int>>,
+    target_entropy: Option<Tensor<1>>,
+    next_noise: Option<Tensor<2>>,
+    noise: Option<Tensor<2>>,
+}
+
+/// [`Inputs`] as the update reads them.
 struct BatchTensors {
     obs: Tensor<2>,
     action: Tensor<2>,
     next_obs: Tensor<2>,
     task: Tensor<1, Int>,
     segments: Segments,
+    target_entropy: Tensor<1>,
+    next_noise: Tensor<2>,
+    noise: Tensor<2>,
 }
 
-impl BatchTensors {
-    fn new(b: &Batch, dev: &Device) -> Self {
-        let rows = b.rows;
-        let mat = |v: &Vec<f32>| {
-            let cols = v.len() / rows;
-            Tensor::<2>::from_data(TensorData::new(v.clone(), [rows, cols]), dev)
-        };
-        Self {
-            obs: mat(&b.obs),
-            action: mat(&b.action),
-            next_obs: mat(&b.next_obs),
-            task: Tensor::from_data(
-                TensorData::new(b.task.iter().map(|&t| t as i64).collect::<Vec<_>>(), [rows]),
-                dev,
-            ),
+impl Inputs {
+    fn tensors(&self) -> BatchTensors {
+        let get = |t: &Option<Tensor<2>>| t.clone().expect("Agent::feed runs first");
+        BatchTensors {
+            obs: get(&self.obs),
+            action: get(&self.action),
+            next_obs: get(&self.next_obs),
+            task: self.task.clone().expect("Agent::feed runs first"),
             segments: Segments {
-                rewards: mat(&b.rewards),
-                mask: mat(&b.mask),
-                terminal: Tensor::from_data(TensorData::new(b.terminal.clone(), [rows]), dev),
+                rewards: get(&self.rewards),
+                mask: get(&self.mask),
+                terminal: self.terminal.clone().expect("Agent::feed runs first"),
             },
+            target_entropy: self.target_entropy.clone().expect("Agent::feed runs first"),
+            next_noise: get(&self.next_noise),
+            noise: get(&self.noise),
         }
     }
 }
 
-fn scalar(t: &Tensor<1>) -> f64 {
-    t.clone().into_scalar::<f32>() as f64
+/// What an update leaves on the device for the host to read: `[critic loss, actor loss,
+/// mean α, entropy, value (, β-KL floor fraction)]` and each optimiser's gradient squares.
+#[derive(Clone)]
+pub(crate) struct Outputs {
+    scalars: Tensor<1>,
+    squares: [GradSquares; 3],
+}
+
+impl Capture {
+    fn initial(config: &AgentConfig) -> Self {
+        match config.capture_update {
+            true => Capture::WarmingUp(0),
+            false => Capture::Off,
+        }
+    }
+}
+
+/// Where an agent is in recording its update as a graph.
+enum Capture {
+    /// Updates run as they are issued (`agent.capture_update = false`, a backend without
+    /// graphs, or a recording that failed).
+    Off,
+    /// Eager updates before recording, so the memory pools hold every buffer the update
+    /// needs (nothing may be allocated while recording).
+    WarmingUp(usize),
+    /// The next update is recorded.
+    Record,
+    /// The recorded update, replayed from now on.
+    Recorded(Box<crate::capture::Recorded<Outputs>>),
+}
+
+/// Runs `f` on the module in `slot` by value and puts the result back: a module that only
+/// `f` holds has its parameters updated in their own buffers (a clone still alive would
+/// force a copy), which a recorded update graph needs.
+fn by_value<M, R>(slot: &mut M, f: impl FnOnce(M) -> (M, R)) -> R {
+    // A panic inside `f` would leave `slot` moved out: abort rather than unwind past it.
+    struct AbortOnUnwind;
+    impl Drop for AbortOnUnwind {
+        fn drop(&mut self) {
+            std::process::abort();
+        }
+    }
+    let guard = AbortOnUnwind;
+    // SAFETY: the value read out of `slot` is written back before `slot` is used again;
+    // if `f` unwinds, the guard aborts the process before anything can observe `slot`.
+    let out = unsafe {
+        let (module, out) = f(std::ptr::read(slot));
+        std::ptr::write(slot, module);
+        out
+    };
+    std::mem::forget(guard);
+    out
 }
 
 fn to_vec(t: Tensor<2>) -> Vec<f32> {

@@ -1,6 +1,6 @@
 //! The compute backends by name: burn 0.22 selects them through the device.
 
-use burn::tensor::Device;
+pub use burn::tensor::Device;
 
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
 /// feature) or `cuda` (with the `cuda` feature; GPU 0).

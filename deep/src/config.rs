@@ -46,6 +46,10 @@ pub struct AgentConfig {
     /// pass on GPUs; see [`Precision`]).
     #[serde(default)]
     pub matmul_precision: Precision,
+    /// Record the update once as a device graph and replay it (CUDA graphs on the `cuda`
+    /// backend; ignored by backends without graphs; see [`crate::capture`]).
+    #[serde(default)]
+    pub capture_update: bool,
 }
 
 /// The training protocol and its bookkeeping.

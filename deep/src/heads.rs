@@ -7,8 +7,8 @@
 
 use crate::losses::{bce_with_logit, beta_kl, cross_entropy_logits, mse};
 use crate::targets::{beta_target, c51_n_step, hl_gauss_project, psplus_n_step, td_n_step};
+use burn::tensor::Tensor;
 use burn::tensor::activation::{log_sigmoid, sigmoid, softmax, softplus};
-use burn::tensor::{Tensor, TensorData};
 pub use successrl_tabular::learners::rule::{BETA_PARAM_MIN, Ctx, Rule};
 
 /// A batch of `n`-step segments (layout in [`crate::targets`]).
@@ -245,8 +245,9 @@ fn affine(x: Tensor<1>, f: impl Fn(f64) -> f64) -> Tensor<1> {
 
 /// `Σ_k softmax(z)_k c_k` per row.
 fn expectation(logits: Tensor<2>, centres: impl Iterator<Item = f64>) -> Tensor<1> {
-    let centres: Vec<f32> = centres.map(|c| c as f32).collect();
-    let k = centres.len();
-    let c = Tensor::<2>::from_data(TensorData::new(centres, [k, 1]), &logits.device());
-    softmax(logits, 1).matmul(c).squeeze_dim::<1>(1)
+    let c = crate::constants::row(centres, &logits.device());
+    let k = c.dims()[1];
+    softmax(logits, 1)
+        .matmul(c.reshape([k, 1]))
+        .squeeze_dim::<1>(1)
 }

@@ -7,14 +7,17 @@
 //! [`losses`], the tensor forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
-//! averaging and parameter snapshots; [`replay`] the buffers; [`dataset`] the offline datasets and their importers; [`env`](mod@env) the environment
+//! averaging and parameter snapshots; [`capture`] recording the update as a device graph
+//! (with [`constants`], the device-resident constant rows it needs); [`replay`] the buffers; [`dataset`] the offline datasets and their importers; [`env`](mod@env) the environment
 //! interface; [`config`] the hyper-parameters; [`checkpoint`] save and resume.
 
 pub mod actor;
 pub mod agent;
 pub mod backend;
+pub mod capture;
 pub mod checkpoint;
 pub mod config;
+pub mod constants;
 pub mod critic;
 pub mod dataset;
 pub mod env;

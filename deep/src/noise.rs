@@ -11,10 +11,15 @@ pub fn standard_normal(rng: &mut impl Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// A `[rows, cols]` tensor of `N(0, 1)` draws.
-pub fn normal_tensor(rows: usize, cols: usize, rng: &mut impl Rng, device: &Device) -> Tensor<2> {
+/// `[rows, cols]` `N(0, 1)` draws.
+pub fn normal_data(rows: usize, cols: usize, rng: &mut impl Rng) -> TensorData {
     let values: Vec<f32> = (0..rows * cols)
         .map(|_| standard_normal(rng) as f32)
         .collect();
-    Tensor::from_data(TensorData::new(values, [rows, cols]), device)
+    TensorData::new(values, [rows, cols])
+}
+
+/// A `[rows, cols]` tensor of `N(0, 1)` draws.
+pub fn normal_tensor(rows: usize, cols: usize, rng: &mut impl Rng, device: &Device) -> Tensor<2> {
+    Tensor::from_data(normal_data(rows, cols, rng), device)
 }

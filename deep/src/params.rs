@@ -4,7 +4,8 @@
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::kind::Basic;
+use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// One parameter tensor by traversal path (`blocks.3.first.weight`), shape and values.
@@ -31,6 +32,8 @@ pub struct Adam {
     moments: Option<(Tensor<1>, Tensor<1>)>,
     /// `(traversal index, length)` of each parameter in the flat moments.
     layout: Vec<(usize, usize)>,
+    /// This step's bias corrections (written by [`Adam::schedule`]).
+    corrections: Option<Tensor<1>>,
 }
 
 impl Default for Adam {
@@ -42,6 +45,7 @@ impl Default for Adam {
             steps: 0,
             moments: None,
             layout: Vec::new(),
+            corrections: None,
         }
     }
 }
@@ -55,17 +59,36 @@ impl Adam {
         }
     }
 
-    /// One update of `module` with `grads` (from `GradientsParams::from_grads`): the updated
-    /// module and the global gradient norm before clipping, or the path of the first
-    /// parameter whose gradient is not finite (then nothing changes). Parameters without a
-    /// gradient keep their value and moments.
+    /// The host's half of a step, before the device's ([`Adam::step`]): counts the step and
+    /// writes its bias corrections `[lr/(1 − β₁ᵗ), √(1 − β₂ᵗ)]` into a device tensor, in
+    /// place once it exists, so that a captured update graph reads each step's values
+    /// rather than the ones of the step it was recorded on.
+    pub fn schedule(&mut self, lr: f64, device: &Device) {
+        self.steps += 1;
+        let t = self.steps as i32;
+        let values = [
+            (lr / (1.0 - self.beta1.powi(t))) as f32,
+            (1.0 - self.beta2.powi(t)).sqrt() as f32,
+        ];
+        overwrite(
+            &mut self.corrections,
+            TensorData::new(values.to_vec(), [2]),
+            device,
+        );
+    }
+
+    /// One update of `module` with `grads` (from `GradientsParams::from_grads`), all on the
+    /// device (nothing is read back, so the step can be recorded in an update graph): the
+    /// module is taken by value so its parameters and the moments are updated in their own
+    /// buffers. Returns the updated module and the gradients' squared norms, read later
+    /// with [`GradSquares::norm`]. Parameters without a gradient keep their value and
+    /// moments. Call [`Adam::schedule`] first.
     pub fn step<M: Module>(
         &mut self,
-        module: &M,
+        module: M,
         grads: &GradientsParams,
-        lr: f64,
         clip: Option<f64>,
-    ) -> Result<(M, f64), String> {
+    ) -> (M, GradSquares) {
         let mut norm = GradNorm {
             grads,
             path: Vec::new(),
@@ -76,63 +99,62 @@ impl Adam {
             index: 0,
         };
         module.visit(&mut norm);
-        // One device read for all parameters (a read per parameter would stall the GPU
-        // hundreds of times per update); summed in traversal order in f64.
-        let squares: Vec<f32> = if norm.squares.is_empty() {
-            Vec::new()
-        } else {
-            Tensor::cat(norm.squares, 0)
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .expect("float tensors read back as f32")
-        };
-        if let Some(i) = squares.iter().position(|s| !s.is_finite()) {
-            return Err(norm.paths.swap_remove(i));
-        }
-        let grad_norm = squares.iter().map(|&s| s as f64).sum::<f64>().sqrt();
-        let scale = match clip {
-            Some(max) if grad_norm > max => max / (grad_norm + 1e-6),
-            _ => 1.0,
-        };
         if norm.flat.is_empty() {
-            return Ok((module.clone(), grad_norm));
+            let none = GradSquares {
+                squares: None,
+                paths: Vec::new(),
+            };
+            return (module, none);
         }
-        self.steps += 1;
-        let t = self.steps as i32;
+        let squares = Tensor::cat(norm.squares, 0);
+        let mut grad = Tensor::cat(norm.flat, 0);
+        if let Some(max) = clip {
+            // torch.nn.utils.clip_grad_norm_: scale by min(1, max / (‖g‖ + 1e-6)).
+            let total = squares.clone().sum().sqrt();
+            grad = grad
+                * total
+                    .add_scalar(1e-6)
+                    .recip()
+                    .mul_scalar(max)
+                    .clamp_max(1.0);
+        }
+        let corrections = self
+            .corrections
+            .clone()
+            .expect("Adam::schedule runs before Adam::step");
+        let step_size = corrections.clone().slice(0..1);
+        let root_correction = corrections.slice(1..2);
         let (b1, b2) = (self.beta1, self.beta2);
-        let step_size = lr / (1.0 - b1.powi(t));
-        let root_correction = (1.0 - b2.powi(t)).sqrt();
-        let grad = Tensor::cat(norm.flat, 0).mul_scalar(scale);
-        let (m, v) = self.moments_for(&norm.layout, &grad);
+        let (m, v) = self.take_moments(&norm.layout, &grad);
         let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
         let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
-        let denom = v
-            .clone()
-            .sqrt()
-            .div_scalar(root_correction)
-            .add_scalar(self.eps);
-        let update = (m.clone() / denom).mul_scalar(step_size);
+        let denom = (v.clone().sqrt() / root_correction).add_scalar(self.eps);
+        let update = m.clone() / denom * step_size;
         self.moments = Some((m, v));
         let mut mapper = AdamMapper {
             grads,
             update,
             offset: 0,
         };
-        Ok((module.clone().map(&mut mapper), grad_norm))
+        let squares = GradSquares {
+            squares: Some(squares),
+            paths: norm.paths,
+        };
+        (module.map(&mut mapper), squares)
     }
 
-    /// The flat moments for `layout`: the stored ones, or (when parameters got their first
-    /// gradient) the stored ones rearranged with zeros for the new parameters.
-    fn moments_for(
+    /// The flat moments for `layout`, taken out (so the step updates them in place): the
+    /// stored ones, or (when parameters got their first gradient) the stored ones
+    /// rearranged with zeros for the new parameters.
+    fn take_moments(
         &mut self,
         layout: &[(usize, usize)],
         like: &Tensor<1>,
     ) -> (Tensor<1>, Tensor<1>) {
         if self.layout == layout
-            && let Some(m) = &self.moments
+            && let Some(m) = self.moments.take()
         {
-            return m.clone();
+            return m;
         }
         let old = self.per_parameter();
         let pick = |which: usize| {
@@ -218,6 +240,44 @@ impl Adam {
             Some((Tensor::cat(ms, 0), Tensor::cat(vs, 0)))
         };
         Ok(())
+    }
+}
+
+/// Squared gradient norms of one [`Adam::step`], one per parameter with a gradient, still
+/// on the device; the caller reads them with its other results (one transfer per update).
+#[derive(Clone, Debug)]
+pub struct GradSquares {
+    pub squares: Option<Tensor<1>>,
+    /// Each parameter's traversal path (`blocks.3.first.weight`).
+    pub paths: Vec<String>,
+}
+
+impl GradSquares {
+    /// The global norm before clipping (summed in f64) from the read-back `values`, or the
+    /// path of the first parameter whose gradient is not finite.
+    pub fn norm(&self, values: &[f32]) -> Result<f64, String> {
+        if let Some(i) = values.iter().position(|s| !s.is_finite()) {
+            return Err(self.paths[i].clone());
+        }
+        Ok(values.iter().map(|&s| s as f64).sum::<f64>().sqrt())
+    }
+}
+
+/// Writes `data` into `slot`'s buffer (in place when burn can, as it can for a tensor
+/// nothing else references), or makes the tensor on the first call or a shape change.
+/// A captured update graph reads its inputs from the buffers it was recorded with.
+pub fn overwrite<const D: usize, K: Basic>(
+    slot: &mut Option<Tensor<D, K>>,
+    data: TensorData,
+    device: &Device,
+) {
+    let new = Tensor::<D, K>::from_data(data, device);
+    match slot {
+        Some(t) if t.dims() == new.dims() => {
+            let ranges: [std::ops::Range<usize>; D] = std::array::from_fn(|i| 0..t.dims()[i]);
+            t.inplace(|t| t.slice_assign(ranges, new));
+        }
+        _ => *slot = Some(new),
     }
 }
 
@@ -437,11 +497,7 @@ mod tests {
     impl Reference {
         fn step(&mut self, g: &[f64], lr: f64, clip: f64, eps: f64) {
             let norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let s = if norm > clip {
-                clip / (norm + 1e-6)
-            } else {
-                1.0
-            };
+            let s = (clip / (norm + 1e-6)).min(1.0);
             self.t += 1;
             let (b1, b2) = (0.9f64, 0.999f64);
             let (c1, c2) = (1.0 - b1.powi(self.t), (1.0 - b2.powi(self.t)).sqrt());
@@ -490,9 +546,19 @@ mod tests {
                 fresh
                     .restore(adam.steps, &adam.snapshot(), &device)
                     .unwrap();
-                resumed = Some(fresh.step(&dense, &grads, lr, Some(clip)).unwrap().0);
+                fresh.schedule(lr, &device);
+                resumed = Some(fresh.step(dense.clone(), &grads, Some(clip)).0);
             }
-            let (next, norm) = adam.step(&dense, &grads, lr, Some(clip)).unwrap();
+            adam.schedule(lr, &device);
+            let (next, squares) = adam.step(dense, &grads, Some(clip));
+            let read: Vec<f32> = squares
+                .squares
+                .clone()
+                .unwrap()
+                .into_data()
+                .try_to_vec()
+                .unwrap();
+            let norm = squares.norm(&read).unwrap();
             let want = g.iter().map(|x| x * x).sum::<f64>().sqrt();
             if step == 0 {
                 assert!(

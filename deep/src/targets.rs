@@ -15,7 +15,8 @@
 //!   `j_b < n` and `terminal[b] = 0` (then `next_*` is the estimate at `s_{j_b}`).
 //! - Scalars (`gamma`, bounds, supports) are the scalar rules' own `f64` types.
 
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use crate::constants::row;
+use burn::tensor::{Bool, Tensor};
 use successrl_tabular::reward_range::RewardRange;
 use successrl_tabular::targets::{BinSupport, CategoricalSupport};
 
@@ -242,11 +243,4 @@ fn discounted_segment(x: Tensor<2>, mask: Tensor<2>, gamma: f64) -> (Tensor<1>, 
     let j = inside.float().sum_dim(1).squeeze_dim::<1>(1);
     let discount = Tensor::<1>::full([rows], gamma, &device).powf(j);
     (total, discount)
-}
-
-/// A `[1, n]` f32 tensor of `values`.
-fn row(values: impl Iterator<Item = f64>, device: &Device) -> Tensor<2> {
-    let values: Vec<f32> = values.map(|v| v as f32).collect();
-    let n = values.len();
-    Tensor::from_data(TensorData::new(values, [1, n]), device)
 }

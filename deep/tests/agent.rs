@@ -343,6 +343,66 @@ fn a_non_finite_parameter_is_found_and_named() {
     assert_eq!(agent.first_non_finite_parameter(), Some(name));
 }
 
+/// A non-finite value is found in the update's one read and named in update order: a NaN
+/// reward makes the critic loss the first; an infinite temperature (the critic targets do
+/// not bootstrap the entropy) leaves the critic step finite and makes the actor loss the
+/// first.
+#[test]
+fn non_finite_losses_are_named_in_update_order() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let replay = random_replay(200, &mut rng);
+    let spec = Pendulum::new().spec().clone();
+    for rule in ["psplus", "c51"] {
+        let config = small_config(rule);
+        let new_agent = |rng: &mut ChaCha8Rng| {
+            Agent::new(&config.agent, &spec, &[1], &Device::flex(), rng).unwrap()
+        };
+        let mut batch = replay.sample(32, 1, &mut rng);
+        new_agent(&mut rng).update(&batch, &mut rng).unwrap();
+        batch.rewards[3] = f32::NAN;
+        let e = new_agent(&mut rng).update(&batch, &mut rng).unwrap_err();
+        assert_eq!((e.rule, e.tensor.as_str()), (rule, "critic loss"));
+        batch.rewards[3] = 0.0;
+        let mut agent = new_agent(&mut rng);
+        let mut tensors = agent.snapshot();
+        for t in tensors
+            .iter_mut()
+            .filter(|t| t.path.starts_with("temperature/"))
+        {
+            t.values.fill(f32::INFINITY);
+        }
+        agent.restore(tensors, agent.adam_steps()).unwrap();
+        let e = agent.update(&batch, &mut rng).unwrap_err();
+        assert_eq!(e.tensor, "actor loss", "{rule}");
+    }
+}
+
+/// `agent.capture_update` on a backend without graphs (the CPU): the recording is refused
+/// at the fourth update, the state from before the attempt is restored and the agent goes
+/// on eagerly — bit for bit the same parameters, Adam moments and step counts as an agent
+/// that never tried.
+#[test]
+fn capture_update_without_graph_support_changes_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let replay = random_replay(300, &mut rng);
+    let spec = Pendulum::new().spec().clone();
+    let mut config = small_config("c51");
+    let run = |capture: bool, config: &mut Config| {
+        config.agent.capture_update = capture;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+        for _ in 0..7 {
+            let batch = replay.sample(32, 1, &mut rng);
+            agent.update(&batch, &mut rng).unwrap();
+        }
+        (agent.snapshot(), agent.adam_steps())
+    };
+    let eager = run(false, &mut config);
+    let captured = run(true, &mut config);
+    assert_eq!(eager.1, [7, 7, 7]);
+    assert!(eager == captured, "the fallback changed the update");
+}
+
 /// bf16 matrix products (Appendix A.2's forward pass, `agent.matmul_precision = "bf16"`)
 /// compute the f32 update up to bf16 rounding: from the same initial weights with the same
 /// batches and noise, after 50 updates the bf16 parameters lie within 10% of the distance

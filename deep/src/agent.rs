@@ -199,7 +199,7 @@ impl Agent {
     }
 
     /// One SAC-style update on `batch` (Appendix A.2): the host writes the batch and the
-    /// noise into the update's input buffers ([`Inputs`]), the device runs the update
+    /// noise into the update's fixed input buffers, the device runs the update
     /// (recorded once as a graph and replayed, with `agent.capture_update`; see
     /// [`crate::capture`]), and one read brings back the losses, gradient norms and
     /// statistics. A non-finite loss or gradient is found in that read, after the step: the

@@ -1,14 +1,24 @@
 #!/usr/bin/env bash
 # Issue 8's bench: gradient updates/s and peak GPU memory at the paper's three update
-# configurations (bench presets d4rl, exorl, mt80) for Ps+ and C51 with 204 bins: the
-# CUDA build (f32 and bf16 matrix products), PyTorch eager (TF32) and torch.compile
-# (TF32, then bf16 autocast; fused Adam) doing the same update on the same GPU in the
-# same call.
-# Usage: benches/gpu_update.sh BINARY OUTDIR [PRESETS] [RULES]. Peak memory is sampled
-# with nvidia-smi (memory.used of the whole GPU, so it includes the CUDA context);
-# each measurement has a time limit (rc 124; torch.compile: $COMPILE_LIMIT s, default 240).
+# configurations (bench presets d4rl, exorl, mt80) for Ps+ and C51 with 204 bins, the CUDA
+# build and PyTorch doing the same update on the same GPU in the same call.
+# Usage: benches/gpu_update.sh BINARY OUTDIR [PRESETS] [RULES]. $VARIANTS picks what runs
+# (default: all, in this order):
+#   burn-f32, burn-bf16            successrl, updates issued one by one (f32 / bf16 matmuls)
+#   burn-f32-graph, burn-bf16-graph  successrl with agent.capture_update (one CUDA graph per
+#                                  update), checked against the eager update (max |Δθ|)
+#   burn-bf16-graph-full           the same with CUBECL_AUTOTUNE_LEVEL=full (no autotune cache)
+#   burn-bf16-tunelog              which kernels cubecl's autotune picked for the matmuls
+#                                  (CUBECL_DEBUG_LOG; the "Fastest result" lines, cut)
+#   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
+#   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
+#   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
+# Peak memory is sampled with nvidia-smi (memory.used of the whole GPU, so it includes the
+# CUDA context); each measurement has a time limit (rc 124; torch.compile: $COMPILE_LIMIT
+# s, default 240).
 set -u
 bin=$1 out=$2 presets=${3:-"d4rl exorl mt80"} rules=${4:-"psplus c51"}
+variants=${VARIANTS:-"burn-f32 burn-bf16 burn-f32-graph burn-bf16-graph eager eager-graph compile compile-bf16 compile-ro"}
 . "$(dirname "$0")/gpu_common.sh"
 # preset → critic width depth, actor width depth, batch, critics (as configs/deep/*.toml)
 shape() {
@@ -24,12 +34,30 @@ for preset in $presets; do
     bins=204
     torch=(python3 benches/update_torch.py --device cuda --tf32 --rule "$rule" --bins $bins
       --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6")
-    for precision in f32 bf16; do
-      peak "burn-$preset-$rule-$precision" 150 "$bin" bench update --backend cuda --rule "$rule" \
-        --bins $bins --preset "$preset" --precision $precision --warmup 2 --updates 10
+    burn=("$bin" bench update --backend cuda --rule "$rule" --bins $bins --preset "$preset"
+      --warmup 4 --updates 10)
+    limit=${COMPILE_LIMIT:-240}
+    for v in $variants; do
+      name="$v-$preset-$rule"
+      case $v in
+        burn-f32) peak "$name" 150 "${burn[@]}" --precision f32 ;;
+        burn-bf16) peak "$name" 150 "${burn[@]}" --precision bf16 ;;
+        burn-f32-graph) peak "$name" 200 "${burn[@]}" --precision f32 --capture ;;
+        burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 --capture ;;
+        burn-bf16-graph-full) CUBECL_AUTOTUNE_LEVEL=full CUBECL_AUTOTUNE_CACHE=false \
+          peak "$name" 400 "${burn[@]}" --precision bf16 --capture ;;
+        burn-bf16-tunelog)
+          CUBECL_DEBUG_LOG="$out/$name.log" CUBECL_AUTOTUNE_CACHE=false \
+            timed "$name" 300 "${burn[@]}" --precision bf16 --updates 2
+          grep -a "Fastest result" "$out/$name.log" | grep -ai matmul | cut -c1-240 | sort | uniq -c | head -40
+          rm -f "$out/$name.log" ;;
+        eager) peak "$name" 90 "${torch[@]}" --warmup 3 --updates 20 ;;
+        eager-graph) peak "$name" 90 "${torch[@]}" --cuda-graph --warmup 3 --updates 20 ;;
+        compile) peak "$name" "$limit" "${torch[@]}" --compile --warmup 3 --updates 20 ;;
+        compile-bf16) peak "$name" "$limit" "${torch[@]}" --compile --bf16 --warmup 3 --updates 20 ;;
+        compile-ro) peak "$name" "$limit" "${torch[@]}" --compile --compile-mode reduce-overhead --warmup 3 --updates 20 ;;
+        *) echo "unknown variant $v" >&2; exit 2 ;;
+      esac
     done
-    peak "eager-$preset-$rule" 90 "${torch[@]}" --warmup 3 --updates 20
-    peak "compile-$preset-$rule" "${COMPILE_LIMIT:-240}" "${torch[@]}" --compile --warmup 3 --updates 20
-    peak "compile-bf16-$preset-$rule" "${COMPILE_LIMIT:-240}" "${torch[@]}" --compile --bf16 --warmup 3 --updates 20
   done
 done

@@ -142,7 +142,10 @@ def main():
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the losses (matrix products in bf16)")
     p.add_argument("--compile", action="store_true", help="torch.compile the losses, fused Adam on CUDA")
     p.add_argument("--compile-mode", default="default", help="torch.compile mode (default, max-autotune, ...)")
+    p.add_argument("--cuda-graph", action="store_true", help="record the whole update as one CUDA graph (torch.cuda.graph, capturable Adam) and replay it")
     a = p.parse_args()
+    if a.cuda_graph and not a.device.startswith("cuda"):
+        p.error("--cuda-graph needs --device cuda")
     torch.set_num_threads(a.threads)
     # Every tensor and module below is created on the device.
     torch.set_default_device(a.device)
@@ -162,9 +165,11 @@ def main():
     target.load_state_dict(critics.state_dict())
     log_alpha = torch.zeros(1, requires_grad=True)
     fused = a.compile and a.device.startswith("cuda")
-    opt_c = torch.optim.Adam(critics.parameters(), lr=3e-4, fused=fused)
-    opt_a = torch.optim.Adam(actor.parameters(), lr=3e-4, fused=fused)
-    opt_t = torch.optim.Adam([log_alpha], lr=3e-4)
+    # A recorded graph needs the optimisers' step counts on the device (capturable).
+    cap = a.cuda_graph
+    opt_c = torch.optim.Adam(critics.parameters(), lr=3e-4, fused=fused, capturable=cap)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=3e-4, fused=fused, capturable=cap)
+    opt_t = torch.optim.Adam([log_alpha], lr=3e-4, capturable=cap)
     target_params, critic_params = list(target.parameters()), list(critics.parameters())
     n = a.batch
     data = [torch.randn(4096, o), torch.rand(4096, act) * 2 - 1, torch.rand(4096) * 2 - 1, torch.randn(4096, o)]
@@ -202,7 +207,7 @@ def main():
         critic_loss = torch.compile(critic_loss, mode=a.compile_mode)
         actor_loss = torch.compile(actor_loss, mode=a.compile_mode)
 
-    def update():
+    def update_body():
         i = torch.randint(0, 4096, (n,))
         obs, action, r, nobs = (d[i] for d in data)
         done = torch.zeros(n)
@@ -226,7 +231,28 @@ def main():
         opt_t.step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, 0.005)
+        return loss, actor_loss_value
+
+    def update():
+        loss, actor_loss_value = update_body()
         return loss.item() + actor_loss_value.item()
+
+    if a.cuda_graph:
+        # torch's recipe: warm up on a side stream, record one update, replay it (the
+        # batch indices come from the graph-safe CUDA generator, so each replay samples anew).
+        side = torch.cuda.Stream()
+        side.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(side):
+            for _ in range(3):
+                update_body()
+        torch.cuda.current_stream().wait_stream(side)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            recorded = update_body()
+
+        def update():
+            graph.replay()
+            return recorded[0].item() + recorded[1].item()
 
     cold = time.perf_counter()
     for _ in range(a.warmup):
@@ -240,7 +266,7 @@ def main():
     extra = {}
     if a.device.startswith("cuda"):
         extra = {"gpu": torch.cuda.get_device_name(), "peak_memory_gib": torch.cuda.max_memory_allocated() / 2**30}
-    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, "compile": a.compile and a.compile_mode, "bf16": a.bf16, "warmup_s": warmup_s, **extra}))
+    print(json.dumps({"updates_per_s": a.updates / elapsed, "torch": torch.__version__, "threads": a.threads, "device": a.device, "tf32": a.tf32, "compile": a.compile and a.compile_mode, "cuda_graph": a.cuda_graph, "bf16": a.bf16, "warmup_s": warmup_s, **extra}))
 
 
 if __name__ == "__main__":

@@ -335,7 +335,11 @@ impl Agent {
             .map(|o| self.head.loss(o, &target).mean())
             .reduce(|a, b| a + b)
             .expect("an ensemble has members");
+        // Only non-autodiff values outlive a backward pass: a graph still held would hold
+        // the parameters too, and a parameter held twice is copied, not updated in place.
+        let critic_loss_value = critic_loss.clone().inner();
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
+        drop(critic_loss);
         let critic_squares = by_value(&mut self.online, |online| {
             self.critic_opt.step(online, &grads, clip)
         });
@@ -360,15 +364,17 @@ impl Agent {
             .inner()
             .exp()
             .select(0, b.task.clone());
-        let actor_loss = (sample.log_prob.clone() * alpha.clone() - readout).mean();
+        let entropy = sample.log_prob.clone().inner().neg();
+        let actor_loss = (sample.log_prob * alpha.clone() - readout).mean();
+        let actor_loss_value = actor_loss.clone().inner();
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        drop(actor_loss);
         let actor_squares = by_value(&mut self.actor, |actor| {
             self.actor_opt.step(actor, &grads, clip)
         });
         drop(grads);
 
         // 3. Temperature: the dual step on α (H − H̄) per task.
-        let entropy = sample.log_prob.inner().neg();
         let alpha_live = self
             .temperature
             .log_alpha
@@ -377,6 +383,7 @@ impl Agent {
             .select(0, b.task.clone());
         let temperature_loss = (alpha_live * (entropy.clone() - b.target_entropy)).mean();
         let grads = GradientsParams::from_grads(temperature_loss.backward(), &self.temperature);
+        drop(temperature_loss);
         let temperature_squares = by_value(&mut self.temperature, |t| {
             self.temperature_opt.step(t, &grads, None)
         });
@@ -389,8 +396,8 @@ impl Agent {
         });
 
         let mut scalars = vec![
-            critic_loss.inner(),
-            actor_loss.inner(),
+            critic_loss_value,
+            actor_loss_value,
             alpha.mean(),
             entropy.mean(),
             value,

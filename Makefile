@@ -7,7 +7,7 @@ PY    := $(VENV)/bin/python
 SIM_VENV := .venv-sim
 SIM_PY := $(SIM_VENV)/bin/python
 
-.PHONY: build setup test lint doc verify bench-setup bench bench-update bench-bridge clean
+.PHONY: build build-tch setup test lint doc verify bench-setup bench bench-update bench-bridge clean
 
 build:
 	$(CARGO) build --release
@@ -59,6 +59,12 @@ $(TORCH_PY): benches/requirements-torch.txt
 	python3 -m venv $(TORCH_VENV)
 	$(TORCH_PY) -m pip install --quiet -r benches/requirements-torch.txt
 	touch $(TORCH_PY)
+
+## The LibTorch build (`--backend tch | tch-cuda`) against .venv-torch's PyTorch (README).
+build-tch: $(TORCH_PY)
+	LIBTORCH_USE_PYTORCH=1 LIBTORCH_BYPASS_VERSION_CHECK=1 VIRTUAL_ENV=$(CURDIR)/$(TORCH_VENV) \
+	  PATH=$(CURDIR)/$(TORCH_VENV)/bin:$$PATH CARGO_TARGET_DIR=target/tch \
+	  $(CARGO) build --release --features tch
 
 ## Deep agent updates/s vs PyTorch CPU at a small config, same run (see BENCHMARKS.md).
 bench-update: build $(TORCH_PY)

@@ -10,6 +10,9 @@
 #   burn-bf16-graph-full           the same with CUBECL_AUTOTUNE_LEVEL=full (no autotune cache)
 #   burn-bf16-tunelog              which kernels cubecl's autotune picked for the matmuls
 #                                  (CUBECL_DEBUG_LOG; the "Fastest result" lines, cut)
+#   tch-f32, tch-bf16              successrl on burn's LibTorch backend (--backend tch-cuda;
+#                                  binary $TCH_BIN, linked against the machine's PyTorch; f32
+#                                  matmuls in TF32 through TORCH_ALLOW_TF32_CUBLAS_OVERRIDE)
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
@@ -34,8 +37,8 @@ for preset in $presets; do
     bins=204
     torch=(python3 benches/update_torch.py --device cuda --tf32 --rule "$rule" --bins $bins
       --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6")
-    burn=("$bin" bench update --backend cuda --rule "$rule" --bins $bins --preset "$preset"
-      --warmup 4 --updates 10)
+    bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup 4 --updates 10)
+    burn=("$bin" "${bench[@]}" --backend cuda)
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
@@ -51,6 +54,11 @@ for preset in $presets; do
             timed "$name" 300 "${burn[@]}" --precision bf16 --updates 2
           grep -a "Fastest result" "$out/$name.log" | grep -ai matmul | cut -c1-240 | sort | uniq -c | head -40
           rm -f "$out/$name.log" ;;
+        tch-f32 | tch-bf16)
+          torch_lib=$(python3 -c "import os, torch; print(os.path.dirname(torch.__file__) + '/lib')")
+          LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" TORCH_ALLOW_TF32_CUBLAS_OVERRIDE=1 \
+            peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" \
+            --backend tch-cuda --precision "${v#tch-}" ;;
         eager) peak "$name" 90 "${torch[@]}" --warmup 3 --updates 20 ;;
         eager-graph) peak "$name" 90 "${torch[@]}" --cuda-graph --warmup 3 --updates 20 ;;
         compile) peak "$name" "$limit" "${torch[@]}" --compile --warmup 3 --updates 20 ;;

@@ -27,7 +27,7 @@ pub struct UpdateBench {
     /// Preset giving the shapes: d4rl, exorl, mt80, pendulum.
     #[arg(long, default_value = "d4rl")]
     preset: String,
-    /// Backend: flex (CPU), ndarray, cuda.
+    /// Backend: flex (CPU), ndarray, cuda, tch (LibTorch CPU), tch-cuda (LibTorch GPU).
     #[arg(long, default_value = "flex")]
     backend: String,
     /// Override the preset's batch size.

@@ -40,7 +40,8 @@ pub struct TrainArgs {
     /// Override train.offline_data (a dataset directory from `successrl data import`).
     #[arg(long)]
     offline_data: Option<PathBuf>,
-    /// Compute backend: flex (CPU, default), ndarray, cuda (builds with those features).
+    /// Compute backend: flex (CPU, default), ndarray, cuda, tch, tch-cuda (builds with the
+    /// ndarray, cuda and tch features).
     #[arg(long, default_value = "flex")]
     backend: String,
     /// Run directory (default runs/ENV/RULE/seedSEED).

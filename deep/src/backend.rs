@@ -3,13 +3,18 @@
 pub use burn::tensor::Device;
 
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
-/// feature) or `cuda` (with the `cuda` feature; GPU 0).
+/// feature), `cuda` (with the `cuda` feature; GPU 0), or burn's LibTorch backend `tch`
+/// (CPU) / `tch-cuda` (GPU 0) with the `tch` feature.
 pub fn device(name: &str) -> Result<Device, String> {
     match name {
         "flex" | "cpu" => Ok(Device::flex()),
         "ndarray" => ndarray(),
         "cuda" => cuda(),
-        other => Err(format!("unknown backend `{other}` (flex, ndarray, cuda)")),
+        "tch" => libtorch(false),
+        "tch-cuda" => libtorch(true),
+        other => Err(format!(
+            "unknown backend `{other}` (flex, ndarray, cuda, tch, tch-cuda)"
+        )),
     }
 }
 
@@ -33,7 +38,23 @@ fn cuda() -> Result<Device, String> {
     Err(not_compiled_in("cuda"))
 }
 
-#[cfg(not(all(feature = "ndarray", feature = "cuda")))]
+// burn 0.22 deprecates its LibTorch backend; it stays here as the cuBLAS route for GPUs on
+// which burn-cuda's own matrix products are slow (BENCHMARKS.md, issue 8).
+#[cfg(feature = "tch")]
+#[allow(deprecated)]
+fn libtorch(gpu: bool) -> Result<Device, String> {
+    Ok(match gpu {
+        true => Device::libtorch_cuda(0),
+        false => Device::libtorch(),
+    })
+}
+
+#[cfg(not(feature = "tch"))]
+fn libtorch(_gpu: bool) -> Result<Device, String> {
+    Err(not_compiled_in("tch"))
+}
+
+#[cfg(not(all(feature = "ndarray", feature = "cuda", feature = "tch")))]
 fn not_compiled_in(name: &str) -> String {
     format!("backend `{name}` is not compiled in: rebuild with `--features {name}`")
 }

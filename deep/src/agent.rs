@@ -209,12 +209,12 @@ impl Agent {
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<UpdateStats, NonFinite> {
         self.feed(batch, rng);
         let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
-            Capture::Off => self.queue(),
+            Capture::Off => self.queue(false),
             Capture::WarmingUp(done) => {
                 if done == 0 {
                     crate::capture::prepare(&self.device);
                 }
-                let outputs = self.queue();
+                let outputs = self.queue(true);
                 self.capture = Capture::WarmingUp(done + 1);
                 if done + 1 == crate::capture::WARMUP_UPDATES {
                     self.capture = Capture::Record;
@@ -239,7 +239,7 @@ impl Agent {
         let before = self.snapshot();
         let steps = self.adam_steps();
         let device = self.device.clone();
-        match crate::capture::record(&device, || self.queue()) {
+        match crate::capture::record(&device, || self.queue(true)) {
             Ok((graph, outputs)) => {
                 let recorded = crate::capture::Recorded { graph, outputs };
                 recorded.replay(&self.device);
@@ -254,7 +254,7 @@ impl Agent {
                 self.restore(before, steps)
                     .expect("a snapshot restores into its own agent");
                 self.capture = Capture::Off;
-                self.queue()
+                self.queue(false)
             }
         }
     }
@@ -302,8 +302,9 @@ impl Agent {
     }
 
     /// The update itself, on the device only (no read, no host copy: it can be recorded).
-    /// Every module is updated by value, so parameters keep their buffers.
-    fn queue(&mut self) -> Outputs {
+    /// Modules are updated by value; with `keep` (warm-up and recording), parameters,
+    /// moments and target critics stay in their buffers ([`crate::params::advance`]).
+    fn queue(&mut self, keep: bool) -> Outputs {
         let b = self.inputs.tensors();
         let clip = self.config.grad_clip_norm;
 
@@ -341,7 +342,7 @@ impl Agent {
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
         drop(critic_loss);
         let critic_squares = by_value(&mut self.online, |online| {
-            self.critic_opt.step(online, &grads, clip)
+            self.critic_opt.step(online, &grads, clip, keep)
         });
         drop(grads);
 
@@ -370,7 +371,7 @@ impl Agent {
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
         drop(actor_loss);
         let actor_squares = by_value(&mut self.actor, |actor| {
-            self.actor_opt.step(actor, &grads, clip)
+            self.actor_opt.step(actor, &grads, clip, keep)
         });
         drop(grads);
 
@@ -385,14 +386,14 @@ impl Agent {
         let grads = GradientsParams::from_grads(temperature_loss.backward(), &self.temperature);
         drop(temperature_loss);
         let temperature_squares = by_value(&mut self.temperature, |t| {
-            self.temperature_opt.step(t, &grads, None)
+            self.temperature_opt.step(t, &grads, None, keep)
         });
         drop(grads);
 
         // 4. Polyak-averaged target critics.
         let tau = self.config.tau;
         by_value(&mut self.target, |target| {
-            (polyak(target, &self.online.critic, tau), ())
+            (polyak(target, &self.online.critic, tau, keep), ())
         });
 
         let mut scalars = vec![

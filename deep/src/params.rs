@@ -79,8 +79,8 @@ impl Adam {
 
     /// One update of `module` with `grads` (from `GradientsParams::from_grads`), all on the
     /// device (nothing is read back, so the step can be recorded in an update graph): the
-    /// module is taken by value so its parameters and the moments are updated in their own
-    /// buffers. Returns the updated module and the gradients' squared norms, read later
+    /// module is taken by value; with `keep` its parameters and the moments stay in their
+    /// own buffers (for a recorded update graph; see [`advance`]). Returns the updated module and the gradients' squared norms, read later
     /// with [`GradSquares::norm`]. Parameters without a gradient keep their value and
     /// moments. Call [`Adam::schedule`] first.
     pub fn step<M: Module>(
@@ -88,6 +88,7 @@ impl Adam {
         module: M,
         grads: &GradientsParams,
         clip: Option<f64>,
+        keep: bool,
     ) -> (M, GradSquares) {
         let mut norm = GradNorm {
             grads,
@@ -126,8 +127,12 @@ impl Adam {
         let root_correction = corrections.slice(1..2);
         let (b1, b2) = (self.beta1, self.beta2);
         let (m, v) = self.take_moments(&norm.layout, &grad);
-        let m = m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1);
-        let v = v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2);
+        let m = advance(m, keep, |m| {
+            m.mul_scalar(b1) + grad.clone().mul_scalar(1.0 - b1)
+        });
+        let v = advance(v, keep, |v| {
+            v.mul_scalar(b2) + grad.square().mul_scalar(1.0 - b2)
+        });
         let denom = (v.clone().sqrt() / root_correction).add_scalar(self.eps);
         let update = m.clone() / denom * step_size;
         self.moments = Some((m, v));
@@ -135,6 +140,7 @@ impl Adam {
             grads,
             update,
             offset: 0,
+            keep,
         };
         let squares = GradSquares {
             squares: Some(squares),
@@ -273,12 +279,38 @@ pub fn overwrite<const D: usize, K: Basic>(
 ) {
     let new = Tensor::<D, K>::from_data(data, device);
     match slot {
-        Some(t) if t.dims() == new.dims() => {
-            let ranges: [std::ops::Range<usize>; D] = std::array::from_fn(|i| 0..t.dims()[i]);
-            t.inplace(|t| t.slice_assign(ranges, new));
-        }
+        Some(t) if t.dims() == new.dims() => t.inplace(|t| assign_into(t, new)),
         _ => *slot = Some(new),
     }
+}
+
+/// `f(state)`; with `keep`, copied back into `state`'s own buffer. State that a recorded
+/// update graph replays against (parameters, moments, target critics) must stay in its
+/// buffers, and a computed tensor may land in any free one: an elementwise result takes
+/// over an input's buffer when it can, and with fusion which input is not tied to the
+/// value's meaning. Keeping costs one more pass over the state per step, so eager updates
+/// (`keep = false`) let burn reuse buffers as it likes.
+pub fn advance<const D: usize>(
+    state: Tensor<D>,
+    keep: bool,
+    f: impl FnOnce(Tensor<D>) -> Tensor<D>,
+) -> Tensor<D> {
+    match keep {
+        true => {
+            let value = f(state.clone());
+            assign_into(state, value)
+        }
+        false => f(state),
+    }
+}
+
+/// `value` copied into `anchor`'s buffer (in place when `anchor` is held only here).
+fn assign_into<const D: usize, K: Basic>(
+    anchor: Tensor<D, K>,
+    value: Tensor<D, K>,
+) -> Tensor<D, K> {
+    let ranges: [std::ops::Range<usize>; D] = std::array::from_fn(|i| 0..anchor.dims()[i]);
+    anchor.slice_assign(ranges, value)
 }
 
 /// Collects each gradient's sum of squares (on the device) and its parameter's path, and
@@ -317,6 +349,7 @@ struct AdamMapper<'a> {
     grads: &'a GradientsParams,
     update: Tensor<1>,
     offset: usize,
+    keep: bool,
 }
 
 impl ModuleMapper for AdamMapper<'_> {
@@ -329,7 +362,7 @@ impl ModuleMapper for AdamMapper<'_> {
         let n = shape.iter().product::<usize>();
         let update = self.update.clone().slice(self.offset..self.offset + n);
         self.offset += n;
-        let value = tensor.inner() - update.reshape(shape);
+        let value = advance(tensor.inner(), self.keep, |t| t - update.reshape(shape));
         let value = Tensor::from_inner(value).require_grad();
         Param::from_mapped_value(id, value, mapper)
     }
@@ -337,12 +370,13 @@ impl ModuleMapper for AdamMapper<'_> {
 
 /// Polyak averaging `θ̄ ← (1 − τ) θ̄ + τ θ` (Appendix A.3: τ = 0.005), parameter by
 /// parameter in traversal order; `target` and `online` must have the same structure.
-pub fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
+pub fn polyak<M: Module>(target: M, online: &M, tau: f64, keep: bool) -> M {
     let mut collect = Collect::default();
     online.visit(&mut collect);
     target.map(&mut Lerp {
         online: collect.tensors.into_iter(),
         tau,
+        keep,
     })
 }
 
@@ -362,6 +396,7 @@ impl ModuleVisitor for Collect {
 struct Lerp {
     online: std::vec::IntoIter<Tensor<1>>,
     tau: f64,
+    keep: bool,
 }
 
 impl ModuleMapper for Lerp {
@@ -373,14 +408,20 @@ impl ModuleMapper for Lerp {
         param.map(|t| {
             let shape = t.dims();
             let online = online.reshape(shape).to_device(&t.device());
-            t.mul_scalar(1.0 - self.tau) + online.mul_scalar(self.tau)
+            let tau = self.tau;
+            advance(t, self.keep, |t| {
+                t.mul_scalar(1.0 - tau) + online.mul_scalar(tau)
+            })
         })
     }
 }
 
 /// Every float parameter of `module` with its traversal path.
 pub fn snapshot<M: Module>(module: &M) -> Vec<NamedTensor> {
-    let mut s = Snapshot::default();
+    let mut s = Snapshot {
+        values: true,
+        ..Snapshot::default()
+    };
     module.visit(&mut s);
     s.out
 }
@@ -389,6 +430,8 @@ pub fn snapshot<M: Module>(module: &M) -> Vec<NamedTensor> {
 struct Snapshot {
     path: Vec<String>,
     out: Vec<NamedTensor>,
+    /// Read the values (else paths and shapes only, with no device read).
+    values: bool,
 }
 
 impl ModuleVisitor for Snapshot {
@@ -404,7 +447,15 @@ impl ModuleVisitor for Snapshot {
         } else {
             self.path.join(".")
         };
-        self.out.push(named(path, param.val()));
+        let t = param.val();
+        self.out.push(match self.values {
+            true => named(path, t),
+            false => NamedTensor {
+                path,
+                shape: t.dims().to_vec(),
+                values: Vec::new(),
+            },
+        });
     }
 }
 
@@ -426,7 +477,14 @@ fn named<const D: usize>(path: String, t: Tensor<D>) -> NamedTensor {
 /// Replaces every float parameter of `module` by the snapshot's, checking paths and
 /// shapes; parameter ids (and so optimiser state) are kept.
 pub fn load<M: Module>(module: M, tensors: &[NamedTensor]) -> Result<M, String> {
-    let expected = snapshot(&module);
+    // Paths and shapes only: the current values may be unreadable (buffers a refused
+    // update-graph recording left failed; see `Agent::record`) and are replaced anyway.
+    let mut layout = Snapshot {
+        values: false,
+        ..Snapshot::default()
+    };
+    module.visit(&mut layout);
+    let expected = layout.out;
     if expected.len() != tensors.len() {
         return Err(format!(
             "checkpoint has {} parameter tensors, the network {}",
@@ -547,10 +605,10 @@ mod tests {
                     .restore(adam.steps, &adam.snapshot(), &device)
                     .unwrap();
                 fresh.schedule(lr, &device);
-                resumed = Some(fresh.step(dense.clone(), &grads, Some(clip)).0);
+                resumed = Some(fresh.step(dense.clone(), &grads, Some(clip), false).0);
             }
             adam.schedule(lr, &device);
-            let (next, squares) = adam.step(dense, &grads, Some(clip));
+            let (next, squares) = adam.step(dense, &grads, Some(clip), step % 2 == 1);
             let read: Vec<f32> = squares
                 .squares
                 .clone()

@@ -264,6 +264,12 @@ impl Agent {
     fn feed(&mut self, batch: &Batch, rng: &mut impl Rng) {
         let dev = self.device.clone();
         let rows = batch.rows;
+        // A recorded graph reads buffers of the shapes it was recorded with: a batch of
+        // another size makes new buffers, so the update warms up and records again.
+        if self.inputs.rows != rows && !matches!(self.capture, Capture::Off) {
+            self.capture = Capture::initial(&self.config);
+        }
+        self.inputs.rows = rows;
         let i = &mut self.inputs;
         let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
         overwrite(&mut i.obs, mat(&batch.obs), &dev);
@@ -582,6 +588,8 @@ impl Agent {
 /// (a recorded update graph reads them there; see [`crate::params::overwrite`]).
 #[derive(Default)]
 struct Inputs {
+    /// Batch rows of the buffers.
+    rows: usize,
     obs: Option<Tensor<2>>,
     action: Option<Tensor<2>>,
     next_obs: Option<Tensor<2>>,

@@ -7,8 +7,10 @@
 #   burn-f32, burn-bf16            successrl, updates issued one by one (f32 / bf16 matmuls)
 #   burn-f32-graph, burn-bf16-graph  successrl with agent.capture_update (one CUDA graph per
 #                                  update), checked against the eager update (max |Δθ|)
-#   burn-bf16-graph-full           the same with CUBECL_AUTOTUNE_LEVEL=full (no autotune cache)
-#   burn-bf16-tunelog              which kernels cubecl's autotune picked for the matmuls
+#   fa-f32, fa-f32-graph, fa-bf16-graph  the same from $FA_BIN, the build with burn-cuda's
+#                                  autotune and fusion (--features cuda,autotune,fusion)
+#   fa-bf16-graph-full             that with CUBECL_AUTOTUNE_LEVEL=full (no autotune cache)
+#   fa-bf16-tunelog                which kernels the autotune picked for the matmuls
 #                                  (CUBECL_DEBUG_LOG; the "Fastest result" lines, cut)
 #   tch-f32, tch-bf16              successrl on burn's LibTorch backend (--backend tch-cuda;
 #                                  binary $TCH_BIN, linked against the machine's PyTorch; f32
@@ -21,7 +23,7 @@
 # s, default 240).
 set -u
 bin=$1 out=$2 presets=${3:-"d4rl exorl mt80"} rules=${4:-"psplus c51"}
-variants=${VARIANTS:-"burn-f32 burn-bf16 burn-f32-graph burn-bf16-graph eager eager-graph compile compile-bf16 compile-ro"}
+variants=${VARIANTS:-"burn-f32 burn-bf16 burn-f32-graph burn-bf16-graph fa-f32 fa-f32-graph fa-bf16-graph eager eager-graph compile compile-bf16 compile-ro"}
 . "$(dirname "$0")/gpu_common.sh"
 # preset → critic width depth, actor width depth, batch, critics (as configs/deep/*.toml)
 shape() {
@@ -39,6 +41,7 @@ for preset in $presets; do
       --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6")
     bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup 4 --updates 10)
     burn=("$bin" "${bench[@]}" --backend cuda)
+    fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda)
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
@@ -47,11 +50,14 @@ for preset in $presets; do
         burn-bf16) peak "$name" 150 "${burn[@]}" --precision bf16 ;;
         burn-f32-graph) peak "$name" 200 "${burn[@]}" --precision f32 --capture ;;
         burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 --capture ;;
-        burn-bf16-graph-full) CUBECL_AUTOTUNE_LEVEL=full CUBECL_AUTOTUNE_CACHE=false \
-          peak "$name" 400 "${burn[@]}" --precision bf16 --capture ;;
-        burn-bf16-tunelog)
+        fa-f32) peak "$name" 300 "${fa[@]}" --precision f32 ;;
+        fa-f32-graph) peak "$name" 300 "${fa[@]}" --precision f32 --capture ;;
+        fa-bf16-graph) peak "$name" 300 "${fa[@]}" --precision bf16 --capture ;;
+        fa-bf16-graph-full) CUBECL_AUTOTUNE_LEVEL=full CUBECL_AUTOTUNE_CACHE=false \
+          peak "$name" 400 "${fa[@]}" --precision bf16 --capture ;;
+        fa-bf16-tunelog)
           CUBECL_DEBUG_LOG="$out/$name.log" CUBECL_AUTOTUNE_CACHE=false \
-            timed "$name" 300 "${burn[@]}" --precision bf16 --updates 2
+            timed "$name" 300 "${fa[@]}" --precision bf16 --updates 2
           grep -a "Fastest result" "$out/$name.log" | grep -ai matmul | cut -c1-240 | sort | uniq -c | head -40
           rm -f "$out/$name.log" ;;
         tch-f32 | tch-bf16)

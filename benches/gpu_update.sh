@@ -39,9 +39,9 @@ for preset in $presets; do
     bins=204
     torch=(python3 benches/update_torch.py --device cuda --tf32 --rule "$rule" --bins $bins
       --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6")
-    bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup 4 --updates 10)
-    burn=("$bin" "${bench[@]}" --backend cuda)
-    fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda)
+    bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup 4)
+    burn=("$bin" "${bench[@]}" --backend cuda --updates 10)
+    fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda --updates 10)
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
@@ -57,13 +57,13 @@ for preset in $presets; do
           peak "$name" 400 "${fa[@]}" --precision bf16 --capture ;;
         fa-bf16-tunelog)
           CUBECL_DEBUG_LOG="$out/$name.log" CUBECL_AUTOTUNE_CACHE=false \
-            timed "$name" 300 "${fa[@]}" --precision bf16 --updates 2
+            timed "$name" 300 "${fa[@]:0:${#fa[@]}-2}" --updates 2 --precision bf16
           grep -a "Fastest result" "$out/$name.log" | grep -ai matmul | cut -c1-240 | sort | uniq -c | head -40
           rm -f "$out/$name.log" ;;
         tch-f32 | tch-bf16)
           torch_lib=$(python3 -c "import os, torch; print(os.path.dirname(torch.__file__) + '/lib')")
           LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" TORCH_ALLOW_TF32_CUBLAS_OVERRIDE=1 \
-            peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" \
+            peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" --updates 10 \
             --backend tch-cuda --precision "${v#tch-}" ;;
         eager) peak "$name" 90 "${torch[@]}" --warmup 3 --updates 20 ;;
         eager-graph) peak "$name" 90 "${torch[@]}" --cuda-graph --warmup 3 --updates 20 ;;

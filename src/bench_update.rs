@@ -176,8 +176,6 @@ struct Session {
     agent: Agent,
     replay: Replay,
     rng: ChaCha8Rng,
-    batch: usize,
-    n_step: usize,
 }
 
 impl Session {
@@ -192,18 +190,13 @@ impl Session {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let agent = Agent::new(&a, spec, &[spec.action_dim], device, &mut rng).map_err(CliError)?;
         let replay = synthetic(spec, 4096, &mut rng);
-        Ok(Self {
-            agent,
-            replay,
-            rng,
-            batch: a.batch_size,
-            n_step: a.n_step,
-        })
+        Ok(Self { agent, replay, rng })
     }
 
     fn steps(&mut self, n: usize) -> Result<(), CliError> {
         for _ in 0..n {
-            let batch = self.replay.sample(self.batch, self.n_step, &mut self.rng);
+            let c = &self.agent.config;
+            let batch = self.replay.sample(c.batch_size, c.n_step, &mut self.rng);
             self.agent
                 .update(&batch, &mut self.rng)
                 .map_err(CliError::new)?;

@@ -215,19 +215,14 @@ impl Agent {
                     crate::capture::prepare(&self.device);
                 }
                 let outputs = self.queue(true);
-                self.capture = Capture::WarmingUp(done + 1);
-                if done + 1 == crate::capture::WARMUP_UPDATES {
-                    self.capture = Capture::Record;
-                }
+                self.capture = match done + 1 == crate::capture::WARMUP_UPDATES {
+                    true => Capture::Record,
+                    false => Capture::WarmingUp(done + 1),
+                };
                 outputs
             }
             Capture::Record => self.record(),
-            Capture::Recorded(recorded) => {
-                recorded.replay(&self.device);
-                let outputs = recorded.outputs.clone();
-                self.capture = Capture::Recorded(recorded);
-                outputs
-            }
+            Capture::Recorded(recorded) => self.replay(recorded),
         };
         self.read(outputs)
     }
@@ -241,11 +236,7 @@ impl Agent {
         let device = self.device.clone();
         match crate::capture::record(&device, || self.queue(true)) {
             Ok((graph, outputs)) => {
-                let recorded = crate::capture::Recorded { graph, outputs };
-                recorded.replay(&self.device);
-                let outputs = recorded.outputs.clone();
-                self.capture = Capture::Recorded(Box::new(recorded));
-                outputs
+                self.replay(Box::new(crate::capture::Recorded { graph, outputs }))
             }
             Err(reason) => {
                 if let Some(reason) = reason {
@@ -257,6 +248,14 @@ impl Agent {
                 self.queue(false)
             }
         }
+    }
+
+    /// Runs the recorded update and keeps it for the next one.
+    fn replay(&mut self, recorded: Box<crate::capture::Recorded<Outputs>>) -> Outputs {
+        recorded.replay(&self.device);
+        let outputs = recorded.outputs.clone();
+        self.capture = Capture::Recorded(recorded);
+        outputs
     }
 
     /// Writes the update's host-made inputs: the batch, the noise of the two actor samples,
@@ -429,12 +428,8 @@ impl Agent {
             .convert::<f32>()
             .try_into_vec::<f32>()
             .expect("float tensors read back as f32");
-        let scalars = if matches!(self.head.rule, Rule::BetaKl { .. }) {
-            6
-        } else {
-            5
-        };
-        let (s, mut rest) = values.split_at(scalars);
+        let squares: usize = outputs.squares.iter().map(|s| s.paths.len()).sum();
+        let (s, mut rest) = values.split_at(values.len() - squares);
         let mut norms = [0.0; 3];
         for (k, squares) in outputs.squares.iter().enumerate() {
             let (mine, others) = rest.split_at(squares.paths.len());
@@ -616,18 +611,20 @@ struct BatchTensors {
 
 impl Inputs {
     fn tensors(&self) -> BatchTensors {
-        let get = |t: &Option<Tensor<2>>| t.clone().expect("Agent::feed runs first");
+        fn get<T: Clone>(t: &Option<T>) -> T {
+            t.clone().expect("Agent::feed runs first")
+        }
         BatchTensors {
             obs: get(&self.obs),
             action: get(&self.action),
             next_obs: get(&self.next_obs),
-            task: self.task.clone().expect("Agent::feed runs first"),
+            task: get(&self.task),
             segments: Segments {
                 rewards: get(&self.rewards),
                 mask: get(&self.mask),
-                terminal: self.terminal.clone().expect("Agent::feed runs first"),
+                terminal: get(&self.terminal),
             },
-            target_entropy: self.target_entropy.clone().expect("Agent::feed runs first"),
+            target_entropy: get(&self.target_entropy),
             next_noise: get(&self.next_noise),
             noise: get(&self.noise),
         }

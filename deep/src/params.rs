@@ -80,9 +80,9 @@ impl Adam {
     /// One update of `module` with `grads` (from `GradientsParams::from_grads`), all on the
     /// device (nothing is read back, so the step can be recorded in an update graph): the
     /// module is taken by value; with `keep` its parameters and the moments stay in their
-    /// own buffers (for a recorded update graph; see [`advance`]). Returns the updated module and the gradients' squared norms, read later
-    /// with [`GradSquares::norm`]. Parameters without a gradient keep their value and
-    /// moments. Call [`Adam::schedule`] first.
+    /// own buffers (see [`advance`]). Returns the updated module and the gradients' squared
+    /// norms, read later with [`GradSquares::norm`]. Parameters without a gradient keep
+    /// their value and moments. Call [`Adam::schedule`] first.
     pub fn step<M: Module>(
         &mut self,
         module: M,

@@ -103,7 +103,7 @@ class Rule:
         if self.name == "c51":
             tz = ((r[:, None] + g[:, None] * self.atoms[None]) - self.vlo) / self.dz
             tz = tz.clamp(0, len(self.atoms) - 1)
-            idx = torch.arange(len(self.atoms), dtype=tz.dtype)
+            idx = torch.arange(len(self.atoms), dtype=tz.dtype, device=tz.device)
             w = (1 - (tz[:, :, None] - idx[None, None]).abs()).clamp(0, 1)
             return torch.bmm(nxt[:, None], w)[:, 0]
         y = r + g * nxt

@@ -152,12 +152,17 @@ pub fn run(args: &UpdateBench) -> CliResult {
         // The same updates (same seed, batches and noise) issued one by one.
         let mut eager = Session::new(&config, &spec, &device, false)?;
         let start = eager.agent.snapshot();
-        eager.steps(args.warmup + args.updates)?;
+        eager.steps(args.warmup)?;
+        let timer = Instant::now();
+        eager.steps(args.updates)?;
+        let eager_ups = args.updates as f64 / timer.elapsed().as_secs_f64();
+        println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
         let (diff, travel) = distances(&run.agent.snapshot(), &eager.agent.snapshot(), &start);
         println!(
             "capture    max |θ_graph − θ_eager| = {diff:.3e} after {} updates (largest \
-             parameter change {travel:.3e})",
-            args.warmup + args.updates
+             parameter change {travel:.3e}); graph/eager {:.2}×",
+            args.warmup + args.updates,
+            ups / eager_ups
         );
     }
     if let Some(py) = &args.python {

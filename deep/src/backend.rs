@@ -28,8 +28,25 @@ fn ndarray() -> Result<Device, String> {
     Err(not_compiled_in("ndarray"))
 }
 
+/// GPU 0, after checking that the CUDA driver loads and sees a GPU: without one, burn-cuda
+/// panics in a worker thread instead of returning an error.
 #[cfg(feature = "cuda")]
 fn cuda() -> Result<Device, String> {
+    use cudarc::driver::{result, sys};
+    // SAFETY: only tries to load the driver library; no function of it is called.
+    if !unsafe { sys::is_culib_present() } {
+        return Err(
+            "backend `cuda`: no CUDA driver (libcuda.so) on this machine; \
+                    it needs an NVIDIA GPU and its driver"
+                .into(),
+        );
+    }
+    let gpus = result::init()
+        .and_then(|()| result::device::get_count())
+        .map_err(|e| format!("backend `cuda`: the CUDA driver does not start: {e}"))?;
+    if gpus < 1 {
+        return Err("backend `cuda`: the CUDA driver sees no GPU".into());
+    }
     Ok(Device::cuda(0))
 }
 

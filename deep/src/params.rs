@@ -537,7 +537,7 @@ mod tests {
     use super::*;
     use crate::nets::{Dense, Precision};
     use burn::tensor::Device;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
         let v: Vec<f32> = t.into_data().convert::<f32>().try_into_vec().unwrap();
@@ -568,17 +568,23 @@ mod tests {
         }
     }
 
-    /// The flat-moment Adam equals the per-element PyTorch formulas (with clipping) over
-    /// several steps, and a snapshot restored into a fresh optimiser continues identically.
+    /// The flat-moment Adam with device-side clipping (what the update runs) equals the
+    /// per-element f64 PyTorch formulas over 300 steps of a noisy regression (fresh random
+    /// inputs and targets each step, so gradients stay O(1) and clipping engages on some
+    /// steps), with the copy-back path of graph warm-ups on every other step; and a snapshot
+    /// restored into a fresh optimiser continues identically. Tolerance `1e-6 + 1e-5 |p|`
+    /// per parameter at every step (observed: 0.42 of it; 38 of the 300 steps clipped).
     #[test]
     fn adam_matches_the_torch_formulas_and_resumes_from_a_snapshot() {
         let device = Device::flex().autodiff();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let mut dense = Dense::new(2, 3, Precision::F32, &mut rng, &device);
-        let x = Tensor::<2>::from_data(
-            TensorData::new(vec![0.5f32, -1.5, 2.0, 0.25], [2, 2]),
-            &device,
-        );
+        let mut draw = |shape: [usize; 2]| {
+            let v: Vec<f32> = (0..shape[0] * shape[1])
+                .map(|_| rng.random_range(-2.0..2.0))
+                .collect();
+            Tensor::<2>::from_data(TensorData::new(v, shape), &device)
+        };
         let flat = |d: &Dense| -> Vec<f64> {
             let mut p = values(d.weight.val().inner());
             p.extend(values(d.bias.val().inner()));
@@ -591,15 +597,16 @@ mod tests {
             t: 0,
         };
         let mut adam = Adam::with_eps(1e-8);
-        let (lr, clip) = (0.1, 1.0);
-        let mut resumed = None;
-        for step in 0..4 {
-            let loss = dense.forward(x.clone()).square().sum().mul_scalar(0.7);
+        let (lr, clip, steps) = (0.01, 20.0, 300);
+        let (mut resumed, mut clipped, mut worst) = (None, 0, 0.0f64);
+        for step in 0..steps {
+            let (x, y) = (draw([8, 2]), draw([8, 3]));
+            let loss = (dense.forward(x) - y).square().sum().mul_scalar(0.7);
             let grads = GradientsParams::from_grads(loss.backward(), &dense);
             let mut g = values(grads.get::<2>(dense.weight.id).unwrap());
             g.extend(values(grads.get::<1>(dense.bias.id).unwrap()));
             reference.step(&g, lr, clip, 1e-8);
-            if step == 2 {
+            if step == steps / 2 {
                 let mut fresh = Adam::with_eps(1e-8);
                 fresh
                     .restore(adam.steps, &adam.snapshot(), &device)
@@ -618,24 +625,21 @@ mod tests {
                 .unwrap();
             let norm = squares.norm(&read).unwrap();
             let want = g.iter().map(|x| x * x).sum::<f64>().sqrt();
-            if step == 0 {
-                assert!(
-                    want > clip,
-                    "the first step must exercise clipping ({want})"
-                );
-            }
+            clipped += usize::from(want > clip);
             assert!(
                 (norm - want).abs() <= 1e-6 * want,
                 "step {step}: norm {norm} vs {want}"
             );
             dense = next;
             for (i, (got, want)) in flat(&dense).iter().zip(&reference.p).enumerate() {
+                let err = (got - want).abs();
+                worst = worst.max(err / (1e-6 + 1e-5 * want.abs()));
                 assert!(
-                    (got - want).abs() <= 1e-6 + 1e-5 * want.abs(),
+                    err <= 1e-6 + 1e-5 * want.abs(),
                     "step {step} parameter {i}: {got} vs {want}"
                 );
             }
-            if step == 2 {
+            if step == steps / 2 {
                 let resumed = resumed.take().unwrap();
                 assert_eq!(
                     flat(&resumed),
@@ -644,6 +648,11 @@ mod tests {
                 );
             }
         }
-        assert!(reference.t == 4 && adam.steps == 4);
+        eprintln!("worst error / tolerance {worst:.3}, clipped steps {clipped}");
+        assert!(
+            clipped > 0 && clipped < steps,
+            "clipping must engage on some steps and not all ({clipped})"
+        );
+        assert!(reference.t as usize == steps && adam.steps == steps as u64);
     }
 }

@@ -149,18 +149,22 @@ pub fn run(args: &UpdateBench) -> CliResult {
         100.0 * ups / limit
     );
     if args.capture {
-        // The same updates (same seed, batches and noise) issued one by one.
-        let mut eager = Session::new(&config, &spec, &device, false)?;
-        let start = eager.agent.snapshot();
-        eager.steps(args.warmup)?;
-        let timer = Instant::now();
-        eager.steps(args.updates)?;
-        let eager_ups = args.updates as f64 / timer.elapsed().as_secs_f64();
+        // The same updates (same seed, batches and noise) issued one by one, twice: the
+        // second eager run is the control for how far two runs drift without a graph
+        // (non-deterministic kernels; under Adam a near-zero gradient element moves ±lr
+        // whatever its size, so max-element distances alone can mislead).
+        let (eager_ups, eager) = eager_run(&config, &spec, &device, args)?;
+        let (_, control) = eager_run(&config, &spec, &device, args)?;
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
-        let (diff, travel) = distances(&run.agent.snapshot(), &eager.agent.snapshot(), &start);
+        let start = Session::new(&config, &spec, &device, false)?
+            .agent
+            .snapshot();
+        let graph = run.agent.snapshot();
+        let d = |a: &[NamedTensor], b: &[NamedTensor]| distances(a, b, &start);
+        let ((max, rel), (cmax, crel)) = (d(&graph, &eager), d(&control, &eager));
         println!(
-            "capture    max |θ_graph − θ_eager| = {diff:.3e} after {} updates (largest \
-             parameter change {travel:.3e}); graph/eager {:.2}×",
+            "capture    after {} updates, graph vs eager: max |Δθ| {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ \
+             {rel:.3e}; eager vs eager (control): {cmax:.3e}, {crel:.3e}; graph/eager {:.2}×",
             args.warmup + args.updates,
             ups / eager_ups
         );
@@ -210,17 +214,36 @@ impl Session {
     }
 }
 
-/// The largest elementwise difference between two snapshots, and the largest change of
-/// `b` from `start` (the scale the difference is to be read against).
+/// The eager updates of a `--capture` bench: updates/s of the timed part and the final
+/// parameters.
+fn eager_run(
+    config: &Config,
+    spec: &EnvSpec,
+    device: &Device,
+    args: &UpdateBench,
+) -> Result<(f64, Vec<NamedTensor>), CliError> {
+    let mut eager = Session::new(config, spec, device, false)?;
+    eager.steps(args.warmup)?;
+    let timer = Instant::now();
+    eager.steps(args.updates)?;
+    let ups = args.updates as f64 / timer.elapsed().as_secs_f64();
+    Ok((ups, eager.agent.snapshot()))
+}
+
+/// The largest elementwise difference between two snapshots `a` and `b`, and the norm of
+/// their difference relative to the norm of `b`'s change from `start`.
 fn distances(a: &[NamedTensor], b: &[NamedTensor], start: &[NamedTensor]) -> (f64, f64) {
-    let max_diff = |x: &[NamedTensor], y: &[NamedTensor]| {
+    let pairs = |x: &'_ [NamedTensor], y: &'_ [NamedTensor]| -> Vec<f64> {
         x.iter()
             .zip(y)
             .flat_map(|(p, q)| p.values.iter().zip(&q.values))
-            .map(|(u, v)| (*u as f64 - *v as f64).abs())
-            .fold(0.0, f64::max)
+            .map(|(u, v)| *u as f64 - *v as f64)
+            .collect()
     };
-    (max_diff(a, b), max_diff(b, start))
+    let (diff, travel) = (pairs(a, b), pairs(b, start));
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let max = diff.iter().fold(0.0, |m, x| x.abs().max(m));
+    (max, norm(&diff) / norm(&travel))
 }
 
 /// Matrix-multiply FLOPs of one update (2 per multiply-add; LayerNorm, activations and

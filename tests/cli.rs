@@ -566,3 +566,41 @@ fn bench_solve_runs_at_a_small_size() {
         "{text}"
     );
 }
+
+/// `bench update --capture` on the CPU: the recording is refused, so the "graph" run is the
+/// eager update and both distances (graph vs eager, and the eager-vs-eager control) are 0.
+#[test]
+fn bench_update_capture_compares_with_the_eager_update() {
+    let out = successrl(&[
+        "bench",
+        "update",
+        "--preset",
+        "pendulum",
+        "--width",
+        "16",
+        "--depth",
+        "3",
+        "--batch",
+        "16",
+        "--warmup",
+        "4",
+        "--updates",
+        "2",
+        "--capture",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("capture"))
+        .unwrap_or_else(|| panic!("no capture line in {text}"));
+    assert!(
+        line.contains("graph vs eager: max |Δθ| 0.000e0, ‖Δθ‖/‖θ_eager − θ₀‖ 0.000e0")
+            && line.contains("eager vs eager (control): 0.000e0, 0.000e0"),
+        "{line}"
+    );
+}

@@ -1,0 +1,27 @@
+"""Reads the output folder of benches/gpu_batch.sh (all.tar.xz unpacked) and prints one
+line per measurement: updates/s, warm-up s, peak MiB, and the graph runs' eager speed and
+distances. Usage: python3 benches/gpu_table.py DIR"""
+import glob, json, os, re, sys
+d = sys.argv[1]
+rows = {}
+for f in sorted(glob.glob(d + "/*.txt")):
+    name = os.path.basename(f)[:-4]
+    if name in ("log", "gpu"): continue
+    t = open(f, errors="replace").read()
+    mem = open(f[:-4] + ".mem").read().strip() if os.path.exists(f[:-4] + ".mem") else "?"
+    r = {"mem": mem}
+    m = re.search(r"^successrl\s+([\d.]+) updates/s\s+\((\d+) warm-up updates took ([\d.]+) s", t, re.M)
+    if m: r.update(ups=float(m[1]), warm=float(m[3]))
+    m = re.search(r"^eager\s+([\d.]+) updates/s", t, re.M)
+    if m: r["eager"] = float(m[1])
+    m = re.search(r"graph vs eager: max \|Δθ\| (\S+), .*? (\S+); eager vs eager \(control\): (\S+), (\S+);", t)
+    if m: r["max"], r["rel"], r["control_max"], r["control_rel"] = m[1], m[2], m[3], m[4]
+    m = re.search(r"^model\s+([\d.]+) GFLOP", t, re.M)
+    if m: r["gflop"] = float(m[1])
+    for line in t.splitlines():
+        if line.startswith("{") and "updates_per_s" in line:
+            j = json.loads(line); r.update(ups=j["updates_per_s"], warm=j["warmup_s"], torch_gib=j.get("peak_memory_gib"))
+    if "warning" in t: r["warning"] = [l for l in t.splitlines() if "warning" in l][0][:200]
+    if "ups" not in r: r["fail"] = t.strip().splitlines()[-1][:200] if t.strip() else "empty"
+    rows[name] = r
+for k, v in rows.items(): print(k, v)

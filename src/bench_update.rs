@@ -113,12 +113,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
     };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let mut run = Session::new(&config, &spec, &device, args.capture)?;
-    let cold = Instant::now();
-    run.steps(args.warmup)?;
-    let warmup_s = cold.elapsed().as_secs_f64();
-    let start = Instant::now();
-    run.steps(args.updates)?;
-    let ups = args.updates as f64 / start.elapsed().as_secs_f64();
+    let (warmup_s, ups) = run.timed(args.warmup, args.updates)?;
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
         "rule {} preset {} backend {} ({} matmuls): batch {}, critics {}x{}, actor {}, n-step {}",
@@ -153,12 +148,19 @@ pub fn run(args: &UpdateBench) -> CliResult {
         // second eager run is the control for how far two runs drift without a graph
         // (non-deterministic kernels; under Adam a near-zero gradient element moves ±lr
         // whatever its size, so max-element distances alone can mislead).
-        let (eager_ups, eager) = eager_run(&config, &spec, &device, args)?;
-        let (_, control) = eager_run(&config, &spec, &device, args)?;
+        // Each session is dropped after its snapshot (one extra agent on the device at a time).
+        let (start, eager_ups, eager) = {
+            let mut s = Session::new(&config, &spec, &device, false)?;
+            let start = s.agent.snapshot();
+            let (_, ups) = s.timed(args.warmup, args.updates)?;
+            (start, ups, s.agent.snapshot())
+        };
+        let control = {
+            let mut s = Session::new(&config, &spec, &device, false)?;
+            s.timed(args.warmup, args.updates)?;
+            s.agent.snapshot()
+        };
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
-        let start = Session::new(&config, &spec, &device, false)?
-            .agent
-            .snapshot();
         let graph = run.agent.snapshot();
         let d = |a: &[NamedTensor], b: &[NamedTensor]| distances(a, b, &start);
         let ((max, rel), (cmax, crel)) = (d(&graph, &eager), d(&control, &eager));
@@ -202,6 +204,16 @@ impl Session {
         Ok(Self { agent, replay, rng })
     }
 
+    /// `warmup` untimed updates, then `updates` timed ones: (warm-up seconds, updates/s).
+    fn timed(&mut self, warmup: usize, updates: usize) -> Result<(f64, f64), CliError> {
+        let cold = Instant::now();
+        self.steps(warmup)?;
+        let warmup_s = cold.elapsed().as_secs_f64();
+        let start = Instant::now();
+        self.steps(updates)?;
+        Ok((warmup_s, updates as f64 / start.elapsed().as_secs_f64()))
+    }
+
     fn steps(&mut self, n: usize) -> Result<(), CliError> {
         for _ in 0..n {
             let c = &self.agent.config;
@@ -214,26 +226,10 @@ impl Session {
     }
 }
 
-/// The eager updates of a `--capture` bench: updates/s of the timed part and the final
-/// parameters.
-fn eager_run(
-    config: &Config,
-    spec: &EnvSpec,
-    device: &Device,
-    args: &UpdateBench,
-) -> Result<(f64, Vec<NamedTensor>), CliError> {
-    let mut eager = Session::new(config, spec, device, false)?;
-    eager.steps(args.warmup)?;
-    let timer = Instant::now();
-    eager.steps(args.updates)?;
-    let ups = args.updates as f64 / timer.elapsed().as_secs_f64();
-    Ok((ups, eager.agent.snapshot()))
-}
-
 /// The largest elementwise difference between two snapshots `a` and `b`, and the norm of
 /// their difference relative to the norm of `b`'s change from `start`.
 fn distances(a: &[NamedTensor], b: &[NamedTensor], start: &[NamedTensor]) -> (f64, f64) {
-    let pairs = |x: &'_ [NamedTensor], y: &'_ [NamedTensor]| -> Vec<f64> {
+    let pairs = |x: &[NamedTensor], y: &[NamedTensor]| -> Vec<f64> {
         x.iter()
             .zip(y)
             .flat_map(|(p, q)| p.values.iter().zip(&q.values))

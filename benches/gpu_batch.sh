@@ -21,7 +21,7 @@ for step in "$@"; do
   echo "#### $presets / $rules / $variants (t=$(($(date +%s) - t0)) s)"
   VARIANTS="$variants" bash "$(dirname "$0")/gpu_update.sh" /tmp/b/successrl-cuda /tmp/o "$presets" "$rules" 2>&1 |
     tee -a /tmp/o/log.txt |
-    grep -a -E "^==|^successrl |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA" | cut -c1-330
+    grep -a -E "^==|^successrl |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
   tar -C /tmp -cJf "$OUT/all.tar.xz" o
 done
 echo "#### done at t=$(($(date +%s) - t0)) s"

@@ -1,6 +1,6 @@
 """Reads the output folder of benches/gpu_batch.sh (all.tar.xz unpacked) and prints one
 line per measurement: updates/s, warm-up s, peak MiB, and the graph runs' eager speed and
-distances. Usage: python3 benches/gpu_table.py DIR"""
+distances; for `bench matmul`, (successrl, pytorch) TFLOP/s per product. Usage: python3 benches/gpu_table.py DIR"""
 import glob, json, os, re, sys
 d = sys.argv[1]
 rows = {}
@@ -21,6 +21,8 @@ for f in sorted(glob.glob(d + "/*.txt")):
     for line in t.splitlines():
         if line.startswith("{") and "updates_per_s" in line:
             j = json.loads(line); r.update(ups=j["updates_per_s"], warm=j["warmup_s"], torch_gib=j.get("peak_memory_gib"))
+    mm = re.findall(r"successrl\s+([\d.]+) TFLOP/s(?:\s+pytorch\s+([\d.]+) TFLOP/s)?", t)
+    if mm: r.update(ups=None, tflops=[(float(a), float(b) if b else None) for a, b in mm])
     if "warning" in t: r["warning"] = [l for l in t.splitlines() if "warning" in l][0][:200]
     if "ups" not in r: r["fail"] = t.strip().splitlines()[-1][:200] if t.strip() else "empty"
     rows[name] = r

@@ -15,6 +15,9 @@
 #   tch-f32, tch-bf16              successrl on burn's LibTorch backend (--backend tch-cuda;
 #                                  binary $TCH_BIN, linked against the machine's PyTorch; f32
 #                                  matmuls in TF32 through TORCH_ALLOW_TF32_CUBLAS_OVERRIDE)
+#   matmul-f32, matmul-bf16        `successrl bench matmul`: a dense layer's three products
+#                                  alone vs PyTorch's (TF32 for f32); fa-matmul-bf16 from
+#                                  $FA_BIN, tch-matmul-bf16 on LibTorch
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
@@ -65,6 +68,17 @@ for preset in $presets; do
           LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" TORCH_ALLOW_TF32_CUBLAS_OVERRIDE=1 \
             peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" --updates 10 \
             --backend tch-cuda --precision "${v#tch-}" ;;
+        matmul-f32 | matmul-bf16 | fa-matmul-bf16 | tch-matmul-bf16)
+          mm=(bench matmul --preset "$preset" --precision "${v##*-}" --python python3
+            --torch-device cuda --tf32)
+          case $v in
+            fa-*) timed "$name" 200 "${FA_BIN:-$bin}" "${mm[@]}" --backend cuda ;;
+            tch-*)
+              torch_lib=$(python3 -c "import os, torch; print(os.path.dirname(torch.__file__) + '/lib')")
+              LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" \
+                timed "$name" 120 "${TCH_BIN:?set TCH_BIN to the tch build}" "${mm[@]}" --backend tch-cuda ;;
+            *) timed "$name" 120 "$bin" "${mm[@]}" --backend cuda ;;
+          esac ;;
         eager) peak "$name" 90 "${torch[@]}" --warmup 3 --updates 20 ;;
         eager-graph) peak "$name" 90 "${torch[@]}" --cuda-graph --warmup 3 --updates 20 ;;
         compile) peak "$name" "$limit" "${torch[@]}" --compile --warmup 3 --updates 20 ;;

@@ -21,6 +21,8 @@ pub enum BenchCommand {
     Update(crate::bench_update::UpdateBench),
     /// Simulator steps per second through the bridge, against in-process Python stepping.
     Bridge(crate::bench_bridge::BridgeBench),
+    /// A dense layer's three matrix products alone (TFLOP/s), against PyTorch's.
+    Matmul(crate::bench_matmul::MatmulBench),
 }
 
 #[derive(Args)]
@@ -142,6 +144,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Tabular(args) => return crate::bench_tabular::run_bench(args),
         BenchCommand::Update(args) => return crate::bench_update::run(args),
         BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
+        BenchCommand::Matmul(args) => return crate::bench_matmul::run(args),
     };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(

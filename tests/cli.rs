@@ -604,3 +604,28 @@ fn bench_update_capture_compares_with_the_eager_update() {
         "{line}"
     );
 }
+
+/// `bench matmul` on the CPU: the three products of a dense layer, each with a positive
+/// throughput, and a clear error for an empty shape.
+#[test]
+fn bench_matmul_times_the_three_products_of_a_dense_layer() {
+    let args = ["bench", "matmul", "--rows", "32", "--width", "16"];
+    let out = successrl(&[&args[..], &["--reps", "2", "--precision", "bf16"]].concat());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rates: Vec<f64> = text
+        .lines()
+        .filter_map(|l| l.split("successrl").nth(1))
+        .map(|r| r.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rates.len(), 3, "{text}");
+    assert!(text.contains("[16x32]·[32x16]"), "{text}");
+    assert!(rates.iter().all(|r| *r >= 0.0), "{text}");
+    let out = successrl(&["bench", "matmul", "--rows", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rows"));
+}

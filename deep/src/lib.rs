@@ -8,8 +8,10 @@
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
 //! averaging and parameter snapshots; [`capture`] recording the update as a device graph
-//! (with [`constants`], the device-resident constant rows it needs); [`replay`] the buffers; [`dataset`] the offline datasets and their importers; [`env`](mod@env) the environment
-//! interface; [`config`] the hyper-parameters; [`checkpoint`] save and resume.
+//! (with [`constants`], the device-resident constant rows it needs); [`matmul_probe`]
+//! timing the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
+//! offline datasets and their importers; [`env`](mod@env) the environment interface;
+//! [`config`] the hyper-parameters; [`checkpoint`] save and resume.
 
 pub mod actor;
 pub mod agent;
@@ -23,6 +25,7 @@ pub mod dataset;
 pub mod env;
 pub mod heads;
 pub mod losses;
+pub mod matmul_probe;
 pub mod nets;
 pub mod noise;
 pub mod params;

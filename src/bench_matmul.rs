@@ -1,0 +1,134 @@
+//! `successrl bench matmul`: the backend's matrix products alone, at a dense layer's three
+//! shapes (forward `X·W`, input gradient `dY·Wᵀ`, weight gradient `Xᵀ·dY`), against
+//! `benches/matmul_torch.py` doing the same products in the same run. It separates the
+//! GEMM's throughput from the rest of the update (issue 8: is the MT80 gap the products?).
+
+use crate::error::{CliError, CliResult};
+use clap::Args;
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+use successrl_deep::config::Config;
+use successrl_deep::matmul_probe::{product_shapes, time_products};
+use successrl_deep::nets::Precision;
+
+#[derive(Args)]
+pub struct MatmulBench {
+    /// Preset giving the shapes (rows = batch size, inner and outer = critic width).
+    #[arg(long, default_value = "mt80")]
+    preset: String,
+    /// Override the rows (batch size).
+    #[arg(long)]
+    rows: Option<usize>,
+    /// Override the width (a `width × width` weight).
+    #[arg(long)]
+    width: Option<usize>,
+    /// Backend: flex (CPU), ndarray, cuda, tch (LibTorch CPU), tch-cuda (LibTorch GPU).
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    /// Number format of the operands: f32 or bf16 (the product of a bf16 dense layer).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "bf16"])]
+    precision: String,
+    /// Untimed products of each shape first (kernel compilation, autotuning).
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Timed products of each shape.
+    #[arg(long, default_value_t = 20)]
+    reps: usize,
+    /// Also time benches/matmul_torch.py with this Python.
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// PyTorch's device (cuda, cpu) and, for f32, whether it may use TF32.
+    #[arg(long, default_value = "cpu")]
+    torch_device: String,
+    #[arg(long)]
+    tf32: bool,
+}
+
+#[derive(Deserialize)]
+struct TorchTiming {
+    tflops: Vec<f64>,
+    torch: String,
+}
+
+pub fn run(args: &MatmulBench) -> CliResult {
+    let config = Config::preset(&args.preset).map_err(CliError)?;
+    let rows = args.rows.unwrap_or(config.agent.batch_size);
+    let width = args.width.unwrap_or(config.agent.critic.width);
+    if rows == 0 || width == 0 || args.reps == 0 {
+        return Err(CliError::new("--rows, --width and --reps must be positive"));
+    }
+    let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    let names = ["forward X·W", "input grad dY·Wᵀ", "weight grad Xᵀ·dY"];
+    let precision = match args.precision.as_str() {
+        "bf16" => Precision::Bf16,
+        _ => Precision::F32,
+    };
+    let ours = time_products(rows, width, precision, args.warmup, args.reps, &device)
+        .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
+    let torch = match &args.python {
+        Some(py) => Some(torch(py, args, rows, width)?),
+        None => None,
+    };
+    println!(
+        "matmul {} backend {} ({}): rows {rows}, width {width}, {} reps",
+        args.preset, args.backend, args.precision, args.reps
+    );
+    for (i, ((m, k, n), seconds)) in product_shapes(rows, width)
+        .into_iter()
+        .zip(ours)
+        .enumerate()
+    {
+        let tflops = 2.0 * (m * k * n) as f64 / seconds / 1e12;
+        let line = format!(
+            "{:<18} [{m}x{k}]·[{k}x{n}]  successrl {tflops:>8.2} TFLOP/s",
+            names[i]
+        );
+        match &torch {
+            Some(t) => println!(
+                "{line}  pytorch {:>8.2} TFLOP/s  ratio {:.2}",
+                t.tflops[i],
+                tflops / t.tflops[i]
+            ),
+            None => println!("{line}"),
+        }
+    }
+    if let Some(t) = &torch {
+        println!("pytorch {} on {}", t.torch, args.torch_device);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn torch(
+    py: &PathBuf,
+    args: &MatmulBench,
+    rows: usize,
+    width: usize,
+) -> Result<TorchTiming, CliError> {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/matmul_torch.py");
+    let s = |x: usize| x.to_string();
+    let mut cmd = Command::new(py);
+    cmd.arg(script)
+        .args(["--rows", &s(rows), "--width", &s(width)])
+        .args([
+            "--precision",
+            &args.precision,
+            "--device",
+            &args.torch_device,
+        ])
+        .args(["--warmup", &s(args.warmup), "--reps", &s(args.reps)]);
+    if args.tf32 {
+        cmd.arg("--tf32");
+    }
+    let out = cmd
+        .output()
+        .map_err(|e| CliError::new(format!("{}: {e}", py.display())))?;
+    if !out.status.success() {
+        return Err(CliError::new(format!(
+            "{script} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    serde_json::from_slice(&out.stdout)
+        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
+}

@@ -16,8 +16,8 @@
 #                                  binary $TCH_BIN, linked against the machine's PyTorch; f32
 #                                  matmuls in TF32 through TORCH_ALLOW_TF32_CUBLAS_OVERRIDE)
 #   matmul-f32, matmul-bf16        `successrl bench matmul`: a dense layer's three products
-#                                  alone vs PyTorch's (TF32 for f32); fa-matmul-bf16 from
-#                                  $FA_BIN, tch-matmul-bf16 on LibTorch
+#                                  alone vs PyTorch's (TF32 for f32); fa-matmul-f32|bf16
+#                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
@@ -68,7 +68,7 @@ for preset in $presets; do
           LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" TORCH_ALLOW_TF32_CUBLAS_OVERRIDE=1 \
             peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" --updates 10 \
             --backend tch-cuda --precision "${v#tch-}" ;;
-        matmul-f32 | matmul-bf16 | fa-matmul-bf16 | tch-matmul-bf16)
+        matmul-* | fa-matmul-* | tch-matmul-*)
           mm=(bench matmul --preset "$preset" --precision "${v##*-}" --python python3
             --torch-device cuda --tf32)
           case $v in

@@ -17,7 +17,8 @@
 #                                  matmuls in TF32 through TORCH_ALLOW_TF32_CUBLAS_OVERRIDE)
 #   matmul-f32, matmul-bf16        `successrl bench matmul`: a dense layer's three products
 #                                  alone vs PyTorch's (TF32 for f32); fa-matmul-f32|bf16
-#                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch
+#                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch; a suffix
+#                                  -mE batches E independent layers (matmul-f32-m4)
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
@@ -69,8 +70,10 @@ for preset in $presets; do
             peak "$name" 150 "${TCH_BIN:?set TCH_BIN to the tch build}" "${bench[@]}" --updates 10 \
             --backend tch-cuda --precision "${v#tch-}" ;;
         matmul-* | fa-matmul-* | tch-matmul-*)
-          mm=(bench matmul --preset "$preset" --precision "${v##*-}" --python python3
-            --torch-device cuda --tf32)
+          members=1
+          [[ $v =~ -m([0-9]+)$ ]] && members=${BASH_REMATCH[1]}
+          mm=(bench matmul --preset "$preset" --precision "$([[ $v == *bf16* ]] && echo bf16 || echo f32)"
+            --members "$members" --python python3 --torch-device cuda --tf32)
           case $v in
             fa-*) timed "$name" 200 "${FA_BIN:-$bin}" "${mm[@]}" --backend cuda ;;
             tch-*)

@@ -23,6 +23,9 @@ pub struct MatmulBench {
     /// Override the width (a `width × width` weight).
     #[arg(long)]
     width: Option<usize>,
+    /// Independent layers per product, as one batched product (an ensemble or population).
+    #[arg(long, default_value_t = 1)]
+    members: usize,
     /// Backend: flex (CPU), ndarray, cuda, tch (LibTorch CPU), tch-cuda (LibTorch GPU).
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -55,8 +58,10 @@ pub fn run(args: &MatmulBench) -> CliResult {
     let config = Config::preset(&args.preset).map_err(CliError)?;
     let rows = args.rows.unwrap_or(config.agent.batch_size);
     let width = args.width.unwrap_or(config.agent.critic.width);
-    if rows == 0 || width == 0 || args.reps == 0 {
-        return Err(CliError::new("--rows, --width and --reps must be positive"));
+    if rows == 0 || width == 0 || args.members == 0 || args.reps == 0 {
+        return Err(CliError::new(
+            "--rows, --width, --members and --reps must be positive",
+        ));
     }
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let names = ["forward X·W", "input grad dY·Wᵀ", "weight grad Xᵀ·dY"];
@@ -64,22 +69,30 @@ pub fn run(args: &MatmulBench) -> CliResult {
         "bf16" => Precision::Bf16,
         _ => Precision::F32,
     };
-    let ours = time_products(rows, width, precision, args.warmup, args.reps, &device)
-        .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
+    let ours = time_products(
+        args.members,
+        rows,
+        width,
+        precision,
+        args.warmup,
+        args.reps,
+        &device,
+    )
+    .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
     let torch = match &args.python {
         Some(py) => Some(torch(py, args, rows, width)?),
         None => None,
     };
     println!(
-        "matmul {} backend {} ({}): rows {rows}, width {width}, {} reps",
-        args.preset, args.backend, args.precision, args.reps
+        "matmul {} backend {} ({}): {} member(s), rows {rows}, width {width}, {} reps",
+        args.preset, args.backend, args.precision, args.members, args.reps
     );
     for (i, ((m, k, n), seconds)) in product_shapes(rows, width)
         .into_iter()
         .zip(ours)
         .enumerate()
     {
-        let tflops = 2.0 * (m * k * n) as f64 / seconds / 1e12;
+        let tflops = 2.0 * (args.members * m * k * n) as f64 / seconds / 1e12;
         let line = format!(
             "{:<18} [{m}x{k}]·[{k}x{n}]  successrl {tflops:>8.2} TFLOP/s",
             names[i]
@@ -109,7 +122,14 @@ fn torch(
     let s = |x: usize| x.to_string();
     let mut cmd = Command::new(py);
     cmd.arg(script)
-        .args(["--rows", &s(rows), "--width", &s(width)])
+        .args([
+            "--rows",
+            &s(rows),
+            "--width",
+            &s(width),
+            "--members",
+            &s(args.members),
+        ])
         .args([
             "--precision",
             &args.precision,

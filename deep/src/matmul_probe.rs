@@ -21,8 +21,11 @@ pub fn product_shapes(rows: usize, width: usize) -> [(usize, usize, usize); 3] {
 
 /// Seconds per product for the three shapes of [`product_shapes`], each timed over `reps`
 /// products after `warmup` untimed ones, between device synchronisations. The transposes
-/// are strided views of the stored operands, as autodiff makes them, not copies.
+/// are strided views of the stored operands, as autodiff makes them, not copies. With
+/// `members` > 1 each product is one batched product over that many independent layers
+/// (a critic ensemble or a population of seeds as one kernel; issue 8).
 pub fn time_products(
+    members: usize,
     rows: usize,
     width: usize,
     precision: Precision,
@@ -32,8 +35,11 @@ pub fn time_products(
 ) -> Result<[f64; 3], String> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     // Operands drawn as a dense layer's weights, so their values are of realistic size.
-    let mut draw = |r: usize, c: usize| -> Tensor<2> {
-        let t = Dense::new(r, c, precision, &mut rng, device).weight.val();
+    let mut draw = |r: usize, c: usize| -> Tensor<3> {
+        let layers = (0..members)
+            .map(|_| Dense::new(r, c, precision, &mut rng, device).weight.val())
+            .collect();
+        let t = Tensor::stack(layers, 0);
         match precision {
             Precision::Bf16 => t.cast(FloatDType::BF16),
             Precision::F32 => t,
@@ -70,11 +76,13 @@ mod tests {
     fn products_are_timed_on_the_cpu_at_both_precisions() {
         let device = Device::flex();
         for precision in [Precision::F32, Precision::Bf16] {
-            let s = time_products(64, 32, precision, 1, 2, &device).unwrap();
-            assert!(
-                s.iter().all(|t| t.is_finite() && *t > 0.0),
-                "{precision:?}: {s:?}"
-            );
+            for members in [1, 3] {
+                let s = time_products(members, 64, 32, precision, 1, 2, &device).unwrap();
+                assert!(
+                    s.iter().all(|t| t.is_finite() && *t > 0.0),
+                    "{precision:?}: {s:?}"
+                );
+            }
         }
         assert_eq!(product_shapes(64, 32)[2], (32, 64, 32));
     }

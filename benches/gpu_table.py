@@ -27,3 +27,19 @@ for f in sorted(glob.glob(d + "/*.txt")):
     if "ups" not in r: r["fail"] = t.strip().splitlines()[-1][:200] if t.strip() else "empty"
     rows[name] = r
 for k, v in rows.items(): print(k, v)
+
+# The issue-8 table: one row per preset and rule, updates/s per variant, and the best
+# successrl variant against the best torch.compile variant measured in the same folder.
+OURS = ("burn-", "fa-", "tch-")
+by = {}
+for k, v in rows.items():
+    m = re.match(r"(.+)-(d4rl|exorl|mt80)-(\w+)$", k)
+    if m and v.get("ups"): by.setdefault((m[2], m[3]), {})[m[1]] = v
+print()
+for (preset, rule), vs in sorted(by.items()):
+    cells = ", ".join(f"{n} {v['ups']:.2f}" + (f" (eager {v['eager']:.2f})" if "eager" in v else "")
+                      for n, v in sorted(vs.items()))
+    ours = max(((v["ups"], n) for n, v in vs.items() if n.startswith(OURS)), default=None)
+    comp = max(((v["ups"], n) for n, v in vs.items() if n.startswith("compile")), default=None)
+    ratio = f"; best {ours[1]} / best {comp[1]} = {ours[0] / comp[0]:.2f}x" if ours and comp else ""
+    print(f"| {preset} {rule} | {cells}{ratio} |")

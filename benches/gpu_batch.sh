@@ -3,10 +3,12 @@
 # call pays a machine start). The xz-compressed, stripped binaries are carried in .gpu/
 # (successrl-cuda, and optionally successrl-cuda-fa for FA_BIN and successrl-tch for
 # TCH_BIN; see BENCHMARKS.md for the builds). Usage, on the device machine:
-#   benches/gpu_batch.sh [STEP ...]      STEP = "PRESETS|RULES|VARIANTS"
-# with no STEP, one per line of .gpu/steps.txt. Prints a condensed log (the call's visible
-# output is limited) and keeps every output file in $OUT/all.tar.xz, re-packed after each
-# step so that a call cut off by its time limit still returns the finished steps.
+#   benches/gpu_batch.sh [STEP ...]      STEP = "PRESETS|RULES|VARIANTS[|TAG]"
+# with no STEP, one per line of .gpu/steps.txt. A TAG runs the build successrl-cuda-TAG
+# (another commit, for a before/after in one call) and keeps its outputs in TAG/. Prints a
+# condensed log (the call's visible output is limited) and keeps every output file in
+# $OUT/all.tar.xz, re-packed after each step so that a call cut off by its time limit still
+# returns the finished steps.
 set -u
 t0=$(date +%s)
 mkdir -p /tmp/b /tmp/o
@@ -17,9 +19,10 @@ done
 export FA_BIN=/tmp/b/successrl-cuda-fa TCH_BIN=/tmp/b/successrl-tch
 [ $# -gt 0 ] || { mapfile -t steps <.gpu/steps.txt; set -- "${steps[@]}"; }
 for step in "$@"; do
-  IFS='|' read -r presets rules variants <<<"$step"
-  echo "#### $presets / $rules / $variants (t=$(($(date +%s) - t0)) s)"
-  VARIANTS="$variants" bash "$(dirname "$0")/gpu_update.sh" /tmp/b/successrl-cuda /tmp/o "$presets" "$rules" 2>&1 |
+  IFS='|' read -r presets rules variants tag <<<"$step"
+  echo "#### $presets / $rules / $variants ${tag:+/ $tag }(t=$(($(date +%s) - t0)) s)"
+  VARIANTS="$variants" bash "$(dirname "$0")/gpu_update.sh" "/tmp/b/successrl-cuda${tag:+-$tag}" \
+    "/tmp/o${tag:+/$tag}" "$presets" "$rules" 2>&1 |
     tee -a /tmp/o/log.txt |
     grep -a -E "^==|^successrl |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
   tar -C /tmp -cJf "$OUT/all.tar.xz" o

@@ -11,7 +11,8 @@ use rand::Rng;
 pub const LOG_STD_MIN: f64 = -5.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 
-/// `π(a|s) = tanh(N(μ(s), σ(s)²))`; the network outputs `(μ, raw log σ)`.
+/// `π(a|s) = tanh(N(μ(s), σ(s)²))`; the network (a one-member [`ResidualMlp`]) outputs
+/// `(μ, raw log σ)`.
 #[derive(Module, Debug)]
 pub struct Actor {
     net: ResidualMlp,
@@ -34,13 +35,13 @@ impl Actor {
         device: &Device,
     ) -> Self {
         Self {
-            net: ResidualMlp::new(inputs, 2 * action_dim, shape, precision, rng, device),
+            net: ResidualMlp::new(1, inputs, 2 * action_dim, shape, precision, rng, device),
         }
     }
 
     /// `(μ, log σ)`, each `[B, A]`.
     pub fn distribution(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let out = self.net.forward(x);
+        let out = self.net.forward_one(x);
         let a = out.dims()[1] / 2;
         let mean = out.clone().narrow(1, 0, a);
         let raw = out.narrow(1, a, a).tanh();

@@ -6,10 +6,11 @@ use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 
-/// `members` independent residual MLPs on `[s, a]`, each with the rule's raw outputs.
+/// `members` independent residual MLPs on `[s, a]`, each with the rule's raw outputs,
+/// evaluated as one batched network (one product per layer for the whole ensemble).
 #[derive(Module, Debug)]
 pub struct Critic {
-    members: Vec<ResidualMlp>,
+    net: ResidualMlp,
 }
 
 impl Critic {
@@ -23,18 +24,16 @@ impl Critic {
         device: &Device,
     ) -> Self {
         Self {
-            members: (0..members)
-                .map(|_| ResidualMlp::new(inputs, outputs, shape, precision, rng, device))
-                .collect(),
+            net: ResidualMlp::new(members, inputs, outputs, shape, precision, rng, device),
         }
     }
 
     /// Raw outputs `[B, K]` of each member at `(x, a)`.
     pub fn forward(&self, x: Tensor<2>, action: Tensor<2>) -> Vec<Tensor<2>> {
-        let input = Tensor::cat(vec![x, action], 1);
-        self.members
-            .iter()
-            .map(|m| m.forward(input.clone()))
+        let out = self.net.forward_shared(Tensor::cat(vec![x, action], 1));
+        let [members, b, k] = out.dims();
+        (0..members)
+            .map(|e| out.clone().narrow(0, e, 1).reshape([b, k]))
             .collect()
     }
 }

@@ -36,10 +36,9 @@ pub fn time_products(
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     // Operands drawn as a dense layer's weights, so their values are of realistic size.
     let mut draw = |r: usize, c: usize| -> Tensor<3> {
-        let layers = (0..members)
-            .map(|_| Dense::new(r, c, precision, &mut rng, device).weight.val())
-            .collect();
-        let t = Tensor::stack(layers, 0);
+        let t = Dense::new(members, r, c, precision, &mut rng, device)
+            .weight
+            .val();
         match precision {
             Precision::Bf16 => t.cast(FloatDType::BF16),
             Precision::F32 => t,

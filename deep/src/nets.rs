@@ -3,7 +3,6 @@
 //! weight on every backend.
 
 use burn::module::{Module, Param};
-use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, FloatDType, Tensor, TensorData};
 use rand::Rng;
@@ -21,18 +20,23 @@ pub enum Precision {
     Bf16,
 }
 
-/// A dense layer `y = x W + b`, `W` stored `[in, out]` (burn's layout).
+/// `E` independent dense layers `y_e = x_e W_e + b_e` as one batched product (an ensemble
+/// of critics, or one layer when `E = 1`): `W` stored `[E, in, out]`, `b` `[E, 1, out]`.
+/// Batching the members gives the GPU one larger product instead of `E` small ones, which
+/// at D4RL's shapes cannot fill it (issue 8); each member's arithmetic is unchanged.
 #[derive(Module, Debug)]
 pub struct Dense {
-    pub weight: Param<Tensor<2>>,
-    pub bias: Param<Tensor<1>>,
+    pub weight: Param<Tensor<3>>,
+    pub bias: Param<Tensor<3>>,
     #[module(skip)]
     pub precision: Precision,
 }
 
 impl Dense {
-    /// PyTorch's `nn.Linear` initialisation: `U(−k, k)`, `k = 1/√in`, for weights and bias.
+    /// PyTorch's `nn.Linear` initialisation per member: `U(−k, k)`, `k = 1/√in`, for
+    /// weights and bias.
     pub fn new(
+        members: usize,
         inputs: usize,
         outputs: usize,
         precision: Precision,
@@ -40,25 +44,24 @@ impl Dense {
         device: &Device,
     ) -> Self {
         let k = 1.0 / (inputs as f64).sqrt();
-        Self::uniform(inputs, outputs, k, precision, rng, device)
+        let draws = (0..members)
+            .map(|_| uniform(inputs, outputs, k, rng))
+            .collect();
+        Self::from_draws(draws, inputs, outputs, precision, device)
     }
 
-    /// `U(−k, k)` weights and biases (a small `k` for output layers).
-    pub fn uniform(
+    /// The layer from each member's `(weights, biases)` drawn by [`uniform`].
+    fn from_draws(
+        draws: Vec<(Vec<f32>, Vec<f32>)>,
         inputs: usize,
         outputs: usize,
-        k: f64,
         precision: Precision,
-        rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let mut draw = |n: usize| -> Vec<f32> {
-            (0..n)
-                .map(|_| (rng.random::<f64>() * 2.0 - 1.0) as f32 * k as f32)
-                .collect()
-        };
-        let weight = TensorData::new(draw(inputs * outputs), [inputs, outputs]);
-        let bias = TensorData::new(draw(outputs), [outputs]);
+        let e = draws.len();
+        let (w, b): (Vec<Vec<f32>>, Vec<Vec<f32>>) = draws.into_iter().unzip();
+        let weight = TensorData::new(w.concat(), [e, inputs, outputs]);
+        let bias = TensorData::new(b.concat(), [e, 1, outputs]);
         Self {
             weight: Param::from_data(weight, device),
             bias: Param::from_data(bias, device),
@@ -66,16 +69,54 @@ impl Dense {
         }
     }
 
-    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        use burn::tensor::module::linear;
+    /// `[E, B, in] → [E, B, out]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let (w, b) = (self.weight.val(), self.bias.val());
         match self.precision {
-            Precision::F32 => linear(x, w, Some(b)),
+            Precision::F32 => x.matmul(w) + b,
             Precision::Bf16 => {
                 let bf = FloatDType::BF16;
-                linear(x.cast(bf), w.cast(bf), Some(b.cast(bf))).cast(FloatDType::F32)
+                (x.cast(bf).matmul(w.cast(bf)) + b.cast(bf)).cast(FloatDType::F32)
             }
         }
+    }
+}
+
+/// One member's `U(−k, k)` weights `[in, out]` (row-major) and biases `[out]`.
+fn uniform(inputs: usize, outputs: usize, k: f64, rng: &mut impl Rng) -> (Vec<f32>, Vec<f32>) {
+    let mut draw = |n: usize| -> Vec<f32> {
+        (0..n)
+            .map(|_| (rng.random::<f64>() * 2.0 - 1.0) as f32 * k as f32)
+            .collect()
+    };
+    (draw(inputs * outputs), draw(outputs))
+}
+
+/// LayerNorm over the last axis with per-member gain and offset `[E, 1, W]` (initialised
+/// to 1 and 0): `(x − mean) / √(var + ε) · γ + β`, biased variance, ε = 1e-5, the same
+/// operations in the same order as burn's `layer_norm`.
+#[derive(Module, Debug)]
+pub struct LayerNorm {
+    pub gamma: Param<Tensor<3>>,
+    pub beta: Param<Tensor<3>>,
+}
+
+impl LayerNorm {
+    pub const EPSILON: f64 = 1e-5;
+
+    fn new(members: usize, width: usize, device: &Device) -> Self {
+        Self {
+            gamma: Param::from_tensor(Tensor::ones([members, 1, width], device)),
+            beta: Param::from_tensor(Tensor::zeros([members, 1, width], device)),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let mean = x.clone().mean_dim(2);
+        let centred = x - mean;
+        let var = centred.clone().square().mean_dim(2);
+        let normalised = centred / var.add_scalar(Self::EPSILON).sqrt();
+        normalised * self.gamma.val() + self.beta.val()
     }
 }
 
@@ -89,16 +130,7 @@ pub struct ResidualBlock {
 }
 
 impl ResidualBlock {
-    fn new(width: usize, precision: Precision, rng: &mut impl Rng, device: &Device) -> Self {
-        Self {
-            first: Dense::new(width, width, precision, rng, device),
-            first_norm: LayerNormConfig::new(width).init(device),
-            second: Dense::new(width, width, precision, rng, device),
-            second_norm: LayerNormConfig::new(width).init(device),
-        }
-    }
-
-    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let h = relu(self.first_norm.forward(self.first.forward(x.clone())));
         x + self.second_norm.forward(self.second.forward(h))
     }
@@ -120,7 +152,9 @@ impl MlpShape {
     }
 }
 
-/// `Dense → LN → ReLU`, residual blocks, then a dense output head.
+/// `Dense → LN → ReLU`, residual blocks, then a dense output head; `members` independent
+/// networks of that shape evaluated as one batched network (every layer a batched
+/// [`Dense`]).
 #[derive(Module, Debug)]
 pub struct ResidualMlp {
     input: Dense,
@@ -130,9 +164,12 @@ pub struct ResidualMlp {
 }
 
 impl ResidualMlp {
-    /// A network from `inputs` to `outputs`; the output layer starts small
+    /// `members` networks from `inputs` to `outputs`; the output layer starts small
     /// (`U(±1e-3)`-scaled) so initial critics and actors sit near their neutral outputs.
+    /// Member by member, the weights are drawn layer after layer from `rng`, so member
+    /// `e`'s initialisation does not depend on how many members follow it.
     pub fn new(
+        members: usize,
         inputs: usize,
         outputs: usize,
         shape: MlpShape,
@@ -140,24 +177,245 @@ impl ResidualMlp {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let input = Dense::new(inputs, shape.width, precision, rng, device);
+        let w = shape.width;
+        // (inputs, outputs, k) of every dense layer, in order.
+        let mut layers = vec![(inputs, w, 1.0 / (inputs as f64).sqrt())];
+        layers.extend((0..2 * shape.blocks()).map(|_| (w, w, 1.0 / (w as f64).sqrt())));
+        layers.push((w, outputs, 1e-3));
+        let mut draws: Vec<Vec<_>> = vec![Vec::with_capacity(members); layers.len()];
+        for _ in 0..members {
+            for (d, &(i, o, k)) in draws.iter_mut().zip(&layers) {
+                d.push(uniform(i, o, k, rng));
+            }
+        }
+        let mut dense = draws
+            .into_iter()
+            .zip(&layers)
+            .map(|(d, &(i, o, _))| Dense::from_draws(d, i, o, precision, device));
+        let mut next = || dense.next().expect("one draw per layer");
+        let norm = || LayerNorm::new(members, w, device);
+        let input = next();
         let blocks = (0..shape.blocks())
-            .map(|_| ResidualBlock::new(shape.width, precision, rng, device))
+            .map(|_| ResidualBlock {
+                first: next(),
+                first_norm: norm(),
+                second: next(),
+                second_norm: norm(),
+            })
             .collect();
-        let output = Dense::uniform(shape.width, outputs, 1e-3, precision, rng, device);
         Self {
             input,
-            input_norm: LayerNormConfig::new(shape.width).init(device),
+            input_norm: norm(),
             blocks,
-            output,
+            output: next(),
         }
     }
 
-    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+    /// The number of member networks.
+    pub fn members(&self) -> usize {
+        self.input.weight.dims()[0]
+    }
+
+    /// `[E, B, in] → [E, B, out]`: member `e` on rows `x[e]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let mut h = relu(self.input_norm.forward(self.input.forward(x)));
         for block in &self.blocks {
             h = block.forward(h);
         }
         self.output.forward(h)
+    }
+
+    /// `[B, in] → [B, out]` of a one-member network (the actor).
+    pub fn forward_one(&self, x: Tensor<2>) -> Tensor<2> {
+        assert_eq!(self.members(), 1, "forward_one needs a one-member network");
+        let out = self.forward_shared(x);
+        let [_, b, k] = out.dims();
+        out.reshape([b, k])
+    }
+
+    /// `[B, in] → [E, B, out]`: every member on the same rows.
+    pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
+        let [b, i] = x.dims();
+        self.forward(x.unsqueeze_dim::<3>(0).expand([self.members(), b, i]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::optim::GradientsParams;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().convert::<f32>().try_into_vec().unwrap()
+    }
+
+    /// A batched ensemble is its members side by side: drawn from one generator, member
+    /// `e` of a 3-member network has the weights of the `e`-th of three one-member
+    /// networks drawn in turn, the same outputs on the same rows, and the same gradients
+    /// (to 1e-6 relative: only the products' summation order may differ).
+    #[test]
+    fn a_batched_ensemble_equals_its_members_run_separately() {
+        let device = Device::flex().autodiff();
+        let shape = MlpShape { width: 8, depth: 5 };
+        let (e, inputs, outputs, rows) = (3, 4, 2, 5);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let batched =
+            ResidualMlp::new(e, inputs, outputs, shape, Precision::F32, &mut rng, &device);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let single: Vec<_> = (0..e)
+            .map(|_| ResidualMlp::new(1, inputs, outputs, shape, Precision::F32, &mut rng, &device))
+            .collect();
+        let x: Vec<f32> = (0..rows * inputs)
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, inputs]), &device);
+        // A loss that weighs members differently, so each gets its own gradient.
+        let weights = |m: usize| (1..=m).map(|w| w as f32).collect::<Vec<_>>();
+        let w = Tensor::<3>::from_data(TensorData::new(weights(e), [e, 1, 1]), &device);
+        let out = batched.forward_shared(x.clone());
+        let grads =
+            GradientsParams::from_grads((out.clone() * w).square().sum().backward(), &batched);
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            assert_eq!(a.len(), b.len(), "{what}");
+            for (i, (u, v)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (u - v).abs() <= 1e-6 * (1.0 + v.abs()),
+                    "{what}[{i}]: {u} vs {v}"
+                );
+            }
+        };
+        let member = |t: Tensor<3>, m: usize| values(t.narrow(0, m, 1));
+        for (m, net) in single.iter().enumerate() {
+            let o = net.forward_shared(x.clone());
+            close(
+                &member(out.clone().inner(), m),
+                &values(o.clone().inner()),
+                "output",
+            );
+            let g =
+                GradientsParams::from_grads((o * (m + 1) as f64).square().sum().backward(), net);
+            let pairs = [
+                (&batched.input.weight, &net.input.weight),
+                (
+                    &batched.blocks[1].second.weight,
+                    &net.blocks[1].second.weight,
+                ),
+                (&batched.output.bias, &net.output.bias),
+            ];
+            for (b, s) in pairs {
+                close(
+                    &member(b.val().inner(), m),
+                    &values(s.val().inner()),
+                    "weight",
+                );
+                let (gb, gs) = (grads.get::<3>(b.id).unwrap(), g.get::<3>(s.id).unwrap());
+                close(&member(gb, m), &values(gs), "gradient");
+            }
+            let (gb, gs) = (
+                grads
+                    .get::<3>(batched.blocks[0].first_norm.gamma.id)
+                    .unwrap(),
+                g.get::<3>(net.blocks[0].first_norm.gamma.id).unwrap(),
+            );
+            close(&member(gb, m), &values(gs), "LayerNorm gain gradient");
+        }
+        assert_eq!(batched.valid().members(), e);
+    }
+
+    /// The unbatched ensemble layout (one module per member), as the reference.
+    #[derive(Module, Debug)]
+    struct Separate {
+        members: Vec<ResidualMlp>,
+    }
+
+    /// Trained side by side for 300 Adam steps with gradient clipping on the joint norm (as
+    /// the agent clips its critic ensemble), a batched 2-member network and two one-member
+    /// networks stay together: every parameter within `1e-5 + 1e-4 |p|` at every step
+    /// (observed: at most 0.007 of it; the norm is clipped on 200 of the 300 steps).
+    #[test]
+    fn a_batched_ensemble_trains_as_its_members_do() {
+        use crate::params::{Adam, snapshot};
+        use rand::Rng;
+        let device = Device::flex().autodiff();
+        let shape = MlpShape { width: 8, depth: 5 };
+        let (e, inputs, outputs, rows) = (2, 4, 3, 16);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut batched =
+            ResidualMlp::new(e, inputs, outputs, shape, Precision::F32, &mut rng, &device);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut separate = Separate {
+            members: (0..e)
+                .map(|_| {
+                    ResidualMlp::new(1, inputs, outputs, shape, Precision::F32, &mut rng, &device)
+                })
+                .collect(),
+        };
+        let (mut adam_b, mut adam_s) = (Adam::with_eps(1e-8), Adam::with_eps(1e-8));
+        let (mut worst, mut clipped) = (0.0f64, 0);
+        for step in 0..300 {
+            let mut draw = |shape: [usize; 3]| {
+                let v: Vec<f32> = (0..shape.iter().product())
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect();
+                Tensor::<3>::from_data(TensorData::new(v, shape), &device)
+            };
+            let x = draw([1, rows, inputs]).reshape([rows, inputs]);
+            let y = draw([e, rows, outputs]).mul_scalar(3.0);
+            let loss = (batched.forward_shared(x.clone()) - y.clone())
+                .square()
+                .sum();
+            let grads_b = GradientsParams::from_grads(loss.backward(), &batched);
+            let loss = separate
+                .members
+                .iter()
+                .enumerate()
+                .map(|(m, net)| {
+                    (net.forward_shared(x.clone()) - y.clone().narrow(0, m, 1))
+                        .square()
+                        .sum()
+                })
+                .reduce(|a, b| a + b)
+                .unwrap();
+            let grads_s = GradientsParams::from_grads(loss.backward(), &separate);
+            adam_b.schedule(1e-3, &device);
+            adam_s.schedule(1e-3, &device);
+            let (next_b, squares) = adam_b.step(batched, &grads_b, Some(120.0), false);
+            let read: Vec<f32> = squares
+                .squares
+                .clone()
+                .unwrap()
+                .into_data()
+                .try_to_vec()
+                .unwrap();
+            clipped += usize::from(squares.norm(&read).unwrap() > 120.0);
+            batched = next_b;
+            separate = adam_s.step(separate, &grads_s, Some(120.0), false).0;
+            // Parameter order: the batched network's tensors, and each member's in turn.
+            let b = snapshot(&batched);
+            let per_member: Vec<_> = separate.members.iter().map(snapshot).collect();
+            for (i, t) in b.iter().enumerate() {
+                let size = t.values.len() / e;
+                for (m, member) in per_member.iter().enumerate() {
+                    let want = &member[i].values;
+                    for (got, want) in t.values[m * size..(m + 1) * size].iter().zip(want) {
+                        let (got, want) = (f64::from(*got), f64::from(*want));
+                        let err = (got - want).abs() / (1e-5 + 1e-4 * want.abs());
+                        worst = worst.max(err);
+                        assert!(
+                            err <= 1.0,
+                            "step {step}, {} member {m}: {got} vs {want}",
+                            t.path
+                        );
+                    }
+                }
+            }
+        }
+        eprintln!("worst error / tolerance {worst:.3}, clipped steps {clipped}");
+        assert!(
+            clipped > 0 && clipped < 300,
+            "clipping engaged on {clipped} of 300 steps"
+        );
     }
 }

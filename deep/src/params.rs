@@ -578,12 +578,12 @@ mod tests {
     fn adam_matches_the_torch_formulas_and_resumes_from_a_snapshot() {
         let device = Device::flex().autodiff();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let mut dense = Dense::new(2, 3, Precision::F32, &mut rng, &device);
-        let mut draw = |shape: [usize; 2]| {
-            let v: Vec<f32> = (0..shape[0] * shape[1])
+        let mut dense = Dense::new(1, 2, 3, Precision::F32, &mut rng, &device);
+        let mut draw = |shape: [usize; 3]| {
+            let v: Vec<f32> = (0..shape.iter().product())
                 .map(|_| rng.random_range(-2.0..2.0))
                 .collect();
-            Tensor::<2>::from_data(TensorData::new(v, shape), &device)
+            Tensor::<3>::from_data(TensorData::new(v, shape), &device)
         };
         let flat = |d: &Dense| -> Vec<f64> {
             let mut p = values(d.weight.val().inner());
@@ -600,11 +600,11 @@ mod tests {
         let (lr, clip, steps) = (0.01, 20.0, 300);
         let (mut resumed, mut clipped, mut worst) = (None, 0, 0.0f64);
         for step in 0..steps {
-            let (x, y) = (draw([8, 2]), draw([8, 3]));
+            let (x, y) = (draw([1, 8, 2]), draw([1, 8, 3]));
             let loss = (dense.forward(x) - y).square().sum().mul_scalar(0.7);
             let grads = GradientsParams::from_grads(loss.backward(), &dense);
-            let mut g = values(grads.get::<2>(dense.weight.id).unwrap());
-            g.extend(values(grads.get::<1>(dense.bias.id).unwrap()));
+            let mut g = values(grads.get::<3>(dense.weight.id).unwrap());
+            g.extend(values(grads.get::<3>(dense.bias.id).unwrap()));
             reference.step(&g, lr, clip, 1e-8);
             if step == steps / 2 {
                 let mut fresh = Adam::with_eps(1e-8);

@@ -79,6 +79,7 @@ fn critic_gradients_match_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let rows = 16;
         let net = ResidualMlp::new(
+            1,
             4,
             head.outputs(),
             MlpShape { width: 8, depth: 3 },
@@ -90,6 +91,7 @@ fn critic_gradients_match_finite_differences() {
         let x = Tensor::<2>::from_data(TensorData::new(x, [rows, 4]), &Device::flex());
         // Targets from a second random network's outputs at the same inputs.
         let other = ResidualMlp::new(
+            1,
             4,
             head.outputs(),
             MlpShape { width: 8, depth: 3 },
@@ -105,8 +107,8 @@ fn critic_gradients_match_finite_differences() {
             mask: Tensor::ones([rows, 1], &Device::flex()),
             terminal: Tensor::zeros([rows], &Device::flex()),
         };
-        let target = head.target(&segments, head.next(other.forward(x.clone())));
-        let loss_of = |net: &ResidualMlp| head.loss(net.forward(x.clone()), &target);
+        let target = head.target(&segments, head.next(other.forward_one(x.clone())));
+        let loss_of = |net: &ResidualMlp| head.loss(net.forward_one(x.clone()), &target);
         // The finite differences sum the per-row f32 losses in f64.
         let mean_loss = |net: &ResidualMlp| {
             let rows: Vec<f32> = loss_of(net).inner().into_data().try_into_vec().unwrap();

@@ -253,8 +253,9 @@ mod tests {
 
     /// A batched ensemble is its members side by side: drawn from one generator, member
     /// `e` of a 3-member network has the weights of the `e`-th of three one-member
-    /// networks drawn in turn, the same outputs on the same rows, and the same gradients
-    /// (to 1e-6 relative: only the products' summation order may differ).
+    /// networks drawn in turn, the same outputs on the same rows, and the same gradients,
+    /// w.r.t. parameters and the shared input (to 1e-6 relative: only the products'
+    /// summation order may differ).
     #[test]
     fn a_batched_ensemble_equals_its_members_run_separately() {
         let device = Device::flex().autodiff();
@@ -270,13 +271,17 @@ mod tests {
         let x: Vec<f32> = (0..rows * inputs)
             .map(|i| (i as f32 * 0.37).sin())
             .collect();
-        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, inputs]), &device);
+        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, inputs]), &device).require_grad();
         // A loss that weighs members differently, so each gets its own gradient.
         let weights = |m: usize| (1..=m).map(|w| w as f32).collect::<Vec<_>>();
         let w = Tensor::<3>::from_data(TensorData::new(weights(e), [e, 1, 1]), &device);
         let out = batched.forward_shared(x.clone());
-        let grads =
-            GradientsParams::from_grads((out.clone() * w).square().sum().backward(), &batched);
+        let raw = (out.clone() * w).square().sum().backward();
+        // The shared input's gradient sums the members' (the actor's gradient through the
+        // critics' action input).
+        let input_grad = values(x.grad(&raw).unwrap());
+        let mut summed = vec![0.0f32; input_grad.len()];
+        let grads = GradientsParams::from_grads(raw, &batched);
         let close = |a: &[f32], b: &[f32], what: &str| {
             assert_eq!(a.len(), b.len(), "{what}");
             for (i, (u, v)) in a.iter().zip(b).enumerate() {
@@ -294,8 +299,11 @@ mod tests {
                 &values(o.clone().inner()),
                 "output",
             );
-            let g =
-                GradientsParams::from_grads((o * (m + 1) as f64).square().sum().backward(), net);
+            let raw = (o * (m + 1) as f64).square().sum().backward();
+            for (s, g) in summed.iter_mut().zip(values(x.grad(&raw).unwrap())) {
+                *s += g;
+            }
+            let g = GradientsParams::from_grads(raw, net);
             let pairs = [
                 (&batched.input.weight, &net.input.weight),
                 (
@@ -321,6 +329,11 @@ mod tests {
             );
             close(&member(gb, m), &values(gs), "LayerNorm gain gradient");
         }
+        close(&input_grad, &summed, "input gradient");
+        assert!(
+            input_grad.iter().any(|g| g.abs() > 1e-6),
+            "a vacuous input gradient"
+        );
         assert_eq!(batched.valid().members(), e);
     }
 

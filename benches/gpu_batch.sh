@@ -5,7 +5,8 @@
 # TCH_BIN; see BENCHMARKS.md for the builds). Usage, on the device machine:
 #   benches/gpu_batch.sh [STEP ...]      STEP = "PRESETS|RULES|VARIANTS[|TAG]"
 # with no STEP, one per line of .gpu/steps.txt. A TAG runs the build successrl-cuda-TAG
-# (another commit, for a before/after in one call) and keeps its outputs in TAG/. Prints a
+# (another commit, for a before/after in one call) and keeps its outputs in TAG/; it
+# replaces only the plain CUDA build (burn-*, matmul-* variants), not FA_BIN or TCH_BIN. Prints a
 # condensed log (the call's visible output is limited) and keeps every output file in
 # $OUT/all.tar.xz, re-packed after each step so that a call cut off by its time limit still
 # returns the finished steps.

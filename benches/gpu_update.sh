@@ -78,7 +78,7 @@ for preset in $presets; do
             fa-*) timed "$name" 200 "${FA_BIN:-$bin}" "${mm[@]}" --backend cuda ;;
             tch-*)
               torch_lib=$(python3 -c "import os, torch; print(os.path.dirname(torch.__file__) + '/lib')")
-              LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" \
+              LD_LIBRARY_PATH="$torch_lib:$LD_LIBRARY_PATH" TORCH_ALLOW_TF32_CUBLAS_OVERRIDE=1 \
                 timed "$name" 120 "${TCH_BIN:?set TCH_BIN to the tch build}" "${mm[@]}" --backend tch-cuda ;;
             *) timed "$name" 120 "$bin" "${mm[@]}" --backend cuda ;;
           esac ;;

@@ -93,8 +93,11 @@ fn uniform(inputs: usize, outputs: usize, k: f64, rng: &mut impl Rng) -> (Vec<f3
 }
 
 /// LayerNorm over the last axis with per-member gain and offset `[E, 1, W]` (initialised
-/// to 1 and 0): `(x − mean) / √(var + ε) · γ + β`, biased variance, ε = 1e-5, the same
-/// operations in the same order as burn's `layer_norm`.
+/// to 1 and 0): `(x − mean) / √(var + ε) · γ + β`, biased variance, ε = 1e-5: the
+/// operations, in order, of burn 0.22's default `layer_norm`, which is what its autodiff
+/// and burn-cuda run. (Without autodiff, flex and LibTorch have a one-pass kernel for
+/// burn's own LayerNorm, which takes a single gain vector and so cannot serve members;
+/// the target critics and acting use these ops instead, at no measured CPU cost.)
 #[derive(Module, Debug)]
 pub struct LayerNorm {
     pub gamma: Param<Tensor<3>>,
@@ -182,7 +185,7 @@ impl ResidualMlp {
         let mut layers = vec![(inputs, w, 1.0 / (inputs as f64).sqrt())];
         layers.extend((0..2 * shape.blocks()).map(|_| (w, w, 1.0 / (w as f64).sqrt())));
         layers.push((w, outputs, 1e-3));
-        let mut draws: Vec<Vec<_>> = vec![Vec::with_capacity(members); layers.len()];
+        let mut draws: Vec<Vec<_>> = layers.iter().map(|_| Vec::with_capacity(members)).collect();
         for _ in 0..members {
             for (d, &(i, o, k)) in draws.iter_mut().zip(&layers) {
                 d.push(uniform(i, o, k, rng));
@@ -335,6 +338,47 @@ mod tests {
             "a vacuous input gradient"
         );
         assert_eq!(batched.valid().members(), e);
+    }
+
+    /// The initialisation order, pinned to the generator itself rather than to the code
+    /// under test: member after member; in each, layer after layer (input, each block's
+    /// two, output), weights (row-major `[in, out]`) before biases, `U(±1/√in)` except the
+    /// output layer's `U(±1e-3)` (the order of the earlier per-member layout, so a seed
+    /// still gives the same initial networks).
+    #[test]
+    fn members_are_drawn_one_after_another_weights_before_biases() {
+        use rand::Rng;
+        let device = Device::flex();
+        let shape = MlpShape { width: 3, depth: 3 };
+        let net = ResidualMlp::new(
+            2,
+            2,
+            1,
+            shape,
+            Precision::F32,
+            &mut ChaCha8Rng::seed_from_u64(5),
+            &device,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut draw = |n: usize, k: f64| -> Vec<f32> {
+            (0..n)
+                .map(|_| (rng.random::<f64>() * 2.0 - 1.0) as f32 * k as f32)
+                .collect()
+        };
+        let (k_in, k_hidden) = (1.0 / 2f64.sqrt(), 1.0 / 3f64.sqrt());
+        let mut input_weight = Vec::new();
+        let mut output_bias = Vec::new();
+        for _ in 0..2 {
+            input_weight.extend(draw(6, k_in));
+            draw(3, k_in);
+            for _ in 0..2 {
+                draw(9 + 3, k_hidden);
+            }
+            draw(3, 1e-3);
+            output_bias.extend(draw(1, 1e-3));
+        }
+        assert_eq!(values(net.input.weight.val()), input_weight);
+        assert_eq!(values(net.output.bias.val()), output_bias);
     }
 
     /// The unbatched ensemble layout (one module per member), as the reference.

@@ -6,7 +6,7 @@ use clap::{Args, Subcommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::Instant;
 use successrl_tabular::linalg::{Solver, solve};
@@ -52,6 +52,28 @@ struct NumpyTiming {
     median_s: f64,
     numpy: String,
     blas: String,
+}
+
+/// Runs `python script args…` (a reference script under `benches/`) and parses the one
+/// JSON line it prints; a failure names the script with its stderr.
+pub(crate) fn reference_json<T: serde::de::DeserializeOwned>(
+    python: &Path,
+    script: &str,
+    args: &[String],
+) -> Result<T, CliError> {
+    let out = Command::new(python)
+        .arg(script)
+        .args(args)
+        .output()
+        .map_err(|e| CliError::new(format!("{}: {e}", python.display())))?;
+    if !out.status.success() {
+        return Err(CliError::new(format!(
+            "{script} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    serde_json::from_slice(&out.stdout)
+        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
 }
 
 pub(crate) fn median(mut xs: Vec<f64>) -> f64 {

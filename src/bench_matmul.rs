@@ -6,8 +6,8 @@
 use crate::error::{CliError, CliResult};
 use clap::Args;
 use serde::Deserialize;
-use std::path::PathBuf;
-use std::process::{Command, ExitCode};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use successrl_deep::config::Config;
 use successrl_deep::matmul_probe::{product_shapes, time_products};
 use successrl_deep::nets::Precision;
@@ -113,42 +113,27 @@ pub fn run(args: &MatmulBench) -> CliResult {
 }
 
 fn torch(
-    py: &PathBuf,
+    py: &Path,
     args: &MatmulBench,
     rows: usize,
     width: usize,
 ) -> Result<TorchTiming, CliError> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/matmul_torch.py");
     let s = |x: usize| x.to_string();
-    let mut cmd = Command::new(py);
-    cmd.arg(script)
-        .args([
-            "--rows",
-            &s(rows),
-            "--width",
-            &s(width),
-            "--members",
-            &s(args.members),
-        ])
-        .args([
-            "--precision",
-            &args.precision,
-            "--device",
-            &args.torch_device,
-        ])
-        .args(["--warmup", &s(args.warmup), "--reps", &s(args.reps)]);
+    let mut argv: Vec<String> = [
+        ("--rows", s(rows)),
+        ("--width", s(width)),
+        ("--members", s(args.members)),
+        ("--precision", args.precision.clone()),
+        ("--device", args.torch_device.clone()),
+        ("--warmup", s(args.warmup)),
+        ("--reps", s(args.reps)),
+    ]
+    .into_iter()
+    .flat_map(|(f, v)| [f.to_string(), v])
+    .collect();
     if args.tf32 {
-        cmd.arg("--tf32");
+        argv.push("--tf32".into());
     }
-    let out = cmd
-        .output()
-        .map_err(|e| CliError::new(format!("{}: {e}", py.display())))?;
-    if !out.status.success() {
-        return Err(CliError::new(format!(
-            "{script} failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        )));
-    }
-    serde_json::from_slice(&out.stdout)
-        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
+    crate::bench::reference_json(py, script, &argv)
 }

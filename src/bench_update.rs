@@ -7,8 +7,8 @@ use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
-use std::path::PathBuf;
-use std::process::{Command, ExitCode};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Instant;
 use successrl_deep::agent::Agent;
 use successrl_deep::backend::Device;
@@ -282,7 +282,7 @@ fn synthetic(spec: &EnvSpec, n: usize, rng: &mut impl Rng) -> Replay {
     replay
 }
 
-fn torch(py: &PathBuf, args: &UpdateBench, config: &Config) -> Result<TorchTiming, CliError> {
+fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, CliError> {
     let a = &config.agent;
     if !["td", "psplus", "psplus-log", "hl-gauss", "c51"].contains(&a.rule.as_str()) {
         return Err(CliError::new(format!(
@@ -292,33 +292,24 @@ fn torch(py: &PathBuf, args: &UpdateBench, config: &Config) -> Result<TorchTimin
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/update_torch.py");
     let s = |x: usize| x.to_string();
-    let out = Command::new(py)
-        .arg(script)
-        .args(["--rule", &a.rule, "--batch", &s(a.batch_size)])
-        .args(["--width", &s(a.critic.width), "--depth", &s(a.critic.depth)])
-        .args([
-            "--actor-width",
-            &s(a.actor.width),
-            "--actor-depth",
-            &s(a.actor.depth),
-        ])
-        .args(["--critics", &s(a.critics), "--bins", &s(a.bins)])
-        .args([
-            "--obs-dim",
-            &s(args.obs_dim),
-            "--action-dim",
-            &s(args.action_dim),
-        ])
-        .args(["--warmup", &s(args.warmup), "--updates", &s(args.updates)])
-        .args(["--threads", &s(args.torch_threads)])
-        .output()
-        .map_err(|e| CliError::new(format!("{}: {e}", py.display())))?;
-    if !out.status.success() {
-        return Err(CliError::new(format!(
-            "{script} failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        )));
-    }
-    serde_json::from_slice(&out.stdout)
-        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
+    let flags = [
+        ("--rule", a.rule.clone()),
+        ("--batch", s(a.batch_size)),
+        ("--width", s(a.critic.width)),
+        ("--depth", s(a.critic.depth)),
+        ("--actor-width", s(a.actor.width)),
+        ("--actor-depth", s(a.actor.depth)),
+        ("--critics", s(a.critics)),
+        ("--bins", s(a.bins)),
+        ("--obs-dim", s(args.obs_dim)),
+        ("--action-dim", s(args.action_dim)),
+        ("--warmup", s(args.warmup)),
+        ("--updates", s(args.updates)),
+        ("--threads", s(args.torch_threads)),
+    ];
+    let argv: Vec<String> = flags
+        .into_iter()
+        .flat_map(|(f, v)| [f.to_string(), v])
+        .collect();
+    crate::bench::reference_json(py, script, &argv)
 }

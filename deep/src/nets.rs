@@ -254,6 +254,25 @@ mod tests {
         t.into_data().convert::<f32>().try_into_vec().unwrap()
     }
 
+    /// An `e`-member network of 8×5 residual MLPs and, drawn from the same seed, `e`
+    /// one-member networks in turn; with the generator as the second draw left it.
+    fn batched_and_separate(
+        e: usize,
+        inputs: usize,
+        outputs: usize,
+        seed: u64,
+        device: &Device,
+    ) -> (ResidualMlp, Vec<ResidualMlp>, ChaCha8Rng) {
+        let shape = MlpShape { width: 8, depth: 5 };
+        let net = |members, rng: &mut ChaCha8Rng| {
+            ResidualMlp::new(members, inputs, outputs, shape, Precision::F32, rng, device)
+        };
+        let batched = net(e, &mut ChaCha8Rng::seed_from_u64(seed));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let separate = (0..e).map(|_| net(1, &mut rng)).collect();
+        (batched, separate, rng)
+    }
+
     /// A batched ensemble is its members side by side: drawn from one generator, member
     /// `e` of a 3-member network has the weights of the `e`-th of three one-member
     /// networks drawn in turn, the same outputs on the same rows, and the same gradients,
@@ -262,15 +281,8 @@ mod tests {
     #[test]
     fn a_batched_ensemble_equals_its_members_run_separately() {
         let device = Device::flex().autodiff();
-        let shape = MlpShape { width: 8, depth: 5 };
         let (e, inputs, outputs, rows) = (3, 4, 2, 5);
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let batched =
-            ResidualMlp::new(e, inputs, outputs, shape, Precision::F32, &mut rng, &device);
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let single: Vec<_> = (0..e)
-            .map(|_| ResidualMlp::new(1, inputs, outputs, shape, Precision::F32, &mut rng, &device))
-            .collect();
+        let (batched, single, _) = batched_and_separate(e, inputs, outputs, 7, &device);
         let x: Vec<f32> = (0..rows * inputs)
             .map(|i| (i as f32 * 0.37).sin())
             .collect();
@@ -396,19 +408,9 @@ mod tests {
         use crate::params::{Adam, snapshot};
         use rand::Rng;
         let device = Device::flex().autodiff();
-        let shape = MlpShape { width: 8, depth: 5 };
         let (e, inputs, outputs, rows) = (2, 4, 3, 16);
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut batched =
-            ResidualMlp::new(e, inputs, outputs, shape, Precision::F32, &mut rng, &device);
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut separate = Separate {
-            members: (0..e)
-                .map(|_| {
-                    ResidualMlp::new(1, inputs, outputs, shape, Precision::F32, &mut rng, &device)
-                })
-                .collect(),
-        };
+        let (mut batched, members, mut rng) = batched_and_separate(e, inputs, outputs, 3, &device);
+        let mut separate = Separate { members };
         let (mut adam_b, mut adam_s) = (Adam::with_eps(1e-8), Adam::with_eps(1e-8));
         let (mut worst, mut clipped) = (0.0f64, 0);
         for step in 0..300 {

@@ -9,7 +9,9 @@
 # replaces only the plain CUDA build (burn-*, matmul-* variants), not FA_BIN or TCH_BIN. Prints a
 # condensed log (the call's visible output is limited) and keeps every output file in
 # $OUT/all.tar.xz, re-packed after each step so that a call cut off by its time limit still
-# returns the finished steps.
+# returns the finished steps. cubecl's store of compiled kernels and autotune results comes
+# back as $OUT/cubecl-cache.tar.xz; carried as .gpu/cubecl-cache.tar.xz with WARM_CACHE=1, a
+# fresh machine starts from it (pre-warmed), otherwise it starts cold.
 set -u
 t0=$(date +%s)
 mkdir -p /tmp/b /tmp/o
@@ -17,6 +19,8 @@ for f in .gpu/*.xz; do
   n=$(basename "$f" .xz)
   [ -x "/tmp/b/$n" ] || { xz -dc "$f" >"/tmp/b/$n" && chmod +x "/tmp/b/$n"; }
 done
+# A cache carried from an earlier call: the cold start it saves is part of the result.
+[ -f .gpu/cubecl-cache.tar.xz ] && [ "${WARM_CACHE:-0}" = 1 ] && tar -xJf .gpu/cubecl-cache.tar.xz
 export FA_BIN=/tmp/b/successrl-cuda-fa TCH_BIN=/tmp/b/successrl-tch
 [ $# -gt 0 ] || { mapfile -t steps <.gpu/steps.txt; set -- "${steps[@]}"; }
 for step in "$@"; do
@@ -27,5 +31,8 @@ for step in "$@"; do
     tee -a /tmp/o/log.txt |
     grep -a -E "^==|^successrl |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
   tar -C /tmp -cJf "$OUT/all.tar.xz" o
+  # cubecl's on-disk store (compiled kernels, autotune results) under target/, kept so a
+  # later call can start pre-warmed (carry it back as .gpu/cubecl-cache.tar.xz).
+  [ -d target ] && tar -cJf "$OUT/cubecl-cache.tar.xz" target
 done
 echo "#### done at t=$(($(date +%s) - t0)) s"

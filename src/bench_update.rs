@@ -58,6 +58,11 @@ pub struct UpdateBench {
     /// check the result against the same updates issued eagerly.
     #[arg(long)]
     capture: bool,
+    /// Seeds trained together as one population agent (population mode: every seed's
+    /// networks batched into the same products); throughput is then also given in
+    /// seed-updates/s.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    seeds: u64,
     /// Untimed updates first (kernel compilation and autotuning on GPU).
     #[arg(long, default_value_t = 3)]
     warmup: usize,
@@ -112,7 +117,8 @@ pub fn run(args: &UpdateBench) -> CliResult {
         reports_success: false,
     };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
-    let mut run = Session::new(&config, &spec, &device, args.capture)?;
+    let seeds = args.seeds as usize;
+    let mut run = Session::new(&config, &spec, &device, args.capture, seeds)?;
     let (warmup_s, ups) = run.timed(args.warmup, args.updates)?;
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
@@ -131,10 +137,16 @@ pub fn run(args: &UpdateBench) -> CliResult {
         "successrl  {ups:>10.2} updates/s  ({} warm-up updates took {warmup_s:.1} s)",
         args.warmup
     );
+    if seeds > 1 {
+        println!(
+            "population {:>10.2} seed-updates/s  ({seeds} seeds in one agent)",
+            ups * seeds as f64
+        );
+    }
     let outputs = successrl_deep::agent::resolve_rule(a, &spec)
         .map_err(CliError)?
         .outputs();
-    let flops = update_flops(&config, args.obs_dim, args.action_dim, outputs);
+    let flops = update_flops(&config, args.obs_dim, args.action_dim, outputs) * seeds as f64;
     let limit = args.peak_tflops * 1e12 / flops;
     println!(
         "model      {:>10.2} GFLOP/update; at {} TFLOP/s the FLOP limit is {limit:.0} updates/s \
@@ -150,13 +162,13 @@ pub fn run(args: &UpdateBench) -> CliResult {
         // whatever its size, so max-element distances alone can mislead).
         // Each session is dropped after its snapshot (one extra agent on the device at a time).
         let (start, eager_ups, eager) = {
-            let mut s = Session::new(&config, &spec, &device, false)?;
+            let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             let start = s.agent.snapshot();
             let (_, ups) = s.timed(args.warmup, args.updates)?;
             (start, ups, s.agent.snapshot())
         };
         let control = {
-            let mut s = Session::new(&config, &spec, &device, false)?;
+            let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             s.timed(args.warmup, args.updates)?;
             s.agent.snapshot()
         };
@@ -177,16 +189,23 @@ pub fn run(args: &UpdateBench) -> CliResult {
             "pytorch    {:>10.2} updates/s  (torch {}, {} thread(s))",
             t.updates_per_s, t.torch, args.torch_threads
         );
-        println!("ratio successrl/pytorch: {:.2}", ups / t.updates_per_s);
+        match seeds {
+            1 => println!("ratio successrl/pytorch: {:.2}", ups / t.updates_per_s),
+            _ => println!(
+                "ratio successrl seed-updates/s ({seeds} seeds) / pytorch updates/s (1 seed): {:.2}",
+                ups * seeds as f64 / t.updates_per_s
+            ),
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
 
-/// An agent on synthetic data with the generator that drives its batches and noise.
+/// An agent (or a population) on synthetic data with the generators (one per seed) that
+/// drive its batches and noise.
 struct Session {
     agent: Agent,
     replay: Replay,
-    rng: ChaCha8Rng,
+    rngs: Vec<ChaCha8Rng>,
 }
 
 impl Session {
@@ -195,13 +214,19 @@ impl Session {
         spec: &EnvSpec,
         device: &Device,
         capture: bool,
+        seeds: usize,
     ) -> Result<Self, CliError> {
         let mut a = config.agent.clone();
         a.capture_update = capture;
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let agent = Agent::new(&a, spec, &[spec.action_dim], device, &mut rng).map_err(CliError)?;
-        let replay = synthetic(spec, 4096, &mut rng);
-        Ok(Self { agent, replay, rng })
+        let mut rngs: Vec<_> = (0..seeds as u64).map(ChaCha8Rng::seed_from_u64).collect();
+        let agent =
+            Agent::population(&a, spec, &[spec.action_dim], device, &mut rngs).map_err(CliError)?;
+        let replay = synthetic(spec, 4096, &mut rngs[0]);
+        Ok(Self {
+            agent,
+            replay,
+            rngs,
+        })
     }
 
     /// `warmup` untimed updates, then `updates` timed ones: (warm-up seconds, updates/s).
@@ -217,9 +242,13 @@ impl Session {
     fn steps(&mut self, n: usize) -> Result<(), CliError> {
         for _ in 0..n {
             let c = &self.agent.config;
-            let batch = self.replay.sample(c.batch_size, c.n_step, &mut self.rng);
+            let batches: Vec<_> = self
+                .rngs
+                .iter_mut()
+                .map(|rng| self.replay.sample(c.batch_size, c.n_step, rng))
+                .collect();
             self.agent
-                .update(&batch, &mut self.rng)
+                .update_population(&batches, &mut self.rngs)
                 .map_err(CliError::new)?;
         }
         Ok(())

@@ -39,9 +39,17 @@ impl Actor {
         }
     }
 
+    /// The seeds' actors as one population actor (seed `g` acts on the `g`-th block of
+    /// rows).
+    pub fn stack(actors: Vec<Self>) -> Self {
+        Self {
+            net: ResidualMlp::stack(actors.into_iter().map(|a| a.net).collect()),
+        }
+    }
+
     /// `(μ, log σ)`, each `[B, A]`.
     pub fn distribution(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let out = self.net.forward_one(x);
+        let out = self.net.forward_rows(x);
         let a = out.dims()[1] / 2;
         let mean = out.clone().narrow(1, 0, a);
         let raw = out.narrow(1, a, a).tanh();

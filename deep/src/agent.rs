@@ -8,7 +8,7 @@ use crate::config::AgentConfig;
 use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule, Segments, Target};
-use crate::noise::{normal_data, normal_tensor};
+use crate::noise::{normal_tensor, normal_values};
 use crate::params::{
     Adam, GradSquares, NamedTensor, first_non_finite, load, overwrite, polyak, snapshot,
 };
@@ -61,7 +61,9 @@ pub struct UpdateStats {
     pub floor_fraction: f64,
 }
 
-/// Everything an agent learns, with its optimisers.
+/// Everything an agent learns, with its optimisers; or, as a population, everything
+/// `seeds` independent agents learn, each seed's networks a block of one batched network
+/// (issue 8's population mode: one update trains every seed).
 pub struct Agent {
     pub head: Head,
     pub config: AgentConfig,
@@ -75,6 +77,8 @@ pub struct Agent {
     /// Target entropy per task (−0.5 × that task's action dimension).
     pub target_entropy: Vec<f64>,
     pub action_dim: usize,
+    /// Independent agents in this one (1 unless built by [`Agent::population`]).
+    pub seeds: usize,
     /// The plain device (batches, target critic) and its autodiff twin (parameters).
     pub device: Device,
     pub train_device: Device,
@@ -135,7 +139,30 @@ impl Agent {
         device: &Device,
         rng: &mut impl Rng,
     ) -> Result<Self, String> {
+        Self::population(
+            config,
+            spec,
+            task_action_dims,
+            device,
+            std::slice::from_mut(rng),
+        )
+    }
+
+    /// A population of `rngs.len()` independent agents, seed `g` initialised from
+    /// `rngs[g]` exactly as [`Agent::new`] would (so seed `g` is the agent a separate run
+    /// with that generator would train), updated together by [`Agent::update_population`].
+    pub fn population<R: Rng>(
+        config: &AgentConfig,
+        spec: &EnvSpec,
+        task_action_dims: &[usize],
+        device: &Device,
+        rngs: &mut [R],
+    ) -> Result<Self, String> {
         let head = resolve_rule(config, spec)?;
+        let seeds = rngs.len();
+        if seeds == 0 {
+            return Err("a population needs at least one seed".into());
+        }
         let train_device = device.clone().autodiff();
         let tasks = task_action_dims.len();
         let embed = if tasks > 1 {
@@ -145,25 +172,46 @@ impl Agent {
         };
         let (obs, act) = (spec.obs_dim + embed, spec.action_dim);
         let precision = config.matmul_precision;
-        let actor = Actor::new(obs, act, config.actor, precision, rng, &train_device);
-        let critic = Critic::new(
-            obs + act,
-            head.outputs(),
-            config.critics,
-            config.critic,
-            precision,
-            rng,
-            &train_device,
-        );
-        let embedding = (tasks > 1).then(|| TaskEmbedding::new(tasks, embed, rng, &train_device));
+        let (mut actors, mut critics, mut embeddings) = (vec![], vec![], vec![]);
+        for rng in rngs.iter_mut() {
+            actors.push(Actor::new(
+                obs,
+                act,
+                config.actor,
+                precision,
+                rng,
+                &train_device,
+            ));
+            critics.push(Critic::new(
+                obs + act,
+                head.outputs(),
+                config.critics,
+                config.critic,
+                precision,
+                rng,
+                &train_device,
+            ));
+            if tasks > 1 {
+                embeddings.push(TaskEmbedding::new(tasks, embed, rng, &train_device));
+            }
+        }
+        // One seed keeps its modules as drawn (no copy), so an agent is unchanged.
+        let (actor, critic, embedding) = match seeds {
+            1 => (actors.remove(0), critics.remove(0), embeddings.pop()),
+            _ => (
+                Actor::stack(actors),
+                Critic::stack(critics),
+                (tasks > 1).then(|| TaskEmbedding::stack(embeddings)),
+            ),
+        };
         let log_alpha = config.init_temperature.ln() as f32;
         let temperature = Temperature {
             log_alpha: Param::from_data(
-                TensorData::new(vec![log_alpha; tasks], [tasks]),
+                TensorData::new(vec![log_alpha; seeds * tasks], [seeds * tasks]),
                 &train_device,
             ),
         };
-        let adam = Adam::with_eps(config.adam_eps);
+        let adam = Adam::with_eps(config.adam_eps).grouped(seeds);
         Ok(Self {
             head,
             target: critic.valid(),
@@ -178,6 +226,7 @@ impl Agent {
                 .map(|&d| config.target_entropy_per_dim * d as f64)
                 .collect(),
             action_dim: act,
+            seeds,
             config: config.clone(),
             device: device.clone(),
             train_device,
@@ -207,7 +256,22 @@ impl Agent {
     /// temperature gradient, in update order) and the agent's state is then not usable (the
     /// training loop stops and keeps its last checkpoint).
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<UpdateStats, NonFinite> {
-        self.feed(batch, rng);
+        let stats =
+            self.update_population(std::slice::from_ref(batch), std::slice::from_mut(rng))?;
+        Ok(stats[0])
+    }
+
+    /// [`Agent::update`] of every seed of a population at once: seed `g` on `batches[g]`
+    /// (all of one size) with noise from `rngs[g]`, drawn as its separate run would draw
+    /// it. A non-finite value is named with its seed.
+    pub fn update_population<R: Rng>(
+        &mut self,
+        batches: &[Batch],
+        rngs: &mut [R],
+    ) -> Result<Vec<UpdateStats>, NonFinite> {
+        assert_eq!(batches.len(), self.seeds, "one batch per seed");
+        assert_eq!(rngs.len(), self.seeds, "one generator per seed");
+        self.feed(batches, rngs);
         let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
             Capture::Off => self.queue(false),
             Capture::WarmingUp(done) => {
@@ -259,9 +323,23 @@ impl Agent {
     }
 
     /// Writes the update's host-made inputs: the batch, the noise of the two actor samples,
-    /// the rows' target entropies, and each optimiser's bias corrections.
-    fn feed(&mut self, batch: &Batch, rng: &mut impl Rng) {
+    /// the rows' target entropies, and each optimiser's bias corrections. A population's
+    /// seeds are blocks of rows, their tasks numbered `seed·tasks + task` (the rows of
+    /// the stacked temperatures and embeddings).
+    fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
         let dev = self.device.clone();
+        let tasks = self.target_entropy.len() as u32;
+        let mut batch = batches[0].clone();
+        for (g, next) in batches.iter().enumerate().skip(1) {
+            assert_eq!(
+                next.rows, batches[0].rows,
+                "the seeds' batches share a size"
+            );
+            let mut next = next.clone();
+            next.task.iter_mut().for_each(|t| *t += g as u32 * tasks);
+            batch = batch.concat(next);
+        }
+        let batch = &batch;
         let rows = batch.rows;
         // A recorded graph reads buffers of the shapes it was recorded with: a batch of
         // another size makes new buffers, so the update warms up and records again.
@@ -286,20 +364,27 @@ impl Agent {
         let entropy: Vec<f32> = batch
             .task
             .iter()
-            .map(|&t| self.target_entropy[t as usize] as f32)
+            .map(|&t| self.target_entropy[(t % tasks) as usize] as f32)
             .collect();
         overwrite(
             &mut i.target_entropy,
             TensorData::new(entropy, [rows]),
             &dev,
         );
-        // Drawn in the order the update uses them: next-state actions, then the actor's.
+        // Drawn in the order the update uses them: next-state actions, then the actor's,
+        // each seed from its own generator.
+        let (per_seed, a) = (rows / self.seeds, self.action_dim);
+        let (mut next_noise, mut noise) = (Vec::new(), Vec::new());
+        for rng in rngs.iter_mut() {
+            next_noise.extend(normal_values(per_seed * a, rng));
+            noise.extend(normal_values(per_seed * a, rng));
+        }
         overwrite(
             &mut i.next_noise,
-            normal_data(rows, self.action_dim, rng),
+            TensorData::new(next_noise, [rows, a]),
             &dev,
         );
-        overwrite(&mut i.noise, normal_data(rows, self.action_dim, rng), &dev);
+        overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
         let lr = self.config.learning_rate;
         self.critic_opt.schedule(lr, &dev);
         self.actor_opt.schedule(lr, &dev);
@@ -312,6 +397,10 @@ impl Agent {
     fn queue(&mut self, keep: bool) -> Outputs {
         let b = self.inputs.tensors();
         let clip = self.config.grad_clip_norm;
+        let seeds = self.seeds;
+        // Each seed's loss is its own batch mean; the population minimises their sum, so
+        // each seed's parameters get exactly the gradient of its own loss.
+        let means = |rows: Tensor<1>| seed_means(rows, seeds);
 
         // 1. Critic: targets from the target critics at a' ~ π(·|s'), mean over members.
         let next_in = self.inputs(b.next_obs.clone(), &b.task, false).inner();
@@ -332,20 +421,19 @@ impl Agent {
         let outs = self.online.critic.forward(obs_in, b.action.clone());
         let value = outs
             .iter()
-            .map(|o| self.head.value(o.clone().inner()).mean())
+            .map(|o| means(self.head.value(o.clone().inner())))
             .reduce(|a, b| a + b)
             .expect("an ensemble has members")
             .div_scalar(outs.len() as f64);
         let critic_loss = outs
             .into_iter()
-            .map(|o| self.head.loss(o, &target).mean())
+            .map(|o| means(self.head.loss(o, &target)))
             .reduce(|a, b| a + b)
             .expect("an ensemble has members");
         // Only non-autodiff values outlive a backward pass: a graph still held would hold
         // the parameters too, and a parameter held twice is copied, not updated in place.
         let critic_loss_value = critic_loss.clone().inner();
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.online);
-        drop(critic_loss);
+        let grads = GradientsParams::from_grads(total(critic_loss).backward(), &self.online);
         let critic_squares = by_value(&mut self.online, |online| {
             self.critic_opt.step(online, &grads, clip, keep)
         });
@@ -371,10 +459,9 @@ impl Agent {
             .exp()
             .select(0, b.task.clone());
         let entropy = sample.log_prob.clone().inner().neg();
-        let actor_loss = (sample.log_prob * alpha.clone() - readout).mean();
+        let actor_loss = means(sample.log_prob * alpha.clone() - readout);
         let actor_loss_value = actor_loss.clone().inner();
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        drop(actor_loss);
+        let grads = GradientsParams::from_grads(total(actor_loss).backward(), &self.actor);
         let actor_squares = by_value(&mut self.actor, |actor| {
             self.actor_opt.step(actor, &grads, clip, keep)
         });
@@ -387,7 +474,7 @@ impl Agent {
             .val()
             .exp()
             .select(0, b.task.clone());
-        let temperature_loss = (alpha_live * (entropy.clone() - b.target_entropy)).mean();
+        let temperature_loss = total(means(alpha_live * (entropy.clone() - b.target_entropy)));
         let grads = GradientsParams::from_grads(temperature_loss.backward(), &self.temperature);
         drop(temperature_loss);
         let temperature_squares = by_value(&mut self.temperature, |t| {
@@ -404,12 +491,12 @@ impl Agent {
         let mut scalars = vec![
             critic_loss_value,
             actor_loss_value,
-            alpha.mean(),
-            entropy.mean(),
+            means(alpha),
+            means(entropy),
             value,
         ];
         if let Target::Beta { at_floor, .. } = &target {
-            scalars.push(at_floor.clone().mean());
+            scalars.push(means(at_floor.clone()));
         }
         Outputs {
             scalars: Tensor::cat(scalars, 0),
@@ -417,10 +504,17 @@ impl Agent {
         }
     }
 
-    /// The update's results in one read, checked in update order.
-    fn read(&self, outputs: Outputs) -> Result<UpdateStats, NonFinite> {
+    /// The update's results in one read, checked in update order (seed by seed).
+    fn read(&self, outputs: Outputs) -> Result<Vec<UpdateStats>, NonFinite> {
         let rule = self.head.rule.name();
-        let fail = |tensor: String| NonFinite { rule, tensor };
+        let g = self.seeds;
+        let fail = |seed: Option<usize>, tensor: String| NonFinite {
+            rule,
+            tensor: match seed {
+                Some(seed) if g > 1 => format!("{tensor} (seed {seed})"),
+                _ => tensor,
+            },
+        };
         let mut parts = vec![outputs.scalars];
         parts.extend(outputs.squares.iter().filter_map(|s| s.squares.clone()));
         let values = Tensor::cat(parts, 0)
@@ -428,32 +522,40 @@ impl Agent {
             .convert::<f32>()
             .try_into_vec::<f32>()
             .expect("float tensors read back as f32");
-        let squares: usize = outputs.squares.iter().map(|s| s.paths.len()).sum();
+        let squares: usize = outputs.squares.iter().map(GradSquares::len).sum();
+        // Scalars are `[quantity, seed]`.
         let (s, mut rest) = values.split_at(values.len() - squares);
-        let mut norms = [0.0; 3];
+        let scalar = |k: usize, seed: usize| s[k * g + seed];
+        let mut norms = vec![vec![0.0; 3]; g];
         for (k, squares) in outputs.squares.iter().enumerate() {
-            let (mine, others) = rest.split_at(squares.paths.len());
+            let (mine, others) = rest.split_at(squares.len());
             rest = others;
-            let loss = ["critic loss", "actor loss"].get(k);
-            if let Some(name) = loss
-                && !s[k].is_finite()
+            if let Some(name) = ["critic loss", "actor loss"].get(k)
+                && let Some(seed) = (0..g).find(|&seed| !scalar(k, seed).is_finite())
             {
-                return Err(fail(name.to_string()));
+                return Err(fail(Some(seed), name.to_string()));
             }
             let part = ["critic", "actor", "temperature"][k];
-            norms[k] = squares
-                .norm(mine)
-                .map_err(|path| fail(format!("{part} gradient ({path})")))?;
+            // A grouped optimiser names the seed itself (`path, seed g`).
+            let group_norms = squares
+                .group_norms(mine)
+                .map_err(|path| fail(None, format!("{part} gradient ({path})")))?;
+            for (seed, norm) in group_norms.into_iter().enumerate() {
+                norms[seed][k] = norm;
+            }
         }
-        Ok(UpdateStats {
-            critic_loss: s[0] as f64,
-            actor_loss: s[1] as f64,
-            temperature: s[2] as f64,
-            entropy: s[3] as f64,
-            value: s[4] as f64,
-            critic_grad_norm: norms[0],
-            floor_fraction: s.get(5).map_or(0.0, |&f| f as f64),
-        })
+        let floor = s.len() / g > 5;
+        Ok((0..g)
+            .map(|seed| UpdateStats {
+                critic_loss: scalar(0, seed) as f64,
+                actor_loss: scalar(1, seed) as f64,
+                temperature: scalar(2, seed) as f64,
+                entropy: scalar(3, seed) as f64,
+                value: scalar(4, seed) as f64,
+                critic_grad_norm: norms[seed][0],
+                floor_fraction: if floor { scalar(5, seed) as f64 } else { 0.0 },
+            })
+            .collect())
     }
 
     /// Deterministic actions `tanh(μ(s))` `[rows × A]` for observations `[rows × O]`.
@@ -470,6 +572,8 @@ impl Agent {
     }
 
     fn observation_tensor(&self, obs: &[f32], task: u32) -> Tensor<2> {
+        // Training loops act with one-seed agents; a population (so far) only updates.
+        assert_eq!(self.seeds, 1, "a population of agents has no single action");
         let rows = 1;
         let x = Tensor::<2>::from_data(
             TensorData::new(obs.to_vec(), [rows, obs.len()]),
@@ -683,6 +787,25 @@ fn by_value<M, R>(slot: &mut M, f: impl FnOnce(M) -> (M, R)) -> R {
     };
     std::mem::forget(guard);
     out
+}
+
+/// Per-seed means `[G]` of rows `[G·B]` (seed `g` the `g`-th block); one seed: the mean.
+fn seed_means(rows: Tensor<1>, seeds: usize) -> Tensor<1> {
+    match seeds {
+        1 => rows.mean(),
+        g => {
+            let n = rows.dims()[0];
+            rows.reshape([g, n / g]).mean_dim(1).reshape([g])
+        }
+    }
+}
+
+/// The population's objective: the sum of the seeds' losses `[G]` (one seed: its loss).
+fn total(per_seed: Tensor<1>) -> Tensor<1> {
+    match per_seed.dims()[0] {
+        1 => per_seed,
+        _ => per_seed.sum(),
+    }
 }
 
 fn to_vec(t: Tensor<2>) -> Vec<f32> {

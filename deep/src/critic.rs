@@ -7,10 +7,14 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 
 /// `members` independent residual MLPs on `[s, a]`, each with the rule's raw outputs,
-/// evaluated as one batched network (one product per layer for the whole ensemble).
+/// evaluated as one batched network (one product per layer for the whole ensemble); in a
+/// population of seeds, every seed's ensemble in one network.
 #[derive(Module, Debug)]
 pub struct Critic {
     net: ResidualMlp,
+    /// Members per seed (the ensemble size); the network has `seeds × ensemble`.
+    #[module(skip)]
+    ensemble: usize,
 }
 
 impl Critic {
@@ -25,15 +29,35 @@ impl Critic {
     ) -> Self {
         Self {
             net: ResidualMlp::new(members, inputs, outputs, shape, precision, rng, device),
+            ensemble: members,
         }
     }
 
-    /// Raw outputs `[B, K]` of each member at `(x, a)`.
+    /// The seeds' critics (each of one ensemble size and shape) as one population critic.
+    pub fn stack(critics: Vec<Self>) -> Self {
+        let ensemble = critics[0].ensemble;
+        Self {
+            net: ResidualMlp::stack(critics.into_iter().map(|c| c.net).collect()),
+            ensemble,
+        }
+    }
+
+    /// Raw outputs `[G·B, K]` of each ensemble member at `(x, a)` (`[G·B, ·]`, the `g`-th
+    /// block of `B` rows for seed `g` of `G`; one seed: `G = 1`).
     pub fn forward(&self, x: Tensor<2>, action: Tensor<2>) -> Vec<Tensor<2>> {
-        let out = self.net.forward_shared(Tensor::cat(vec![x, action], 1));
-        let [members, b, k] = out.dims();
-        (0..members)
-            .map(|e| out.clone().narrow(0, e, 1).reshape([b, k]))
+        let seeds = self.net.members() / self.ensemble;
+        let out = self
+            .net
+            .forward_grouped(Tensor::cat(vec![x, action], 1), seeds);
+        let [_, b, k] = out.dims();
+        if seeds == 1 {
+            return (0..self.ensemble)
+                .map(|e| out.clone().narrow(0, e, 1).reshape([b, k]))
+                .collect();
+        }
+        let out = out.reshape([seeds, self.ensemble, b, k]);
+        (0..self.ensemble)
+            .map(|e| out.clone().narrow(1, e, 1).reshape([seeds * b, k]))
             .collect()
     }
 }
@@ -53,6 +77,15 @@ impl TaskEmbedding {
             .collect();
         Self {
             table: Param::from_data(TensorData::new(values, [tasks, dim]), device),
+        }
+    }
+
+    /// The seeds' tables (each `[tasks, dim]`) as one `[seeds·tasks, dim]` table, looked up
+    /// at `seed·tasks + task`.
+    pub fn stack(embeddings: Vec<Self>) -> Self {
+        let parts = embeddings.into_iter().map(|e| e.table.val()).collect();
+        Self {
+            table: Param::from_tensor(Tensor::cat(parts, 0).detach()),
         }
     }
 

@@ -69,6 +69,20 @@ impl Dense {
         }
     }
 
+    /// The members of `layers`, one after another, as one layer.
+    fn stack(layers: Vec<Self>) -> Self {
+        let precision = layers[0].precision;
+        let (w, b): (Vec<_>, Vec<_>) = layers
+            .into_iter()
+            .map(|l| (l.weight.val(), l.bias.val()))
+            .unzip();
+        Self {
+            weight: stacked(w),
+            bias: stacked(b),
+            precision,
+        }
+    }
+
     /// `[E, B, in] → [E, B, out]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let (w, b) = (self.weight.val(), self.bias.val());
@@ -80,6 +94,11 @@ impl Dense {
             }
         }
     }
+}
+
+/// A new parameter: `parts` concatenated along the member axis.
+fn stacked(parts: Vec<Tensor<3>>) -> Param<Tensor<3>> {
+    Param::from_tensor(Tensor::cat(parts, 0).detach())
 }
 
 /// One member's `U(−k, k)` weights `[in, out]` (row-major) and biases `[out]`.
@@ -114,6 +133,17 @@ impl LayerNorm {
         }
     }
 
+    fn stack(norms: Vec<Self>) -> Self {
+        let (g, b): (Vec<_>, Vec<_>) = norms
+            .into_iter()
+            .map(|n| (n.gamma.val(), n.beta.val()))
+            .unzip();
+        Self {
+            gamma: stacked(g),
+            beta: stacked(b),
+        }
+    }
+
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let mean = x.clone().mean_dim(2);
         let centred = x - mean;
@@ -133,6 +163,23 @@ pub struct ResidualBlock {
 }
 
 impl ResidualBlock {
+    fn stack(blocks: Vec<Self>) -> Self {
+        let (mut first, mut first_norm, mut second, mut second_norm) =
+            (vec![], vec![], vec![], vec![]);
+        for b in blocks {
+            first.push(b.first);
+            first_norm.push(b.first_norm);
+            second.push(b.second);
+            second_norm.push(b.second_norm);
+        }
+        Self {
+            first: Dense::stack(first),
+            first_norm: LayerNorm::stack(first_norm),
+            second: Dense::stack(second),
+            second_norm: LayerNorm::stack(second_norm),
+        }
+    }
+
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let h = relu(self.first_norm.forward(self.first.forward(x.clone())));
         x + self.second_norm.forward(self.second.forward(h))
@@ -214,6 +261,29 @@ impl ResidualMlp {
         }
     }
 
+    /// The members of `nets` (of one shape), one network after another, as one network
+    /// (a population of seeds: seed `g`'s members are the `g`-th block).
+    pub fn stack(nets: Vec<Self>) -> Self {
+        let depth = nets[0].blocks.len();
+        let (mut input, mut input_norm, mut output) = (vec![], vec![], vec![]);
+        let mut blocks: Vec<Vec<ResidualBlock>> = (0..depth).map(|_| vec![]).collect();
+        for net in nets {
+            assert_eq!(net.blocks.len(), depth, "stacked networks share a shape");
+            input.push(net.input);
+            input_norm.push(net.input_norm);
+            output.push(net.output);
+            for (all, block) in blocks.iter_mut().zip(net.blocks) {
+                all.push(block);
+            }
+        }
+        Self {
+            input: Dense::stack(input),
+            input_norm: LayerNorm::stack(input_norm),
+            blocks: blocks.into_iter().map(ResidualBlock::stack).collect(),
+            output: Dense::stack(output),
+        }
+    }
+
     /// The number of member networks.
     pub fn members(&self) -> usize {
         self.input.weight.dims()[0]
@@ -228,18 +298,37 @@ impl ResidualMlp {
         self.output.forward(h)
     }
 
-    /// `[B, in] → [B, out]` of a one-member network (the actor).
-    pub fn forward_one(&self, x: Tensor<2>) -> Tensor<2> {
-        assert_eq!(self.members(), 1, "forward_one needs a one-member network");
-        let out = self.forward_shared(x);
-        let [_, b, k] = out.dims();
-        out.reshape([b, k])
+    /// `[G·B, in] → [G·B, out]` for a `G`-member network, the `g`-th block of rows through
+    /// member `g` (the actor: one member, or one per seed of a population).
+    pub fn forward_rows(&self, x: Tensor<2>) -> Tensor<2> {
+        let out = self.forward_grouped(x, self.members());
+        let [g, b, k] = out.dims();
+        out.reshape([g * b, k])
     }
 
     /// `[B, in] → [E, B, out]`: every member on the same rows.
     pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
         let [b, i] = x.dims();
         self.forward(x.unsqueeze_dim::<3>(0).expand([self.members(), b, i]))
+    }
+
+    /// `[G·B, in] → [G·C, B, out]` for a network of `G·C` members: the `g`-th block of `B`
+    /// rows goes to members `g·C … g·C + C − 1` (a population of `G` seeds, each with a
+    /// `C`-member ensemble on its own batch). `G = 1` is [`Self::forward_shared`].
+    pub fn forward_grouped(&self, x: Tensor<2>, groups: usize) -> Tensor<3> {
+        if groups == 1 {
+            return self.forward_shared(x);
+        }
+        let [rows, i] = x.dims();
+        let (b, c) = (rows / groups, self.members() / groups);
+        assert_eq!(b * groups, rows, "rows split evenly into groups");
+        assert_eq!(
+            c * groups,
+            self.members(),
+            "members split evenly into groups"
+        );
+        let x = x.reshape([groups, 1, b, i]).expand([groups, c, b, i]);
+        self.forward(x.reshape([groups * c, b, i]))
     }
 }
 

@@ -11,12 +11,14 @@ pub fn standard_normal(rng: &mut impl Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// `n` `N(0, 1)` draws.
+pub fn normal_values(n: usize, rng: &mut impl Rng) -> Vec<f32> {
+    (0..n).map(|_| standard_normal(rng) as f32).collect()
+}
+
 /// `[rows, cols]` `N(0, 1)` draws.
 pub fn normal_data(rows: usize, cols: usize, rng: &mut impl Rng) -> TensorData {
-    let values: Vec<f32> = (0..rows * cols)
-        .map(|_| standard_normal(rng) as f32)
-        .collect();
-    TensorData::new(values, [rows, cols])
+    TensorData::new(normal_values(rows * cols, rng), [rows, cols])
 }
 
 /// A `[rows, cols]` tensor of `N(0, 1)` draws.

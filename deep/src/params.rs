@@ -34,6 +34,10 @@ pub struct Adam {
     layout: Vec<(usize, usize)>,
     /// This step's bias corrections (written by [`Adam::schedule`]).
     corrections: Option<Tensor<1>>,
+    /// Independent parameter groups (the seeds of a population): every parameter is `G`
+    /// equal blocks along its first axis, and each block's gradient is clipped on its own
+    /// group's norm, so seeds stay independent. Moments are elementwise anyway.
+    pub groups: usize,
 }
 
 impl Default for Adam {
@@ -46,6 +50,7 @@ impl Default for Adam {
             moments: None,
             layout: Vec::new(),
             corrections: None,
+            groups: 1,
         }
     }
 }
@@ -57,6 +62,11 @@ impl Adam {
             eps,
             ..Self::default()
         }
+    }
+
+    /// The same optimiser for `groups` independent parameter groups (see [`Adam::groups`]).
+    pub fn grouped(self, groups: usize) -> Self {
+        Self { groups, ..self }
     }
 
     /// The host's half of a step, before the device's ([`Adam::step`]): counts the step and
@@ -90,8 +100,10 @@ impl Adam {
         clip: Option<f64>,
         keep: bool,
     ) -> (M, GradSquares) {
+        let groups = self.groups;
         let mut norm = GradNorm {
             grads,
+            groups,
             path: Vec::new(),
             squares: Vec::new(),
             paths: Vec::new(),
@@ -104,20 +116,31 @@ impl Adam {
             let none = GradSquares {
                 squares: None,
                 paths: Vec::new(),
+                groups,
             };
             return (module, none);
         }
         let squares = Tensor::cat(norm.squares, 0);
-        let mut grad = Tensor::cat(norm.flat, 0);
-        if let Some(max) = clip {
+        let mut grad = match (groups, clip) {
+            (1, _) | (_, None) => Tensor::cat(norm.flat, 0),
+            (g, Some(max)) => {
+                // Each group's coefficient from its own norm: squares are `[parameter, group]`.
+                let per_group = squares.clone().reshape([norm.layout.len(), g]).sum_dim(0);
+                let coefficient = clip_coefficient(per_group.sqrt(), max).reshape([g, 1]);
+                let parts = norm
+                    .flat
+                    .into_iter()
+                    .zip(&norm.layout)
+                    .map(|(part, &(_, n))| {
+                        (part.reshape([g, n / g]) * coefficient.clone()).reshape([n])
+                    });
+                Tensor::cat(parts.collect(), 0)
+            }
+        };
+        if let (1, Some(max)) = (groups, clip) {
             // torch.nn.utils.clip_grad_norm_: scale by min(1, max / (‖g‖ + 1e-6)).
             let total = squares.clone().sum().sqrt();
-            grad = grad
-                * total
-                    .add_scalar(1e-6)
-                    .recip()
-                    .mul_scalar(max)
-                    .clamp_max(1.0);
+            grad = grad * clip_coefficient(total, max);
         }
         let corrections = self
             .corrections
@@ -145,6 +168,7 @@ impl Adam {
         let squares = GradSquares {
             squares: Some(squares),
             paths: norm.paths,
+            groups,
         };
         (module.map(&mut mapper), squares)
     }
@@ -249,23 +273,55 @@ impl Adam {
     }
 }
 
-/// Squared gradient norms of one [`Adam::step`], one per parameter with a gradient, still
-/// on the device; the caller reads them with its other results (one transfer per update).
+/// `torch.nn.utils.clip_grad_norm_`'s scale `min(1, max / (‖g‖ + 1e-6))` for norms `norm`.
+fn clip_coefficient<const D: usize>(norm: Tensor<D>, max: f64) -> Tensor<D> {
+    norm.add_scalar(1e-6).recip().mul_scalar(max).clamp_max(1.0)
+}
+
+/// Squared gradient norms of one [`Adam::step`], one per parameter with a gradient (and
+/// per group, `[parameter, group]`, in a grouped optimiser), still on the device; the
+/// caller reads them with its other results (one transfer per update).
 #[derive(Clone, Debug)]
 pub struct GradSquares {
     pub squares: Option<Tensor<1>>,
     /// Each parameter's traversal path (`blocks.3.first.weight`).
     pub paths: Vec<String>,
+    /// Parameter groups ([`Adam::groups`]).
+    pub groups: usize,
 }
 
 impl GradSquares {
+    /// Read-back values: one per parameter and group.
+    pub fn len(&self) -> usize {
+        self.paths.len() * self.groups
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.paths.is_empty()
+    }
+
     /// The global norm before clipping (summed in f64) from the read-back `values`, or the
     /// path of the first parameter whose gradient is not finite.
     pub fn norm(&self, values: &[f32]) -> Result<f64, String> {
+        let norms = self.group_norms(values)?;
+        Ok(norms.iter().map(|n| n * n).sum::<f64>().sqrt())
+    }
+
+    /// Each group's norm before clipping (summed in f64), or the path (and group, when
+    /// there are several) of the first parameter whose gradient is not finite.
+    pub fn group_norms(&self, values: &[f32]) -> Result<Vec<f64>, String> {
+        let g = self.groups;
         if let Some(i) = values.iter().position(|s| !s.is_finite()) {
-            return Err(self.paths[i].clone());
+            return Err(match g {
+                1 => self.paths[i].clone(),
+                _ => format!("{}, seed {}", self.paths[i / g], i % g),
+            });
         }
-        Ok(values.iter().map(|&s| s as f64).sum::<f64>().sqrt())
+        let mut sums = vec![0.0f64; g];
+        for (i, &s) in values.iter().enumerate() {
+            sums[i % g] += s as f64;
+        }
+        Ok(sums.into_iter().map(f64::sqrt).collect())
     }
 }
 
@@ -317,6 +373,7 @@ fn assign_into<const D: usize, K: Basic>(
 /// the flattened gradients with their `(traversal index, length)`.
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
+    groups: usize,
     path: Vec<String>,
     squares: Vec<Tensor<1>>,
     paths: Vec<String>,
@@ -335,7 +392,16 @@ impl ModuleVisitor for GradNorm<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
             let n = g.dims().iter().product::<usize>();
-            self.squares.push(g.clone().square().sum());
+            let k = self.groups;
+            self.squares.push(match k {
+                1 => g.clone().square().sum(),
+                _ => g
+                    .clone()
+                    .reshape([k, n / k])
+                    .square()
+                    .sum_dim(1)
+                    .reshape([k]),
+            });
             self.paths.push(self.path.join("."));
             self.flat.push(g.reshape([n]));
             self.layout.push((self.index, n));

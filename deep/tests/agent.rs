@@ -107,8 +107,8 @@ fn critic_gradients_match_finite_differences() {
             mask: Tensor::ones([rows, 1], &Device::flex()),
             terminal: Tensor::zeros([rows], &Device::flex()),
         };
-        let target = head.target(&segments, head.next(other.forward_one(x.clone())));
-        let loss_of = |net: &ResidualMlp| head.loss(net.forward_one(x.clone()), &target);
+        let target = head.target(&segments, head.next(other.forward_rows(x.clone())));
+        let loss_of = |net: &ResidualMlp| head.loss(net.forward_rows(x.clone()), &target);
         // The finite differences sum the per-row f32 losses in f64.
         let mean_loss = |net: &ResidualMlp| {
             let rows: Vec<f32> = loss_of(net).inner().into_data().try_into_vec().unwrap();

@@ -4,13 +4,13 @@
 # (successrl-cuda, and optionally successrl-cuda-fa for FA_BIN and successrl-tch for
 # TCH_BIN; see BENCHMARKS.md for the builds). Usage, on the device machine:
 #   benches/gpu_batch.sh [STEP ...]      STEP = "PRESETS|RULES|VARIANTS[|TAG]"
-# with no STEP, one per line of .gpu/steps.txt. A TAG runs the build successrl-cuda-TAG
+# with no STEP, one per line of $STEPS (default .gpu/steps.txt). A TAG runs the build successrl-cuda-TAG
 # (another commit, for a before/after in one call) and keeps its outputs in TAG/; it
 # replaces only the plain CUDA build (burn-*, matmul-* variants), not FA_BIN or TCH_BIN. Prints a
 # condensed log (the call's visible output is limited) and keeps every output file in
 # $OUT/all.tar.xz, re-packed after each step so that a call cut off by its time limit still
 # returns the finished steps. cubecl's store of compiled kernels and autotune results comes
-# back as $OUT/cubecl-cache.tar.xz; carried as .gpu/cubecl-cache.tar.xz with WARM_CACHE=1, a
+# back as $OUT/cubecl-cache.tar.xz (after the last step); carried as .gpu/cubecl-cache.tar.xz with WARM_CACHE=1, a
 # fresh machine starts from it (pre-warmed), otherwise it starts cold.
 set -u
 t0=$(date +%s)
@@ -22,17 +22,17 @@ done
 # A cache carried from an earlier call: the cold start it saves is part of the result.
 [ -f .gpu/cubecl-cache.tar.xz ] && [ "${WARM_CACHE:-0}" = 1 ] && tar -xJf .gpu/cubecl-cache.tar.xz
 export FA_BIN=/tmp/b/successrl-cuda-fa TCH_BIN=/tmp/b/successrl-tch
-[ $# -gt 0 ] || { mapfile -t steps <.gpu/steps.txt; set -- "${steps[@]}"; }
+[ $# -gt 0 ] || { mapfile -t steps <"${STEPS:-.gpu/steps.txt}"; set -- "${steps[@]}"; }
 for step in "$@"; do
   IFS='|' read -r presets rules variants tag <<<"$step"
   echo "#### $presets / $rules / $variants ${tag:+/ $tag }(t=$(($(date +%s) - t0)) s)"
   VARIANTS="$variants" bash "$(dirname "$0")/gpu_update.sh" "/tmp/b/successrl-cuda${tag:+-$tag}" \
     "/tmp/o${tag:+/$tag}" "$presets" "$rules" 2>&1 |
     tee -a /tmp/o/log.txt |
-    grep -a -E "^==|^successrl |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
+    grep -a -E "^==|^successrl |^population |^eager |^capture|^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
   tar -C /tmp -cJf "$OUT/all.tar.xz" o
-  # cubecl's on-disk store (compiled kernels, autotune results) under target/, kept so a
-  # later call can start pre-warmed (carry it back as .gpu/cubecl-cache.tar.xz).
-  [ -d target ] && tar -cJf "$OUT/cubecl-cache.tar.xz" target
 done
+# cubecl's on-disk store (compiled kernels, autotune results) under target/, kept so a
+# later call can start pre-warmed (carry it back as .gpu/cubecl-cache.tar.xz).
+[ -d target ] && du -sh target && tar -cf - target | xz -1 -T0 >"$OUT/cubecl-cache.tar.xz"
 echo "#### done at t=$(($(date +%s) - t0)) s"

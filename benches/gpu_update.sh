@@ -19,6 +19,8 @@
 #                                  alone vs PyTorch's (TF32 for f32); fa-matmul-f32|bf16
 #                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch; a suffix
 #                                  -mE batches E independent layers (matmul-f32-m4)
+#   burn-f32-graph-sP, burn-bf16-graph-sP  population mode: P seeds in one agent
+#                                  (`bench update --seeds P`; prints seed-updates/s)
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
@@ -49,6 +51,10 @@ for preset in $presets; do
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
+      if [[ $v =~ ^(burn-(f32|bf16)-graph)-s([0-9]+)$ ]]; then
+        peak "$name" 300 "${burn[@]}" --precision "${BASH_REMATCH[2]}" --capture --seeds "${BASH_REMATCH[3]}"
+        continue
+      fi
       case $v in
         burn-f32) peak "$name" 150 "${burn[@]}" --precision f32 ;;
         burn-bf16) peak "$name" 150 "${burn[@]}" --precision bf16 ;;

@@ -605,6 +605,62 @@ fn bench_update_capture_compares_with_the_eager_update() {
     );
 }
 
+/// `bench update --seeds 3`: a population agent's update, reported per update and per
+/// seed (three times as many seed-updates), deterministic (the eager re-runs agree to the
+/// bit); `--seeds 0` is refused naming the flag.
+#[test]
+fn bench_update_seeds_times_a_population_update() {
+    let args = [
+        "bench",
+        "update",
+        "--preset",
+        "pendulum",
+        "--width",
+        "16",
+        "--depth",
+        "3",
+        "--batch",
+        "16",
+        "--warmup",
+        "4",
+        "--updates",
+        "2",
+        "--capture",
+    ];
+    let out = successrl(&[&args[..], &["--seeds", "3"]].concat());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let number = |prefix: &str| -> f64 {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no {prefix} line in {text}"));
+        line[prefix.len()..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (ups, seed_ups) = (number("successrl"), number("population"));
+    assert!(
+        (seed_ups - 3.0 * ups).abs() <= 0.01 + 1e-3 * seed_ups,
+        "{ups} updates/s vs {seed_ups} seed-updates/s"
+    );
+    assert!(text.contains("(3 seeds in one agent)"), "{text}");
+    assert!(
+        text.contains("eager vs eager (control): 0.000e0, 0.000e0"),
+        "{text}"
+    );
+    let out = successrl(&[&args[..], &["--seeds", "0"]].concat());
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
+}
+
 /// `bench matmul` on the CPU: the three products of a dense layer, each with a positive
 /// throughput, and a clear error for an empty shape.
 #[test]

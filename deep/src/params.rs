@@ -395,12 +395,7 @@ impl ModuleVisitor for GradNorm<'_> {
             let k = self.groups;
             self.squares.push(match k {
                 1 => g.clone().square().sum(),
-                _ => g
-                    .clone()
-                    .reshape([k, n / k])
-                    .square()
-                    .sum_dim(1)
-                    .reshape([k]),
+                _ => group_sums(g.clone().reshape([n]).square(), k),
             });
             self.paths.push(self.path.join("."));
             self.flat.push(g.reshape([n]));
@@ -408,6 +403,23 @@ impl ModuleVisitor for GradNorm<'_> {
         }
         self.index += 1;
     }
+}
+
+/// The sums of `k` equal consecutive blocks of `x`, in two stages: chunks of up to 1024,
+/// then the chunks' sums per block. Without autotuning, burn-cuda reduces an axis with one
+/// thread per output, so one pass over blocks of 2¹⁹ gradients would run on `k` threads
+/// (the suspected cause of 4 seeds running D4RL at 3.8 updates/s on an H100, one seed 45;
+/// BENCHMARKS.md).
+fn group_sums(x: Tensor<1>, k: usize) -> Tensor<1> {
+    let m = x.dims()[0] / k;
+    assert_eq!(m * k, x.dims()[0], "every parameter splits into its groups");
+    let chunk = gcd(m, 1024);
+    let partial = x.reshape([k * m / chunk, chunk]).sum_dim(1);
+    partial.reshape([k, m / chunk]).sum_dim(1).reshape([k])
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 { a } else { gcd(b, a % b) }
 }
 
 /// Subtracts each parameter's slice of the flat Adam update.

@@ -74,8 +74,9 @@ fn seed_block(population: &[NamedTensor], g: usize) -> Vec<(String, Vec<f32>)> {
 /// `1e-5 + 1e-4 |p|` of agent `g`'s at steps 1, 10, 20, 30 and 40, and each seed's losses,
 /// α, entropy, value and gradient norm within `1e-4` relative at every step. Clipping must
 /// engage on some (seed, step) pairs and not on others, and the seeds must differ (else
-/// the comparison would not tell seeds apart). Observed on flex: bit for bit the same
-/// (worst error 0), clipping on 47–69 of the 120 seed-steps.
+/// the comparison would not tell seeds apart). Observed on flex: Ps⁺ and β-KL bit for bit,
+/// C51 within 0.008 of the tolerance (the seeds' gradient norms are summed in another
+/// order); clipping on 47–69 of the 120 seed-steps.
 #[test]
 fn a_population_trains_each_seed_as_its_separate_run_does() {
     let spec = Pendulum::new().spec().clone();

@@ -329,17 +329,30 @@ impl Agent {
     fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
         let dev = self.device.clone();
         let tasks = self.target_entropy.len() as u32;
-        let mut batch = batches[0].clone();
-        for (g, next) in batches.iter().enumerate().skip(1) {
-            assert_eq!(
-                next.rows, batches[0].rows,
-                "the seeds' batches share a size"
-            );
-            let mut next = next.clone();
-            next.task.iter_mut().for_each(|t| *t += g as u32 * tasks);
-            batch = batch.concat(next);
+        for (g, b) in batches.iter().enumerate() {
+            assert_eq!(b.rows, batches[0].rows, "the seeds' batches share a size");
+            if let Some(t) = b.task.iter().find(|&&t| t >= tasks) {
+                panic!("batch of seed {g}: task {t} out of range (the agent has {tasks} tasks)");
+            }
         }
-        let batch = &batch;
+        // One seed: its batch as it is; several: their rows in one batch, tasks renumbered.
+        let joined;
+        let batch = match batches {
+            [one] => one,
+            _ => {
+                joined = batches
+                    .iter()
+                    .enumerate()
+                    .map(|(g, b)| {
+                        let mut b = b.clone();
+                        b.task.iter_mut().for_each(|t| *t += g as u32 * tasks);
+                        b
+                    })
+                    .reduce(Batch::concat)
+                    .expect("a population has seeds");
+                &joined
+            }
+        };
         let rows = batch.rows;
         // A recorded graph reads buffers of the shapes it was recorded with: a batch of
         // another size makes new buffers, so the update warms up and records again.
@@ -536,10 +549,9 @@ impl Agent {
                 return Err(fail(Some(seed), name.to_string()));
             }
             let part = ["critic", "actor", "temperature"][k];
-            // A grouped optimiser names the seed itself (`path, seed g`).
             let group_norms = squares
                 .group_norms(mine)
-                .map_err(|path| fail(None, format!("{part} gradient ({path})")))?;
+                .map_err(|(path, seed)| fail(Some(seed), format!("{part} gradient ({path})")))?;
             for (seed, norm) in group_norms.into_iter().enumerate() {
                 norms[seed][k] = norm;
             }
@@ -558,13 +570,15 @@ impl Agent {
             .collect())
     }
 
-    /// Deterministic actions `tanh(μ(s))` `[rows × A]` for observations `[rows × O]`.
+    /// Deterministic actions `tanh(μ(s))` `[rows × A]` for observations `[rows × O]` (a
+    /// one-seed agent; a population does not act).
     pub fn act_deterministic(&self, obs: &[f32], task: u32) -> Vec<f32> {
         let x = self.observation_tensor(obs, task);
         to_vec(self.actor.valid().mode(x))
     }
 
-    /// A stochastic action for one observation (exploration), noise from `rng`.
+    /// A stochastic action for one observation (exploration), noise from `rng` (a
+    /// one-seed agent).
     pub fn act(&self, obs: &[f32], task: u32, rng: &mut impl Rng) -> Vec<f32> {
         let x = self.observation_tensor(obs, task);
         let noise = normal_tensor(1, self.action_dim, rng, &self.device);

@@ -35,7 +35,12 @@ impl Critic {
 
     /// The seeds' critics (each of one ensemble size and shape) as one population critic.
     pub fn stack(critics: Vec<Self>) -> Self {
+        assert!(!critics.is_empty(), "stacking needs at least one critic");
         let ensemble = critics[0].ensemble;
+        assert!(
+            critics.iter().all(|c| c.ensemble == ensemble),
+            "stacked critics share an ensemble size"
+        );
         Self {
             net: ResidualMlp::stack(critics.into_iter().map(|c| c.net).collect()),
             ensemble,

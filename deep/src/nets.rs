@@ -264,6 +264,7 @@ impl ResidualMlp {
     /// The members of `nets` (of one shape), one network after another, as one network
     /// (a population of seeds: seed `g`'s members are the `g`-th block).
     pub fn stack(nets: Vec<Self>) -> Self {
+        assert!(!nets.is_empty(), "stacking needs at least one network");
         let depth = nets[0].blocks.len();
         let (mut input, mut input_norm, mut output) = (vec![], vec![], vec![]);
         let mut blocks: Vec<Vec<ResidualBlock>> = (0..depth).map(|_| vec![]).collect();

@@ -303,19 +303,16 @@ impl GradSquares {
     /// The global norm before clipping (summed in f64) from the read-back `values`, or the
     /// path of the first parameter whose gradient is not finite.
     pub fn norm(&self, values: &[f32]) -> Result<f64, String> {
-        let norms = self.group_norms(values)?;
+        let norms = self.group_norms(values).map_err(|(path, _)| path)?;
         Ok(norms.iter().map(|n| n * n).sum::<f64>().sqrt())
     }
 
-    /// Each group's norm before clipping (summed in f64), or the path (and group, when
-    /// there are several) of the first parameter whose gradient is not finite.
-    pub fn group_norms(&self, values: &[f32]) -> Result<Vec<f64>, String> {
+    /// Each group's norm before clipping (summed in f64), or the path and group of the
+    /// first parameter whose gradient is not finite.
+    pub fn group_norms(&self, values: &[f32]) -> Result<Vec<f64>, (String, usize)> {
         let g = self.groups;
         if let Some(i) = values.iter().position(|s| !s.is_finite()) {
-            return Err(match g {
-                1 => self.paths[i].clone(),
-                _ => format!("{}, seed {}", self.paths[i / g], i % g),
-            });
+            return Err((self.paths[i / g].clone(), i % g));
         }
         let mut sums = vec![0.0f64; g];
         for (i, &s) in values.iter().enumerate() {
@@ -393,11 +390,17 @@ impl ModuleVisitor for GradNorm<'_> {
         if let Some(g) = self.grads.get::<D>(param.id) {
             let n = g.dims().iter().product::<usize>();
             let k = self.groups;
+            let path = self.path.join(".");
+            assert_eq!(
+                g.dims()[0] % k,
+                0,
+                "{path}: the first axis must split into {k} groups"
+            );
             self.squares.push(match k {
                 1 => g.clone().square().sum(),
                 _ => group_sums(g.clone().reshape([n]).square(), k),
             });
-            self.paths.push(self.path.join("."));
+            self.paths.push(path);
             self.flat.push(g.reshape([n]));
             self.layout.push((self.index, n));
         }
@@ -405,21 +408,20 @@ impl ModuleVisitor for GradNorm<'_> {
     }
 }
 
-/// The sums of `k` equal consecutive blocks of `x`, in two stages: chunks of up to 1024,
-/// then the chunks' sums per block. Without autotuning, burn-cuda reduces an axis with one
+/// The sums of `k` equal consecutive blocks of `x`, in two stages: chunks (the largest
+/// divisor of the block length up to 1024), then the chunks' sums per block. Without autotuning, burn-cuda reduces an axis with one
 /// thread per output, so one pass over blocks of 2¹⁹ gradients would run on `k` threads
 /// (the suspected cause of 4 seeds running D4RL at 3.8 updates/s on an H100, one seed 45;
 /// BENCHMARKS.md).
 fn group_sums(x: Tensor<1>, k: usize) -> Tensor<1> {
     let m = x.dims()[0] / k;
     assert_eq!(m * k, x.dims()[0], "every parameter splits into its groups");
-    let chunk = gcd(m, 1024);
+    let chunk = (1..=m.min(1024))
+        .rev()
+        .find(|&c| m.is_multiple_of(c))
+        .expect("1 divides");
     let partial = x.reshape([k * m / chunk, chunk]).sum_dim(1);
     partial.reshape([k, m / chunk]).sum_dim(1).reshape([k])
-}
-
-fn gcd(a: usize, b: usize) -> usize {
-    if b == 0 { a } else { gcd(b, a % b) }
 }
 
 /// Subtracts each parameter's slice of the flat Adam update.

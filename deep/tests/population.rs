@@ -12,7 +12,9 @@ use successrl_deep::params::NamedTensor;
 use successrl_deep::replay::{Replay, Transition};
 
 const SEEDS: usize = 3;
-const TASKS: [usize; 2] = [1, 1];
+/// Two tasks with different target entropies (−0.5 and −1), so a seed reading another
+/// task's (or seed's) row would show.
+const TASKS: [usize; 2] = [1, 2];
 
 fn config(rule: &str) -> Config {
     let mut c = Config::preset("pendulum").unwrap();
@@ -75,7 +77,7 @@ fn seed_block(population: &[NamedTensor], g: usize) -> Vec<(String, Vec<f32>)> {
 /// α, entropy, value and gradient norm within `1e-4` relative at every step. Clipping must
 /// engage on some (seed, step) pairs and not on others, and the seeds must differ (else
 /// the comparison would not tell seeds apart). Observed on flex: Ps⁺ and β-KL bit for bit,
-/// C51 within 0.008 of the tolerance (the seeds' gradient norms are summed in another
+/// C51 within 0.007 of the tolerance (the seeds' gradient norms are summed in another
 /// order); clipping on 47–69 of the 120 seed-steps.
 #[test]
 fn a_population_trains_each_seed_as_its_separate_run_does() {

@@ -567,27 +567,30 @@ fn bench_solve_runs_at_a_small_size() {
     );
 }
 
+/// A small Pendulum-sized `bench update --capture`.
+const SMALL_CAPTURED_UPDATE: [&str; 15] = [
+    "bench",
+    "update",
+    "--preset",
+    "pendulum",
+    "--width",
+    "16",
+    "--depth",
+    "3",
+    "--batch",
+    "16",
+    "--warmup",
+    "4",
+    "--updates",
+    "2",
+    "--capture",
+];
+
 /// `bench update --capture` on the CPU: the recording is refused, so the "graph" run is the
 /// eager update and both distances (graph vs eager, and the eager-vs-eager control) are 0.
 #[test]
 fn bench_update_capture_compares_with_the_eager_update() {
-    let out = successrl(&[
-        "bench",
-        "update",
-        "--preset",
-        "pendulum",
-        "--width",
-        "16",
-        "--depth",
-        "3",
-        "--batch",
-        "16",
-        "--warmup",
-        "4",
-        "--updates",
-        "2",
-        "--capture",
-    ]);
+    let out = successrl(&SMALL_CAPTURED_UPDATE);
     assert!(
         out.status.success(),
         "{}",
@@ -610,23 +613,7 @@ fn bench_update_capture_compares_with_the_eager_update() {
 /// bit); `--seeds 0` is refused naming the flag.
 #[test]
 fn bench_update_seeds_times_a_population_update() {
-    let args = [
-        "bench",
-        "update",
-        "--preset",
-        "pendulum",
-        "--width",
-        "16",
-        "--depth",
-        "3",
-        "--batch",
-        "16",
-        "--warmup",
-        "4",
-        "--updates",
-        "2",
-        "--capture",
-    ];
+    let args = SMALL_CAPTURED_UPDATE;
     let out = successrl(&[&args[..], &["--seeds", "3"]].concat());
     assert!(
         out.status.success(),

@@ -72,13 +72,10 @@ impl Dense {
     /// The members of `layers`, one after another, as one layer.
     fn stack(layers: Vec<Self>) -> Self {
         let precision = layers[0].precision;
-        let (w, b): (Vec<_>, Vec<_>) = layers
-            .into_iter()
-            .map(|l| (l.weight.val(), l.bias.val()))
-            .unzip();
+        let (weight, bias) = stacked_pairs(layers.into_iter().map(|l| (l.weight, l.bias)));
         Self {
-            weight: stacked(w),
-            bias: stacked(b),
+            weight,
+            bias,
             precision,
         }
     }
@@ -96,9 +93,14 @@ impl Dense {
     }
 }
 
-/// A new parameter: `parts` concatenated along the member axis.
-fn stacked(parts: Vec<Tensor<3>>) -> Param<Tensor<3>> {
-    Param::from_tensor(Tensor::cat(parts, 0).detach())
+/// Two new parameters: the pairs' first and second parts, each concatenated along the
+/// member axis.
+fn stacked_pairs(
+    pairs: impl Iterator<Item = (Param<Tensor<3>>, Param<Tensor<3>>)>,
+) -> (Param<Tensor<3>>, Param<Tensor<3>>) {
+    let (a, b): (Vec<_>, Vec<_>) = pairs.map(|(a, b)| (a.val(), b.val())).unzip();
+    let stacked = |parts| Param::from_tensor(Tensor::cat(parts, 0).detach());
+    (stacked(a), stacked(b))
 }
 
 /// One member's `U(−k, k)` weights `[in, out]` (row-major) and biases `[out]`.
@@ -134,14 +136,8 @@ impl LayerNorm {
     }
 
     fn stack(norms: Vec<Self>) -> Self {
-        let (g, b): (Vec<_>, Vec<_>) = norms
-            .into_iter()
-            .map(|n| (n.gamma.val(), n.beta.val()))
-            .unzip();
-        Self {
-            gamma: stacked(g),
-            beta: stacked(b),
-        }
+        let (gamma, beta) = stacked_pairs(norms.into_iter().map(|n| (n.gamma, n.beta)));
+        Self { gamma, beta }
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {

@@ -527,14 +527,7 @@ mod tests {
             adam_b.schedule(1e-3, &device);
             adam_s.schedule(1e-3, &device);
             let (next_b, squares) = adam_b.step(batched, &grads_b, Some(120.0), false);
-            let read: Vec<f32> = squares
-                .squares
-                .clone()
-                .unwrap()
-                .into_data()
-                .try_to_vec()
-                .unwrap();
-            clipped += usize::from(squares.norm(&read).unwrap() > 120.0);
+            clipped += usize::from(squares.read_norm().unwrap() > 120.0);
             batched = next_b;
             separate = adam_s.step(separate, &grads_s, Some(120.0), false).0;
             // Parameter order: the batched network's tensors, and each member's in turn.

@@ -121,10 +121,16 @@ impl Adam {
             return (module, none);
         }
         let squares = Tensor::cat(norm.squares, 0);
-        let mut grad = match (groups, clip) {
-            (1, _) | (_, None) => Tensor::cat(norm.flat, 0),
-            (g, Some(max)) => {
-                // Each group's coefficient from its own norm: squares are `[parameter, group]`.
+        let grad = match clip {
+            None => Tensor::cat(norm.flat, 0),
+            // torch.nn.utils.clip_grad_norm_: scale by min(1, max / (‖g‖ + 1e-6)).
+            Some(max) if groups == 1 => {
+                let total = squares.clone().sum().sqrt();
+                Tensor::cat(norm.flat, 0) * clip_coefficient(total, max)
+            }
+            // Each group on its own norm: squares are `[parameter, group]`.
+            Some(max) => {
+                let g = groups;
                 let per_group = squares.clone().reshape([norm.layout.len(), g]).sum_dim(0);
                 let coefficient = clip_coefficient(per_group.sqrt(), max).reshape([g, 1]);
                 let parts = norm
@@ -137,11 +143,6 @@ impl Adam {
                 Tensor::cat(parts.collect(), 0)
             }
         };
-        if let (1, Some(max)) = (groups, clip) {
-            // torch.nn.utils.clip_grad_norm_: scale by min(1, max / (‖g‖ + 1e-6)).
-            let total = squares.clone().sum().sqrt();
-            grad = grad * clip_coefficient(total, max);
-        }
         let corrections = self
             .corrections
             .clone()
@@ -319,6 +320,16 @@ impl GradSquares {
             sums[i % g] += s as f64;
         }
         Ok(sums.into_iter().map(f64::sqrt).collect())
+    }
+}
+
+#[cfg(test)]
+impl GradSquares {
+    /// [`GradSquares::norm`] read straight from the device (tests; the agent reads the
+    /// squares together with its other results).
+    pub(crate) fn read_norm(&self) -> Result<f64, String> {
+        let squares = self.squares.clone().expect("a step with gradients");
+        self.norm(&squares.into_data().try_to_vec().expect("f32 squares"))
     }
 }
 
@@ -696,14 +707,7 @@ mod tests {
             }
             adam.schedule(lr, &device);
             let (next, squares) = adam.step(dense, &grads, Some(clip), step % 2 == 1);
-            let read: Vec<f32> = squares
-                .squares
-                .clone()
-                .unwrap()
-                .into_data()
-                .try_to_vec()
-                .unwrap();
-            let norm = squares.norm(&read).unwrap();
+            let norm = squares.read_norm().unwrap();
             let want = g.iter().map(|x| x * x).sum::<f64>().sqrt();
             clipped += usize::from(want > clip);
             assert!(

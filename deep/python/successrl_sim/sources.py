@@ -25,8 +25,47 @@ def _scale(action, low, high):
     return low + (a + 1.0) * 0.5 * (high - low)
 
 
+def d4rl_hammer_reward(env):
+    """D4RL's dense hammer reward and goal flag from the simulator state after a step
+    (``HammerEnvV0.step`` in D4RL's ``d4rl/hand_manipulation_suite/hammer_v0.py``):
+
+        −0.1‖palm − hammer‖ − ‖tool − nail‖ − 10‖nail − goal‖ − 0.01‖qvel‖
+        + 2 if hammer and tool are above z = 0.04,
+        + 25 if ‖nail − goal‖ < 0.02, + 75 more if < 0.01
+
+    gymnasium-robotics 1.4.2's AdroitHandHammer-v1 adds +0.1‖palm − hammer‖ instead
+    (fixed as v2 in 1.4.3, Gymnasium-Robotics PR #220); the D4RL datasets and reference
+    scores use D4RL's sign. Same sites and bodies as both packages (``S_grasp``,
+    ``Object``, ``tool``, ``S_target``, ``nail_goal``)."""
+    u = env.unwrapped
+    d = u.data
+    hammer = d.xpos[u.obj_body_id]
+    palm = d.site_xpos[u.S_grasp_site_id]
+    tool = d.site_xpos[u.tool_site_id]
+    nail = d.site_xpos[u.target_obj_site_id]
+    goal = d.site_xpos[u.goal_site_id]
+    nail_goal = np.linalg.norm(nail - goal)
+    reward = -0.1 * np.linalg.norm(palm - hammer)
+    reward -= np.linalg.norm(tool - nail)
+    reward -= 10 * nail_goal
+    reward -= 1e-2 * np.linalg.norm(d.qvel.ravel())
+    if hammer[2] > 0.04 and tool[2] > 0.04:
+        reward += 2
+    if nail_goal < 0.020:
+        reward += 25
+    if nail_goal < 0.010:
+        reward += 75
+    return float(reward), bool(nail_goal < 0.010)
+
+
+# Env ids whose online reward the bridge recomputes to match the D4RL data (the
+# registry's reward_source says so for the task); success is D4RL's goal_achieved.
+D4RL_REWARDS = {"AdroitHandHammer-v1": d4rl_hammer_reward}
+
+
 class Gymnasium:
-    """A gymnasium / gymnasium-robotics env id (D4RL tasks)."""
+    """A gymnasium / gymnasium-robotics env id (D4RL tasks); for the ids in
+    ``D4RL_REWARDS`` the reward and success are D4RL's, recomputed after each step."""
 
     def __init__(self, env_id, episode_steps, action_repeat):
         import gymnasium as gym
@@ -38,6 +77,7 @@ class Gymnasium:
         # The episode length is counted in agent steps (`self.t`); gymnasium counts
         # simulator steps.
         self.env = gym.make(env_id, max_episode_steps=episode_steps * action_repeat)
+        self.reward_fn = D4RL_REWARDS.get(env_id)
         self.repeat = action_repeat
         self.limit = episode_steps
         space = self.env.observation_space
@@ -69,8 +109,11 @@ class Gymnasium:
         reward, terminated, truncated, success = 0.0, False, False, False
         for _ in range(self.repeat):
             obs, r, terminated, truncated, info = self.env.step(a)
-            reward += float(r)
-            success = bool(info.get("success", False))
+            if self.reward_fn is None:
+                r, success = float(r), bool(info.get("success", False))
+            else:
+                r, success = self.reward_fn(self.env)
+            reward += r
             if terminated or truncated:
                 break
         self.t += 1

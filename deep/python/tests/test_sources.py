@@ -1,21 +1,38 @@
 """Checks for successrl_sim.sources: the observation order each source documents, action
-scaling onto the simulator's bounds, and time limits counted in agent steps.
+scaling onto the simulator's bounds, time limits counted in agent steps, and the D4RL
+episode length and reward the d4rl suite's Adroit tasks are served with.
 
 Run: python deep/python/tests/test_sources.py   (no pytest needed; exit code 1 on failure)
 """
 
 import os
 import sys
+import tomllib
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 
 from checks import run  # noqa: E402
-from successrl_sim.sources import DmControl, Gymnasium, MetaWorld, _scale  # noqa: E402
+from successrl_sim.sources import (  # noqa: E402
+    D4RL_REWARDS,
+    DmControl,
+    Gymnasium,
+    MetaWorld,
+    _scale,
+)
+
+REGISTRY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../src/env/tasks.toml")
+
+
+def d4rl_task(name):
+    with open(REGISTRY, "rb") as f:
+        tasks = tomllib.load(f)["suites"]["d4rl"]["tasks"]
+    return next(t for t in tasks if t["name"] == name)
 
 
 def check_pointmaze_dict_order():
@@ -68,6 +85,71 @@ def check_metaworld_reset_and_limit():
         assert 0.0 <= r <= 20.0 and not terminated and truncated == (t == 100)
 
 
+def check_pen_truncates_at_d4rls_100_steps():
+    # D4RL registers pen-*-v0 with max_episode_steps=100 (gymnasium-robotics: 200).
+    task = d4rl_task("pen")
+    assert task["episode_steps"] == 100, task
+    env = Gymnasium(task["id"], task["episode_steps"], 1)
+    rng = np.random.default_rng(0)
+    for seed in (0, 1):
+        env.reset(seed)
+        for t in range(1, 101):
+            _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_dim))
+            assert not terminated and truncated == (t == 100), (seed, t, truncated)
+
+
+def d4rl_hammer_reward(model, data):
+    """D4RL's HammerEnvV0.step reward (d4rl/hand_manipulation_suite/hammer_v0.py), with
+    the ids looked up here by name rather than taken from the env or the bridge."""
+    def site(name):
+        return data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)]
+
+    obj_pos = data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "Object")]
+    palm_pos, tool_pos = site("S_grasp"), site("tool")
+    target_pos, goal_pos = site("S_target"), site("nail_goal")
+    reward = -0.1 * np.linalg.norm(palm_pos - obj_pos)
+    reward -= np.linalg.norm(tool_pos - target_pos)
+    reward -= 10 * np.linalg.norm(target_pos - goal_pos)
+    reward -= 1e-2 * np.linalg.norm(data.qvel.ravel())
+    if obj_pos[2] > 0.04 and tool_pos[2] > 0.04:
+        reward += 2
+    if np.linalg.norm(target_pos - goal_pos) < 0.020:
+        reward += 25
+    if np.linalg.norm(target_pos - goal_pos) < 0.010:
+        reward += 75
+    return reward, np.linalg.norm(palm_pos - obj_pos)
+
+
+def check_hammer_reward_is_d4rls():
+    task = d4rl_task("hammer")
+    assert task["id"] in D4RL_REWARDS and "D4RL's hammer_v0" in task["reward_source"], task
+    env = Gymnasium(task["id"], task["episode_steps"], 1)
+    # The package's own env in lockstep: same seed and actions, so the same states.
+    raw = gym.make(task["id"], max_episode_steps=task["episode_steps"])
+    model, data = raw.unwrapped.model, raw.unwrapped.data
+    rng = np.random.default_rng(4)
+    for seed in (0, 1):
+        obs = env.reset(seed)
+        raw_obs, _ = raw.reset(seed=seed)
+        np.testing.assert_array_equal(obs, raw_obs.astype(np.float32))
+        for t in range(1, task["episode_steps"] + 1):
+            # Seed 0 random actions, seed 1 bang-bang ones.
+            a = rng.uniform(-1, 1, env.action_dim)
+            if seed == 1:
+                a = np.sign(a)
+            obs, r, terminated, truncated, success = env.step(a)
+            raw_obs, raw_r, _, _, info = raw.step(_scale(a, env.low, env.high))
+            np.testing.assert_array_equal(obs, raw_obs.astype(np.float32))
+            np.testing.assert_array_equal(env.env.unwrapped.data.qpos, data.qpos)
+            want, palm_obj = d4rl_hammer_reward(model, data)
+            assert abs(r - want) < 1e-9, (seed, t, r, want)
+            # gymnasium-robotics 1.4.2 adds +0.1‖palm − obj‖ where D4RL subtracts it.
+            assert palm_obj > 0 and abs((r - raw_r) + 0.2 * palm_obj) < 1e-9, (seed, t, r, raw_r)
+            assert success == bool(info["success"]) and not terminated
+            assert task["reward"][0] <= r <= task["reward"][1], (seed, t, r)
+            assert truncated == (t == task["episode_steps"])
+
+
 def main():
     checks = [
         check_pointmaze_dict_order,
@@ -75,6 +157,8 @@ def main():
         check_uneven_action_bounds,
         check_dmc_time_limit_with_action_repeat,
         check_metaworld_reset_and_limit,
+        check_pen_truncates_at_d4rls_100_steps,
+        check_hammer_reward_is_d4rls,
     ]
     return run(checks)
 

@@ -1,7 +1,7 @@
 //! The task registry of the benchmark suites of Appendix A (`d4rl`, `exorl`, `mt80`) and
 //! the bridge's self-test suite `debug`, read from `tasks.toml` beside this file: each
 //! task's simulator id, dimensions, episode length, action repeat, reward bounds (with
-//! where each bound comes from) and dataset.
+//! where each bound comes from), dataset and reference scores (with their source).
 
 use super::EnvSpec;
 use serde::Deserialize;
@@ -39,6 +39,8 @@ pub struct Task {
     pub dataset: Option<String>,
     /// Reference returns `[min, max]` of the D4RL normalised score.
     pub ref_scores: Option<[f64; 2]>,
+    /// Where `ref_scores` come from (required with them).
+    pub ref_scores_source: Option<String>,
     /// A deliberate misbehaviour of the child (`debug` suite only).
     pub fault: Option<String>,
 }
@@ -110,6 +112,7 @@ struct TaskEntry {
     fields: Fields,
     dataset: Option<String>,
     ref_scores: Option<[f64; 2]>,
+    ref_scores_source: Option<String>,
     fault: Option<String>,
 }
 
@@ -170,6 +173,11 @@ fn parse(text: &str) -> Result<Vec<Task>, String> {
                 .ok_or_else(|| here("no episode_steps"))?;
             let [lo, hi] = f.reward.or(d.reward).ok_or_else(|| here("no reward"))?;
             let reward = RewardRange::new(lo, hi).map_err(|e| here(&e.to_string()))?;
+            match (&t.ref_scores, &t.ref_scores_source) {
+                (Some(_), None) => return Err(here("ref_scores without ref_scores_source")),
+                (None, Some(_)) => return Err(here("ref_scores_source without ref_scores")),
+                _ => {}
+            }
             out.push(Task {
                 suite: suite_name.into(),
                 name: t.name.clone(),
@@ -190,6 +198,7 @@ fn parse(text: &str) -> Result<Vec<Task>, String> {
                 pad: s.obs_pad.zip(s.action_pad),
                 dataset: t.dataset.clone(),
                 ref_scores: t.ref_scores,
+                ref_scores_source: t.ref_scores_source.clone(),
                 fault: t.fault.clone(),
             });
         }
@@ -248,6 +257,67 @@ mod tests {
         let e = find("d4rl", "walker").unwrap_err();
         assert!(e.contains("halfcheetah") && e.contains("walker"), "{e}");
         assert!(suite("atari").unwrap_err().contains("d4rl, exorl"));
+    }
+
+    /// D4RL's numbers (d4rl/infos.py) on the tasks that have them, each with its source;
+    /// pointmaze's come with its Minari dataset instead.
+    #[test]
+    fn reference_scores_are_d4rls_with_their_source() {
+        let refs = |name: &str| find("d4rl", name).unwrap().ref_scores;
+        assert_eq!(refs("pen"), Some([96.262799, 3076.8331017826877]));
+        assert_eq!(refs("hammer"), Some([-274.856578, 12794.134825156867]));
+        assert_eq!(refs("halfcheetah"), Some([-280.178953, 12135.0]));
+        assert_eq!(refs("hopper"), Some([-20.272305, 3234.3]));
+        assert_eq!(refs("pointmaze"), None);
+        for t in all() {
+            let source = t.ref_scores_source.as_deref().unwrap_or("");
+            assert_eq!(
+                t.ref_scores.is_some(),
+                !source.is_empty(),
+                "{}",
+                t.env_name()
+            );
+            if t.ref_scores.is_some() {
+                assert!(
+                    source.contains("d4rl/infos.py"),
+                    "{}: {source}",
+                    t.env_name()
+                );
+            }
+        }
+        for name in ["halfcheetah", "hopper"] {
+            let source = find("d4rl", name).unwrap().ref_scores_source.unwrap();
+            assert!(source.contains("approximately"), "{name}: {source}");
+        }
+    }
+
+    /// D4RL's episode lengths (d4rl/hand_manipulation_suite/__init__.py: pen 100, hammer
+    /// 200) and the hammer bounds of D4RL's reward.
+    #[test]
+    fn adroit_tasks_follow_d4rl() {
+        let pen = find("d4rl", "pen").unwrap();
+        let hammer = find("d4rl", "hammer").unwrap();
+        assert_eq!(pen.episode_steps, 100);
+        assert_eq!(hammer.episode_steps, 200);
+        assert_eq!(hammer.reward.hi, 102.0);
+        assert!(hammer.reward_source.contains("D4RL's hammer_v0 formula"));
+    }
+
+    #[test]
+    fn ref_scores_without_a_source_name_the_task() {
+        let task = "[suites.d4rl]\nabout = \"x\"\n[[suites.d4rl.tasks]]\nname = \"a\"\n\
+                    source = \"gymnasium\"\nid = \"A\"\nobs_dim = 1\naction_dim = 1\n\
+                    episode_steps = 5\nreward = [0.0, 1.0]\nreward_source = \"r\"\n";
+        let e = parse(&format!("{task}ref_scores = [0.0, 1.0]\n")).unwrap_err();
+        assert!(
+            e.contains("d4rl/a: ref_scores without ref_scores_source"),
+            "{e}"
+        );
+        let e = parse(&format!("{task}ref_scores_source = \"D4RL\"\n")).unwrap_err();
+        assert!(
+            e.contains("d4rl/a: ref_scores_source without ref_scores"),
+            "{e}"
+        );
     }
 
     #[test]

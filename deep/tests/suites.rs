@@ -2,7 +2,7 @@
 //! the bridge on the real simulators: it starts with the registry's dimensions, resets,
 //! steps with random actions inside the declared reward range, and a reset with the
 //! same seed repeats the same start and the same first transitions, within one child and
-//! across two.
+//! across two; D4RL's Adroit episodes end at D4RL's lengths.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -106,5 +106,30 @@ fn seeded_rollouts_repeat_across_processes() {
         let task = suites::find(suite, task).unwrap();
         let run = || rollout(&mut Bridge::start(&task, &options).unwrap(), 21).unwrap();
         assert_eq!(run(), run(), "{name}");
+    }
+}
+
+/// D4RL's episode lengths (d4rl/hand_manipulation_suite/__init__.py: pen 100, hammer 200,
+/// where gymnasium-robotics registers pen with 200): truncated at exactly that agent step,
+/// never terminated, through the bridge on the real simulator.
+#[test]
+fn adroit_episodes_truncate_at_d4rls_lengths() {
+    let options = BridgeOptions::from_env().expect("the simulator venv (run `make setup`)");
+    for (name, steps) in [("pen", 100), ("hammer", 200)] {
+        let task = suites::find("d4rl", name).unwrap();
+        assert_eq!(task.episode_steps, steps, "{name}");
+        let mut env = Bridge::start(&task, &options).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for episode in 0..2 {
+            env.reset(episode).unwrap();
+            for t in 1..=steps {
+                let a: Vec<f32> = (0..task.action_dim)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect();
+                let s = env.step(&a).unwrap();
+                assert!(!s.terminated, "{name}: terminated at step {t}");
+                assert_eq!(s.truncated, t == steps, "{name}: step {t} of {steps}");
+            }
+        }
     }
 }

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::dataset::collect::{self, Layout, Policy};
 use successrl_deep::dataset::import::{self, Format};
-use successrl_deep::dataset::{Dataset, Meta};
+use successrl_deep::dataset::{Dataset, Meta, RewardCheck};
 use successrl_deep::env::suites::{self, Task};
 
 #[derive(Subcommand)]
@@ -40,6 +40,10 @@ pub struct ImportArgs {
     /// relabelled with its reward function (required for ExORL).
     #[arg(long, requires = "suite")]
     task: Option<String>,
+    /// Clip rewards outside the task's reward range into it and count them (meta.json's
+    /// `clipped_rewards`) instead of stopping at the first one.
+    #[arg(long)]
+    clip_rewards: bool,
 }
 
 #[derive(Args)]
@@ -100,6 +104,7 @@ fn run_import(a: &ImportArgs) -> CliResult {
         source: a.source.clone(),
         out: a.out.clone(),
         task,
+        clip_rewards: a.clip_rewards,
     };
     let bar = bar(0, "episodes");
     let meta = import::run(&req, &mut |p| {
@@ -121,16 +126,49 @@ fn run_import(a: &ImportArgs) -> CliResult {
             meta.clipped_actions
         );
     }
+    if meta.clipped_rewards > 0 {
+        println!(
+            "note: {} rewards were outside their task's reward range and were clipped \
+             (--clip-rewards)",
+            meta.clipped_rewards
+        );
+    }
+    if req.task.is_none() && meta.tasks == 1 {
+        println!(
+            "note: without --task the rewards were checked for finiteness only; a run checks \
+             them against its task's reward range when it loads the data"
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
 fn run_inspect(a: &InspectArgs) -> CliResult {
     let data = Dataset::open(&a.dir).map_err(CliError)?;
-    print!("{}", describe(&data.meta, &data.summary()));
+    let check = reward_check(&data).map_err(CliError)?;
+    print!("{}", describe(&data.meta, &data.summary(), check.as_ref()));
     Ok(ExitCode::SUCCESS)
 }
 
-fn describe(m: &Meta, s: &successrl_deep::dataset::Summary) -> String {
+/// The stored rewards against the reward range of the task the dataset names (each
+/// episode's MT80 task for multitask data); `None` where it names none.
+fn reward_check(data: &Dataset) -> Result<Option<RewardCheck>, String> {
+    if data.meta.tasks > 1 {
+        let tasks = import::mt80_by_index()?;
+        let fallback = tasks[0].reward;
+        return Ok(Some(data.check_rewards(|t| {
+            tasks.get(t as usize).map_or(fallback, |task| task.reward)
+        })));
+    }
+    match &data.meta.task {
+        Some(name) => {
+            let range = successrl_deep::env::describe(name)?.reward_range;
+            Ok(Some(data.check_rewards(|_| range)))
+        }
+        None => Ok(None),
+    }
+}
+
+fn describe(m: &Meta, s: &successrl_deep::dataset::Summary, check: Option<&RewardCheck>) -> String {
     let opt = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v}"));
     let mut out = format!(
         "source        {} {}{}\n\
@@ -167,6 +205,33 @@ fn describe(m: &Meta, s: &successrl_deep::dataset::Summary) -> String {
     if let Some(t) = &m.task {
         out += &format!("task          {t}\n");
     }
+    let whose = if m.tasks > 1 {
+        "each episode's MT80 task".to_string()
+    } else {
+        m.task.clone().unwrap_or_default()
+    };
+    out += &match check {
+        None => "reward range  not checked (imported without --task; a run checks its task's \
+                 range when it loads the data)\n"
+            .to_string(),
+        Some(c) => match (&c.non_finite, &c.first_outside) {
+            (Some(at), _) => format!(
+                "reward range  episode {} step {}: reward {} is not finite (damaged data)\n",
+                at.episode, at.step, at.reward
+            ),
+            (None, None) => format!(
+                "reward range  all {} rewards inside the range of {whose} ({} clipped at \
+                 import)\n",
+                c.checked, m.clipped_rewards
+            ),
+            (None, Some(at)) => format!(
+                "reward range  {} of {} rewards outside the range of {whose}, first episode {} \
+                 step {}: {} outside [{}, {}] (a run refuses them unless train.clip_rewards = \
+                 true)\n",
+                c.outside, c.checked, at.episode, at.step, at.reward, at.range.lo, at.range.hi
+            ),
+        },
+    };
     if let Some(t) = &m.source.relabelled_for {
         out += &format!("relabelled    rewards of {t}\n");
     }

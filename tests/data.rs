@@ -110,6 +110,11 @@ fn rlpd_on_a_collected_minari_dataset() {
         .output()
         .unwrap();
     assert!(by_id.status.success(), "{}", stderr(&by_id));
+    assert!(
+        String::from_utf8_lossy(&by_id.stdout).contains("without --task the rewards were checked"),
+        "{}",
+        String::from_utf8_lossy(&by_id.stdout)
+    );
     assert_eq!(
         std::fs::read(dir.path().join("by-id/observations.f32")).unwrap(),
         std::fs::read(data.join("observations.f32")).unwrap()
@@ -120,6 +125,7 @@ fn rlpd_on_a_collected_minari_dataset() {
         "observations  11 floats",
         "actions       3 floats",
         "ref scores    min -20.272305",
+        "inside the range of d4rl/hopper (0 clipped at import)",
     ] {
         assert!(shown.contains(needle), "{needle} in\n{shown}");
     }
@@ -236,17 +242,41 @@ fn offline_mt80_on_a_tdmpc2_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let chunk = Path::new(env!("CARGO_MANIFEST_DIR")).join("deep/tests/data/tdmpc2/chunk_0.pt");
     let data = dir.path().join("mt80");
-    ok(&[
+    let import = [
         "data",
         "import",
         path(&chunk),
         "--format",
         "tdmpc2",
         "--out",
-        path(&data),
-    ]);
+    ];
+    // Rows 4 and 5 of the fixture have rewards above their dm_control tasks' [0, 2].
+    let o = successrl(&[&import[..], &[path(&data)]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error: ")
+            && err.trim_end().lines().count() == 1
+            && err.contains("chunk_0.pt: row 4: key 'rewards': step 0 is 4.0078125")
+            && err.contains("of mt80/walker-run-backwards")
+            && err.contains("--clip-rewards"),
+        "{err}"
+    );
+    assert!(!data.exists());
+    let said = ok(&[&import[..], &[path(&data), "--clip-rewards"]].concat());
+    assert!(said.contains("note: 200 rewards were outside"), "{said}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["clipped_rewards"], 200);
     let shown = ok(&["data", "inspect", path(&data)]);
     assert!(shown.contains("of 80 slots hold data"), "{shown}");
+    assert!(
+        shown.contains(
+            "reward range  all 600 rewards inside the range of each episode's MT80 task (200 \
+             clipped at import)"
+        ),
+        "{shown}"
+    );
     assert_eq!(
         train(dir.path(), "mt80", "walker-stand", &data, "offline"),
         ["offline", "offline"]

@@ -145,7 +145,7 @@ pub fn run(
     let env_spec = env.spec().clone();
     let offline = match &cfg.train.offline_data {
         Some(path) if cfg.train.protocol != "online" => {
-            Some(load_offline(Path::new(path), &env_spec)?)
+            Some(load_offline(Path::new(path), &env_spec, t.clip_rewards)?)
         }
         _ => None,
     };
@@ -197,7 +197,12 @@ pub fn run(
         }
         let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
         fs::write(out.join("config.toml"), text).map_err(|e| format!("{}: {e}", out.display()))?;
-        let run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
+        let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
+        if let Some(data) = &offline {
+            // The offline rewards clipped at load (the metrics' `clipped_rewards` counts
+            // the online ones).
+            run["offline_clipped_rewards"] = data.clipped_rewards().into();
+        }
         fs::write(out.join("run.json"), format!("{run}\n"))
             .map_err(|e| format!("{}: {e}", out.display()))?;
         for name in ["metrics.csv", "metrics.jsonl"] {
@@ -514,8 +519,9 @@ pub fn load_agent(run_dir: &Path, device: &Device) -> Result<(Agent, String), St
 }
 
 /// The offline data of a run on `spec.name`: the whole dataset, or for multitask data
-/// (MT80) the named task's transitions at its native widths.
-fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Dataset, String> {
+/// (MT80) the named task's transitions at its native widths, with every reward it
+/// samples checked against the task's range ([`offline_rewards`]).
+fn load_offline(path: &Path, spec: &env::EnvSpec, clip: bool) -> Result<Dataset, String> {
     let mut data = Dataset::open(path)?;
     if let Some(task) = &data.meta.task
         && data.meta.tasks == 1
@@ -550,7 +556,50 @@ fn load_offline(path: &Path, spec: &env::EnvSpec) -> Result<Dataset, String> {
             spec.action_dim
         ));
     }
+    offline_rewards(&mut data, spec, clip)?;
     Ok(data)
+}
+
+/// Offline rewards must lie in the task's `[−R₋, R₊]` like online ones
+/// ([`bounded_reward`]): outside it the Ps⁺ target of Eq. (6) leaves `[0, 1]`. A reward
+/// outside stops the run naming the episode and step, unless `clip` (`train.clip_rewards`)
+/// clips them on read and counts them (`offline_clipped_rewards` in run.json). NaN or
+/// infinite rewards (a damaged file) stop it either way.
+fn offline_rewards(data: &mut Dataset, spec: &env::EnvSpec, clip: bool) -> Result<(), String> {
+    let range = spec.reward_range;
+    let check = data.check_rewards(|_| range);
+    let dir = data.dir.display().to_string();
+    if let Some(at) = check.non_finite {
+        return Err(format!(
+            "{dir}: episode {} step {}: reward {} is not finite (a damaged dataset; import it \
+             again)",
+            at.episode, at.step, at.reward
+        ));
+    }
+    let Some(at) = check.first_outside else {
+        return Ok(());
+    };
+    if !clip {
+        return Err(format!(
+            "{dir}: episode {} step {}: reward {} is outside the range [{}, {}] of {} ({} of \
+             its {} rewards are; set train.clip_rewards = true to clip and count them)",
+            at.episode,
+            at.step,
+            at.reward,
+            range.lo,
+            range.hi,
+            spec.name,
+            check.outside,
+            check.checked
+        ));
+    }
+    let clipped = data.clip_rewards(range);
+    eprintln!(
+        "note: {dir}: {clipped} of {} offline rewards are outside the range [{}, {}] of {} and \
+         are clipped into it (train.clip_rewards; offline_clipped_rewards in run.json)",
+        check.checked, range.lo, range.hi, spec.name
+    );
+    Ok(())
 }
 
 fn save_checkpoint(

@@ -33,6 +33,17 @@ fn import(
     out: &Path,
     task: Option<&str>,
 ) -> Result<Dataset, String> {
+    import_clipping(format, source, out, task, false)
+}
+
+/// `import` with `clip_rewards` (`--clip-rewards`).
+fn import_clipping(
+    format: Format,
+    source: &Path,
+    out: &Path,
+    task: Option<&str>,
+    clip_rewards: bool,
+) -> Result<Dataset, String> {
     let req = import::Request {
         format,
         source: source.to_path_buf(),
@@ -41,6 +52,7 @@ fn import(
             let (s, n) = t.split_once('/').unwrap();
             suites::find(s, n).unwrap()
         }),
+        clip_rewards,
     };
     let mut last = None;
     import::run(&req, &mut |p| last = Some(p))?;
@@ -192,13 +204,32 @@ fn reward_value(n: usize, t: usize) -> f64 {
     (n as f32 + t as f32 / 128.0) as f64
 }
 
+/// The fixture's rewards `n + t/128` exceed the `[0, 2]` of rows 4 and 5's dm_control
+/// tasks (walker-run-backwards, cup-catch: 200 transitions); rows 0–3 are inside their
+/// tasks' ranges. Each episode is checked against its MT80 task's range by index.
 #[test]
 fn tdmpc2_chunks_import_with_the_t_plus_one_alignment() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("mt80");
-    let data = import(Format::Tdmpc2, &fixture(), &out, None).unwrap();
-    let mut tasks = suites::suite("mt80").unwrap();
-    tasks.sort_by_key(|t| t.index);
+    let tasks = import::mt80_by_index().unwrap();
+    let err = import(Format::Tdmpc2, &fixture(), &out, None)
+        .err()
+        .unwrap();
+    let backwards = &tasks[20];
+    assert!(
+        err.starts_with(&format!(
+            "{}: row 4: key 'rewards': step 0 is 4.0078125, outside the range [{}, {}] of {}",
+            fixture().display(),
+            backwards.reward.lo,
+            backwards.reward.hi,
+            backwards.env_name()
+        )) && err.contains("100 of the episode's 100 rewards")
+            && err.contains("--clip-rewards"),
+        "{err}"
+    );
+    assert!(!out.exists() && !partial(&out).exists());
+    let data = import_clipping(Format::Tdmpc2, &fixture(), &out, None, true).unwrap();
+    assert_eq!(data.meta.clipped_rewards, 200);
     assert_eq!(
         (data.meta.obs_dim, data.meta.action_dim, data.meta.tasks),
         (39, 6, 80)
@@ -227,11 +258,13 @@ fn tdmpc2_chunks_import_with_the_t_plus_one_alignment() {
             };
             assert_eq!(tr.action[k], want, "row {n} t {t}: action is action[t + 1]");
         }
+        let range = task.reward;
         assert_eq!(
             tr.reward,
-            reward_value(n, t + 1),
-            "row {n} t {t}: reward[t + 1]"
+            reward_value(n, t + 1).clamp(range.lo, range.hi),
+            "row {n} t {t}: reward[t + 1], clipped into the task's range"
         );
+        assert_eq!(tr.reward == reward_value(n, t + 1), n < 4, "row {n} t {t}");
         assert_eq!((tr.terminated, tr.truncated), (false, t == 99));
     }
     // One task at its native widths, as a single-task run on MT80 data reads it.

@@ -16,6 +16,7 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread;
+use successrl_tabular::reward_range::RewardRange;
 
 /// A source format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -51,9 +52,13 @@ pub struct Request {
     pub format: Format,
     pub source: PathBuf,
     pub out: PathBuf,
-    /// The registry task the data belongs to: its observation and action widths are
-    /// checked, and ExORL rewards are relabelled with its reward function.
+    /// The registry task the data belongs to: its observation and action widths and its
+    /// reward range are checked, and ExORL rewards are relabelled with its reward function.
+    /// Multitask (TD-MPC2) data is checked against each episode's MT80 task by index.
     pub task: Option<Task>,
+    /// Clip rewards outside the task's range into it and count them (meta.json's
+    /// `clipped_rewards`) instead of stopping.
+    pub clip_rewards: bool,
 }
 
 /// Import progress: episodes done of the total the source announced.
@@ -98,6 +103,7 @@ pub fn run(req: &Request, progress: &mut dyn FnMut(Progress)) -> Result<Meta, St
         format: req.format,
         out: req.out.clone(),
         task: req.task.clone(),
+        clip_rewards: req.clip_rewards,
     };
     let options = BridgeOptions::from_env()?;
     let mut cmd = Command::new(&options.python);
@@ -215,8 +221,14 @@ fn convert(
     }
     let meta: MetaFrame = header(&meta, &src, "META").map_err(data)?;
     let padded = check_widths(req, &meta).map_err(data)?;
+    let bounds = reward_bounds(req, padded.as_deref()).map_err(data)?;
     let mut writer =
         Writer::create(&req.out, meta.obs_dim, meta.action_dim, meta.tasks).map_err(data)?;
+    if let Some(bounds) = bounds {
+        writer
+            .bound_rewards(bounds, req.clip_rewards)
+            .map_err(data)?;
+    }
     let mut done = 0;
     loop {
         let (tag, head) = frame(r, &src)?;
@@ -284,13 +296,33 @@ fn convert(
     }
 }
 
+/// The reward range of each task slot where the import knows the task (Definition 4.3's
+/// `[−R₋, R₊]`): `req.task`'s, or for multitask data each MT80 task's by index. Without a
+/// task only finiteness can be checked here (a run checks its task's range at load).
+fn reward_bounds(
+    req: &Request,
+    padded: Option<&[Task]>,
+) -> Result<Option<Vec<(String, RewardRange)>>, String> {
+    let bounds = match (padded, &req.task) {
+        (Some(tasks), _) => tasks.iter().map(|t| (t.env_name(), t.reward)).collect(),
+        (None, Some(task)) => vec![(task.env_name(), task.reward)],
+        (None, None) if req.clip_rewards => {
+            return Err(format!(
+                "{}: --clip-rewards needs the task's reward range: pass --suite and --task",
+                req.source.display()
+            ));
+        }
+        (None, None) => return Ok(None),
+    };
+    Ok(Some(bounds))
+}
+
 /// The widths the data must have for `req.task`; for multitask (TD-MPC2) data the
 /// registry tasks by index, whose native widths bound the non-zero columns.
 fn check_widths(req: &Request, meta: &MetaFrame) -> Result<Option<Vec<Task>>, String> {
     let src = req.source.display();
     if meta.tasks > 1 {
-        let mut tasks = suites::suite("mt80")?;
-        tasks.sort_by_key(|t| t.index);
+        let tasks = mt80_by_index()?;
         if meta.tasks != tasks.len() {
             return Err(format!(
                 "{src}: {} task slots, MT80 has {}",
@@ -321,6 +353,13 @@ fn check_widths(req: &Request, meta: &MetaFrame) -> Result<Option<Vec<Task>>, St
         ));
     }
     Ok(None)
+}
+
+/// MT80's registry tasks in the order of TD-MPC2's task index (multitask data).
+pub fn mt80_by_index() -> Result<Vec<Task>, String> {
+    let mut tasks = suites::suite("mt80")?;
+    tasks.sort_by_key(|t| t.index);
+    Ok(tasks)
 }
 
 /// Padded columns beyond a task's native widths must be zero: anything else means the
@@ -379,4 +418,103 @@ fn payload<T: bytemuck::Pod + Default + Clone>(
     r.read_exact(bytemuck::cast_slice_mut(&mut v))
         .map_err(|e| format!("the reader's output ended mid-episode ({e})"))?;
     Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::dataset::writer::partial;
+    use serde_json::json;
+    use std::path::Path;
+
+    fn frame(tag: &[u8; 4], head: serde_json::Value, payload: &[Vec<u8>]) -> Vec<u8> {
+        let head = head.to_string().into_bytes();
+        let mut out = tag.to_vec();
+        out.extend((head.len() as u32).to_le_bytes());
+        out.extend(head);
+        payload.iter().for_each(|p| out.extend(p));
+        out
+    }
+
+    /// What the reader sends for single-task episodes in Pendulum's widths (3, 1).
+    fn stream(rewards: &[Vec<f64>]) -> Vec<u8> {
+        let meta = json!({ "obs_dim": 3, "action_dim": 1, "episodes": rewards.len(), "tasks": 1 });
+        let mut out = frame(b"META", meta, &[]);
+        for (e, r) in rewards.iter().enumerate() {
+            let t = r.len();
+            let mut truncated = vec![0u8; t];
+            truncated[t - 1] = 1;
+            let head = json!({ "file": "src.hdf5", "episode": format!("episode_{e}"),
+                "task": 0, "steps": t });
+            let payload = [
+                bytemuck::cast_slice(&vec![0.5f32; (t + 1) * 3]).to_vec(),
+                bytemuck::cast_slice(&vec![0.0f32; t]).to_vec(),
+                bytemuck::cast_slice(r).to_vec(),
+                vec![0u8; t],
+                truncated,
+            ];
+            out.extend(frame(b"EPIS", head, &payload));
+        }
+        let steps: usize = rewards.iter().map(Vec::len).sum();
+        out.extend(frame(
+            b"DONE",
+            json!({ "episodes": rewards.len(), "steps": steps }),
+            &[],
+        ));
+        out
+    }
+
+    fn import(out: &Path, task: bool, clip: bool, bytes: &[u8]) -> Result<Meta, String> {
+        let req = Request {
+            format: Format::Minari,
+            source: "src".into(),
+            out: out.to_path_buf(),
+            task: task.then(|| suites::find("debug", "pendulum").unwrap()),
+            clip_rewards: clip,
+        };
+        convert(&req, &mut &bytes[..], &mut |_| {}).map_err(|f| match f {
+            Failure::Data(e) | Failure::Stream(e) => e,
+        })
+    }
+
+    /// debug/pendulum's range is `[−16.27…, 0]`: episode 1 step 2 is the first reward
+    /// above it, and episode 2 step 0 the second.
+    #[test]
+    fn imports_check_rewards_against_the_task_range() {
+        let tmp = tempfile::tempdir().unwrap();
+        let bytes = stream(&[vec![-1.0; 3], vec![-1.0, 0.0, 1.5, -2.0], vec![0.25]]);
+        let strict = tmp.path().join("strict");
+        let err = import(&strict, true, false, &bytes).unwrap_err();
+        assert!(
+            err.starts_with(
+                "src.hdf5: episode_1: key 'rewards': step 2 is 1.5, outside the range \
+                 [-16.2736044, 0] of debug/pendulum"
+            ) && err.contains("--clip-rewards"),
+            "{err}"
+        );
+        assert!(!strict.exists() && !partial(&strict).exists());
+
+        let clipped = tmp.path().join("clipped");
+        let meta = import(&clipped, true, true, &bytes).unwrap();
+        assert_eq!((meta.clipped_rewards, meta.transitions), (2, 8));
+        let data = Dataset::open(&clipped).unwrap();
+        assert_eq!(data.meta.clipped_rewards, 2);
+        assert_eq!(
+            (data.transition(5).reward, data.transition(7).reward),
+            (0.0, 0.0)
+        );
+        assert_eq!(data.transition(6).reward, -2.0);
+
+        // Without a task only finiteness is checked: the values are kept as they are.
+        let free = tmp.path().join("free");
+        let meta = import(&free, false, false, &bytes).unwrap();
+        assert_eq!((meta.clipped_rewards, meta.task), (0, None));
+        assert_eq!(Dataset::open(&free).unwrap().transition(5).reward, 1.5);
+        let err = import(&tmp.path().join("x"), false, true, &bytes).unwrap_err();
+        assert!(
+            err.contains("--clip-rewards needs the task's reward range"),
+            "{err}"
+        );
+    }
 }

@@ -9,7 +9,7 @@
 //! | `meta.json` | [`Meta`]: widths, counts, provenance, reference scores |
 //! | `observations.f32` | `[transitions + episodes, obs_dim]`: each episode's reset observation, then one row per step |
 //! | `actions.f32` | `[transitions, action_dim]` in the agent's units `[−1, 1]` |
-//! | `rewards.f64` | `[transitions]`, as the source stores them |
+//! | `rewards.f64` | `[transitions]`, as the source stores them (clipped only by `--clip-rewards`) |
 //! | `flags.u8` | `[transitions]`: bit 0 terminated, bit 1 truncated |
 //! | `episodes.u64` | `[episodes + 1]`: the first transition of each episode, then `transitions` |
 //! | `tasks.u32` | `[episodes]`: the task index of each episode (0 for single-task data) |
@@ -18,6 +18,11 @@
 //! observations are stored once (the `t`/`t + 1` alignment of every source is resolved at
 //! import). The last transition of an episode ends it: a termination is terminal, anything
 //! else bootstraps from the final observation (Section 3's treatment of time limits).
+//!
+//! Rewards must lie in the task's `[−R₋, R₊]` (Definition 4.3): outside it the Ps⁺ target
+//! of Eq. (6), `(1−γ)(R₋ + r)/(R₋ + R₊) + γ P̄`, leaves `[0, 1]`. Imports that know the task
+//! check them ([`writer::Writer::bound_rewards`]), and a run checks the rewards it samples
+//! when it loads the data ([`Dataset::check_rewards`], [`Dataset::clip_rewards`]).
 
 pub mod collect;
 pub mod import;
@@ -28,6 +33,7 @@ use memmap2::Mmap;
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
+use successrl_tabular::reward_range::RewardRange;
 
 #[cfg(target_endian = "big")]
 compile_error!("the dataset format is little-endian and memory-mapped as is");
@@ -47,6 +53,10 @@ pub struct Meta {
     pub tasks: usize,
     /// Action values outside `[−1, 1]` in the source, clipped at import.
     pub clipped_actions: u64,
+    /// Rewards outside their task's range in the source, clipped at import
+    /// (`--clip-rewards`; absent in datasets written before the check).
+    #[serde(default)]
+    pub clipped_rewards: u64,
     /// The registry task (`suite/task`) the data was checked against at import, if any.
     pub task: Option<String>,
     pub source: Provenance,
@@ -79,8 +89,14 @@ pub struct Dataset {
     /// Widths served to the agent: the stored ones, or a single task's native ones.
     obs_width: usize,
     action_width: usize,
-    /// The transitions segments may start at (`None`: all of them).
+    /// The transitions segments may start at (`None`: all of them), and the task they
+    /// belong to.
     selection: Option<Vec<u64>>,
+    selected_task: Option<u32>,
+    /// Served rewards are clipped into this range ([`Dataset::clip_rewards`]); the files
+    /// are not touched.
+    reward_clip: Option<RewardRange>,
+    clipped_rewards: u64,
 }
 
 const TERMINATED: u8 = 1;
@@ -89,30 +105,7 @@ const TRUNCATED: u8 = 2;
 impl Dataset {
     /// Opens a dataset directory, checking every file's size against `meta.json`.
     pub fn open(dir: &Path) -> Result<Self, String> {
-        let meta_path = dir.join("meta.json");
-        if !meta_path.exists() {
-            let partial = writer::partial(dir).exists();
-            return Err(format!(
-                "{}: not a dataset (no meta.json){}; `successrl data import` makes one",
-                dir.display(),
-                if partial {
-                    " — an import into it did not finish"
-                } else {
-                    ""
-                }
-            ));
-        }
-        let text =
-            fs::read_to_string(&meta_path).map_err(|e| format!("{}: {e}", meta_path.display()))?;
-        let meta: Meta =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", meta_path.display()))?;
-        if meta.format != FORMAT {
-            return Err(format!(
-                "{}: format `{}`, this build reads `{FORMAT}`",
-                meta_path.display(),
-                meta.format
-            ));
-        }
+        let meta = read_meta(dir)?;
         let (n, e) = (meta.transitions, meta.episodes);
         let map = |name: &str, items: usize, size: usize| -> Result<Mmap, String> {
             let path = dir.join(name);
@@ -142,6 +135,9 @@ impl Dataset {
             obs_width: meta.obs_dim,
             action_width: meta.action_dim,
             selection: None,
+            selected_task: None,
+            reward_clip: None,
+            clipped_rewards: 0,
             dir: dir.to_path_buf(),
             meta,
         };
@@ -238,9 +234,55 @@ impl Dataset {
             ));
         }
         self.selection = Some(selection);
+        self.selected_task = Some(task);
         self.obs_width = obs_dim;
         self.action_width = action_dim;
         Ok(self)
+    }
+
+    /// The rewards a run samples (the selected task's, or all) against the range of their
+    /// episode's task index, `range_of(task)`.
+    pub fn check_rewards(&self, range_of: impl Fn(u32) -> RewardRange) -> RewardCheck {
+        let (rewards, tasks) = (self.rewards(), self.task_of());
+        let mut check = RewardCheck::default();
+        for (e, w) in self.episode_starts().windows(2).enumerate() {
+            let task = tasks[e];
+            if self.selected_task.is_some_and(|t| t != task) {
+                continue;
+            }
+            let range = range_of(task);
+            for (step, &reward) in rewards[w[0] as usize..w[1] as usize].iter().enumerate() {
+                let at = RewardAt {
+                    episode: e,
+                    step,
+                    reward,
+                    task,
+                    range,
+                };
+                check.checked += 1;
+                if !reward.is_finite() {
+                    check.non_finite.get_or_insert(at);
+                } else if !(range.lo..=range.hi).contains(&reward) {
+                    check.outside += 1;
+                    check.first_outside.get_or_insert(at);
+                }
+            }
+        }
+        check
+    }
+
+    /// Serves the sampled rewards clipped into `range` from now on (the files stay as
+    /// they are: no copy of the reward column); returns and keeps how many of them lie
+    /// outside it.
+    pub fn clip_rewards(&mut self, range: RewardRange) -> u64 {
+        self.clipped_rewards = self.check_rewards(|_| range).outside;
+        self.reward_clip = Some(range);
+        self.clipped_rewards
+    }
+
+    /// The sampled rewards that [`Dataset::clip_rewards`] clips (0 without clipping).
+    pub fn clipped_rewards(&self) -> u64 {
+        self.clipped_rewards
     }
 
     /// Counts, widths, reward statistics and episode lengths (`successrl data inspect`).
@@ -269,7 +311,8 @@ impl Dataset {
         }
     }
 
-    /// Transition `i` in the stored widths, as the importer wrote it (tests, inspection).
+    /// Transition `i` in the stored widths, as the importer wrote it (tests, inspection;
+    /// its reward is never clipped by [`Dataset::clip_rewards`]).
     pub fn transition(&self, i: usize) -> StoredTransition {
         let e = self.episode(i);
         let d = self.meta.obs_dim;
@@ -287,6 +330,58 @@ impl Dataset {
             task: self.task_of()[e],
         }
     }
+}
+
+/// Reads only a dataset's `meta.json` (the errors name the file), e.g. for its provenance
+/// and reference scores without mapping the columns.
+pub fn read_meta(dir: &Path) -> Result<Meta, String> {
+    let meta_path = dir.join("meta.json");
+    if !meta_path.exists() {
+        let partial = writer::partial(dir).exists();
+        return Err(format!(
+            "{}: not a dataset (no meta.json){}; `successrl data import` makes one",
+            dir.display(),
+            if partial {
+                " — an import into it did not finish"
+            } else {
+                ""
+            }
+        ));
+    }
+    let text =
+        fs::read_to_string(&meta_path).map_err(|e| format!("{}: {e}", meta_path.display()))?;
+    let meta: Meta =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", meta_path.display()))?;
+    if meta.format != FORMAT {
+        return Err(format!(
+            "{}: format `{}`, this build reads `{FORMAT}`",
+            meta_path.display(),
+            meta.format
+        ));
+    }
+    Ok(meta)
+}
+
+/// What [`Dataset::check_rewards`] found.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RewardCheck {
+    /// Rewards checked.
+    pub checked: u64,
+    /// Finite rewards outside their task's range, and the first of them.
+    pub outside: u64,
+    pub first_outside: Option<RewardAt>,
+    /// The first NaN or infinite reward (the writer refuses them: a damaged file).
+    pub non_finite: Option<RewardAt>,
+}
+
+/// One reward of a dataset: episode, step within the episode, and its task's range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardAt {
+    pub episode: usize,
+    pub step: usize,
+    pub reward: f64,
+    pub task: u32,
+    pub range: RewardRange,
 }
 
 /// One transition as stored.
@@ -335,7 +430,11 @@ impl Segments for Dataset {
         &all[i * a..i * a + self.action_width]
     }
     fn reward(&self, i: usize) -> f32 {
-        self.rewards()[i] as f32
+        let r = self.rewards()[i];
+        match self.reward_clip {
+            Some(range) => r.clamp(range.lo, range.hi) as f32,
+            None => r as f32,
+        }
     }
     fn next_obs(&self, i: usize) -> &[f32] {
         self.obs_row(i + self.episode(i) + 1)

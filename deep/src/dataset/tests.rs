@@ -3,6 +3,7 @@ use super::*;
 use crate::replay::{self, Replay, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use successrl_tabular::reward_range::RewardRange;
 
 /// Random episodes of 1–9 steps (obs 3-d, actions 2-d); every third one terminates.
 struct Ep {
@@ -247,4 +248,224 @@ fn an_unfinished_or_damaged_dataset_does_not_open() {
         err.contains("rewards.f64") && err.contains("truncated"),
         "{err}"
     );
+}
+
+/// One episode per entry of `rewards` in Pendulum's widths (obs 3-d, actions 1-d).
+fn write_rewards(dir: &Path, rewards: &[Vec<f64>], tasks: usize) -> Meta {
+    let mut w = Writer::create(dir, 3, 1, tasks).unwrap();
+    for (e, r) in rewards.iter().enumerate() {
+        let t = r.len();
+        let mut truncated = vec![false; t];
+        truncated[t - 1] = true;
+        w.episode(&Episode {
+            observations: &vec![0.5; (t + 1) * 3],
+            actions: &vec![0.0; t],
+            rewards: r,
+            terminated: &vec![false; t],
+            truncated: &truncated,
+            task: (e % tasks) as u32,
+        })
+        .unwrap();
+    }
+    w.finish(None, Provenance::default()).unwrap()
+}
+
+/// Overwrites stored reward `i` (a damaged file: the writer refuses non-finite ones).
+fn damage_reward(dir: &Path, i: usize, value: f64) {
+    let path = dir.join("rewards.f64");
+    let mut bytes = fs::read(&path).unwrap();
+    bytes[i * 8..(i + 1) * 8].copy_from_slice(&value.to_le_bytes());
+    fs::write(&path, bytes).unwrap();
+}
+
+fn range(lo: f64, hi: f64) -> RewardRange {
+    RewardRange::new(lo, hi).unwrap()
+}
+
+#[test]
+fn rewards_are_checked_against_a_range_and_clipped_on_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("data");
+    // Episode 1 step 2 is the first reward outside [-1, 1]; three in all.
+    write_rewards(
+        &dir,
+        &[
+            vec![0.0, 1.0, -1.0],
+            vec![0.5, 0.5, 3.0, -0.25],
+            vec![-2.0, 1.5],
+        ],
+        1,
+    );
+    let mut data = Dataset::open(&dir).unwrap();
+    let check = data.check_rewards(|_| range(-1.0, 1.0));
+    assert_eq!((check.checked, check.outside), (9, 3));
+    let at = check.first_outside.unwrap();
+    assert_eq!((at.episode, at.step, at.reward), (1, 2, 3.0));
+    assert_eq!(check.non_finite, None);
+    assert_eq!(data.check_rewards(|_| range(-2.0, 3.0)).outside, 0);
+
+    // Unclipped, the sampled rewards hold the outside values; clipped, none is outside.
+    let sampled = |d: &Dataset| replay::sample(d, 256, 1, &mut ChaCha8Rng::seed_from_u64(0));
+    assert!(sampled(&data).rewards.contains(&3.0));
+    assert_eq!(data.clip_rewards(range(-1.0, 1.0)), 3);
+    assert_eq!(data.clipped_rewards(), 3);
+    let b = sampled(&data);
+    assert!(b.rewards.iter().all(|r| (-1.0..=1.0).contains(r)), "{b:?}");
+    assert!(b.rewards.contains(&1.0) && b.rewards.contains(&-1.0));
+    assert_eq!(
+        data.transition(5).reward,
+        3.0,
+        "the stored value is untouched"
+    );
+
+    // A single task's view checks only its own episodes (task 1: episode 1).
+    let dir = tmp.path().join("two");
+    write_rewards(&dir, &[vec![5.0], vec![0.0, 2.0]], 2);
+    let one = Dataset::open(&dir).unwrap().select_task(1, 3, 1).unwrap();
+    let check = one.check_rewards(|_| range(-1.0, 1.0));
+    assert_eq!((check.checked, check.outside), (2, 1));
+    assert_eq!(check.first_outside.unwrap().episode, 1);
+    // Per-task ranges by index (MT80's, in `data inspect`).
+    let all = Dataset::open(&dir).unwrap();
+    let check = all.check_rewards(|t| {
+        if t == 0 {
+            range(0.0, 5.0)
+        } else {
+            range(0.0, 1.0)
+        }
+    });
+    let at = check.first_outside.unwrap();
+    assert_eq!((check.outside, at.episode, at.step, at.task), (1, 1, 1, 1));
+
+    damage_reward(&dir, 2, f64::NAN);
+    let check = Dataset::open(&dir)
+        .unwrap()
+        .check_rewards(|_| range(0.0, 9.0));
+    let at = check.non_finite.unwrap();
+    assert_eq!((at.episode, at.step), (1, 1));
+    assert!(at.reward.is_nan());
+}
+
+#[test]
+fn the_writer_refuses_rewards_outside_the_task_range_unless_clipping() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rewards = [0.25, 4.0, -3.0, 1.0];
+    let ep = |task| Episode {
+        observations: &[0.0; 15],
+        actions: &[0.0; 4],
+        rewards: &rewards,
+        terminated: &[false; 4],
+        truncated: &[false; 4],
+        task,
+    };
+    let bounds = vec![
+        ("suite/a".to_string(), range(0.0, 1.0)),
+        ("suite/b".to_string(), range(-5.0, 5.0)),
+    ];
+    let mut w = Writer::create(&tmp.path().join("strict"), 3, 1, 2).unwrap();
+    w.bound_rewards(bounds.clone(), false).unwrap();
+    w.episode(&ep(1)).unwrap();
+    let err = w.episode(&ep(0)).unwrap_err();
+    assert!(
+        err.starts_with("key 'rewards': step 1 is 4, outside the range [0, 1] of suite/a")
+            && err.contains("2 of the episode's 4 rewards")
+            && err.contains("--clip-rewards"),
+        "{err}"
+    );
+    let err = w.bound_rewards(bounds[..1].to_vec(), false).unwrap_err();
+    assert!(err.contains("1 reward ranges for 2 task slots"), "{err}");
+
+    let dir = tmp.path().join("clipped");
+    let mut w = Writer::create(&dir, 3, 1, 2).unwrap();
+    w.bound_rewards(bounds, true).unwrap();
+    w.episode(&ep(0)).unwrap();
+    w.episode(&ep(1)).unwrap();
+    let meta = w.finish(None, Provenance::default()).unwrap();
+    assert_eq!(meta.clipped_rewards, 2, "task a's two, none of task b's");
+    let data = Dataset::open(&dir).unwrap();
+    assert_eq!(data.meta.clipped_rewards, 2);
+    let stored: Vec<f64> = (0..8).map(|i| data.transition(i).reward).collect();
+    assert_eq!(stored, [0.25, 1.0, 0.0, 1.0, 0.25, 4.0, -3.0, 1.0]);
+}
+
+/// A datasets's `meta.json` alone, and older ones without `clipped_rewards`.
+#[test]
+fn read_meta_reads_only_meta_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("data");
+    let meta = write_rewards(&dir, &[vec![0.0]], 1);
+    fs::remove_file(dir.join("observations.f32")).unwrap();
+    assert_eq!(read_meta(&dir).unwrap(), meta);
+    let path = dir.join("meta.json");
+    let text = fs::read_to_string(&path).unwrap();
+    fs::write(&path, text.replace("\"clipped_rewards\": 0,", "")).unwrap();
+    assert_eq!(read_meta(&dir).unwrap().clipped_rewards, 0);
+    fs::write(&path, "{").unwrap();
+    let err = read_meta(&dir).unwrap_err();
+    assert!(err.starts_with(&format!("{}: ", path.display())), "{err}");
+    let err = read_meta(&tmp.path().join("none")).unwrap_err();
+    assert!(err.contains("not a dataset"), "{err}");
+}
+
+/// The run's task range at load (`train::run`, native Pendulum: `[−16.27…, 0]`): a reward
+/// above it stops the run naming the episode and step; `train.clip_rewards` clips and
+/// counts (run.json); a NaN reward stops it either way.
+#[test]
+fn a_run_checks_offline_rewards_against_the_task_range() {
+    use crate::config::Config;
+    use crate::nets::MlpShape;
+    use crate::train::{RunSpec, run};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("data");
+    let mut rewards = vec![vec![-1.0; 5], vec![-2.0; 6], vec![-0.5; 4]];
+    rewards[1][3] = 0.5;
+    rewards[2][0] = 2.0;
+    rewards[2][2] = -20.0;
+    write_rewards(&dir, &rewards, 1);
+    let spec = |clip: bool, name: &str| {
+        let mut config = Config::preset("pendulum").unwrap();
+        config.agent.batch_size = 8;
+        config.agent.actor = MlpShape { width: 8, depth: 2 };
+        config.agent.critic = MlpShape { width: 8, depth: 2 };
+        let t = &mut config.train;
+        t.protocol = "offline".into();
+        t.offline_data = Some(dir.display().to_string());
+        t.clip_rewards = clip;
+        (t.total_steps, t.eval_every, t.eval_episodes) = (4, 4, 1);
+        t.checkpoint_every = 4;
+        RunSpec {
+            config,
+            env: "pendulum".into(),
+            seed: 0,
+            out: tmp.path().join(name),
+            device: burn::tensor::Device::flex(),
+            stop_after: None,
+        }
+    };
+    let err = run(&spec(false, "strict"), false, &mut |_| {}).unwrap_err();
+    assert!(
+        err.starts_with(&format!(
+            "{}: episode 1 step 3: reward 0.5 is outside the range [{}, 0] of pendulum",
+            dir.display(),
+            -crate::env::pendulum::WORST_REWARD
+        )) && err.contains("3 of its 15 rewards")
+            && err.contains("set train.clip_rewards = true"),
+        "{err}"
+    );
+    assert!(!err.contains('\n'), "one line: {err}");
+
+    let out = tmp.path().join("clipped");
+    run(&spec(true, "clipped"), false, &mut |_| {}).unwrap();
+    let run_json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run_json["offline_clipped_rewards"], 3);
+
+    damage_reward(&dir, 7, f64::NAN);
+    for clip in [false, true] {
+        let err = run(&spec(clip, &format!("nan-{clip}")), false, &mut |_| {}).unwrap_err();
+        assert!(
+            err.contains("episode 1 step 2: reward NaN is not finite"),
+            "clip {clip}: {err}"
+        );
+    }
 }

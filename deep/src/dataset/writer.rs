@@ -3,9 +3,11 @@
 //! the directory, so an interrupted import never leaves something that opens as complete.
 
 use super::{FORMAT, Meta, Provenance, TERMINATED, TRUNCATED};
+use std::borrow::Cow;
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use successrl_tabular::reward_range::RewardRange;
 
 /// One episode of `T` steps as the importers hand it over.
 pub struct Episode<'a> {
@@ -29,6 +31,10 @@ pub struct Writer {
     episodes: usize,
     transitions: u64,
     clipped_actions: u64,
+    /// Per task slot, the task's name and reward range, where the importer knows them.
+    reward_bounds: Option<Vec<(String, RewardRange)>>,
+    clip_rewards: bool,
+    clipped_rewards: u64,
 }
 
 /// Where an unfinished dataset `dir` is written.
@@ -97,9 +103,34 @@ impl Writer {
             episodes: 0,
             transitions: 0,
             clipped_actions: 0,
+            reward_bounds: None,
+            clip_rewards: false,
+            clipped_rewards: 0,
         };
         w.put(4, &0u64.to_le_bytes())?;
         Ok(w)
+    }
+
+    /// Checks every reward against its task slot's `[−R₋, R₊]` (`bounds[task]`: name and
+    /// range): outside it the Ps⁺ target of Eq. (6) leaves `[0, 1]`, so an episode with
+    /// such a reward is an error naming the step, or with `clip` it is clipped into the
+    /// range and counted (`clipped_rewards` in meta.json).
+    pub fn bound_rewards(
+        &mut self,
+        bounds: Vec<(String, RewardRange)>,
+        clip: bool,
+    ) -> Result<(), String> {
+        if bounds.len() != self.tasks {
+            return Err(format!(
+                "{}: {} reward ranges for {} task slots",
+                self.out.display(),
+                bounds.len(),
+                self.tasks
+            ));
+        }
+        self.reward_bounds = Some(bounds);
+        self.clip_rewards = clip;
+        Ok(())
     }
 
     fn put(&mut self, file: usize, bytes: &[u8]) -> Result<(), String> {
@@ -132,9 +163,24 @@ impl Writer {
         let outside = ep.actions.iter().filter(|a| a.abs() > 1.0).count();
         let actions: Vec<f32> = ep.actions.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
         self.clipped_actions += outside as u64;
+        // `check` refused rewards outside the range unless clipping was asked for.
+        let rewards = match &self.reward_bounds {
+            Some(bounds) if self.clip_rewards => {
+                let range = bounds[ep.task as usize].1;
+                let inside = |r: &f64| (range.lo..=range.hi).contains(r);
+                self.clipped_rewards += ep.rewards.iter().filter(|r| !inside(r)).count() as u64;
+                Cow::Owned(
+                    ep.rewards
+                        .iter()
+                        .map(|r| r.clamp(range.lo, range.hi))
+                        .collect(),
+                )
+            }
+            _ => Cow::Borrowed(ep.rewards),
+        };
         self.put(0, bytemuck::cast_slice(ep.observations))?;
         self.put(1, bytemuck::cast_slice(&actions))?;
-        self.put(2, bytemuck::cast_slice(ep.rewards))?;
+        self.put(2, bytemuck::cast_slice(&rewards))?;
         self.put(3, &flags)?;
         self.transitions += ep.rewards.len() as u64;
         self.put(4, &self.transitions.to_le_bytes())?;
@@ -170,6 +216,21 @@ impl Writer {
         }
         if let Some(i) = ep.rewards.iter().position(|r| !r.is_finite()) {
             return Err(format!("key 'rewards': step {i} is {}", ep.rewards[i]));
+        }
+        if let Some(bounds) = &self.reward_bounds
+            && !self.clip_rewards
+        {
+            let (task, range) = &bounds[ep.task as usize];
+            let inside = |r: &f64| (range.lo..=range.hi).contains(r);
+            if let Some(i) = ep.rewards.iter().position(|r| !inside(r)) {
+                let outside = ep.rewards.iter().filter(|r| !inside(r)).count();
+                return Err(format!(
+                    "key 'rewards': step {i} is {}, outside the range [{}, {}] of {task} \
+                     ({outside} of the episode's {t} rewards are; import with --clip-rewards \
+                     to clip and count them)",
+                    ep.rewards[i], range.lo, range.hi
+                ));
+            }
         }
         let width = [
             ("observations", ep.observations, self.obs_dim),
@@ -225,6 +286,7 @@ impl Writer {
             transitions: self.transitions as usize,
             tasks: self.tasks,
             clipped_actions: self.clipped_actions,
+            clipped_rewards: self.clipped_rewards,
             task,
             source,
         };

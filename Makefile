@@ -78,24 +78,22 @@ bench-bridge: build setup
 	./target/release/successrl bench bridge --steps 20000 --reps 7
 
 ## `make figures`: the tabular figures, a deep comparison of every rule, and the report
-## (Tables 4–6 layout, Figures 2–4) from those runs. SCALE=embedded (default): every rule
-## on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on 2
-## cores. SCALE=paper: the protocol of Appendix A (presets d4rl, exorl; 4 seeds) on the
-## real simulators, which needs a dataset in data/<suite>/<task> (`successrl data import`) and far more
-## compute. Runs are resumable: re-running continues unfinished runs and skips done ones.
+## (Tables 4–6 layout, Figures 2–4) from those runs. The deep runs are sweep specs
+## (configs/sweeps/; `successrl sweep SPEC --list` prints their runs), which also give the
+## report its agents' labels and column order. SCALE=embedded (default): `embedded`, every
+## rule on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on
+## 2 cores. SCALE=paper: `paper-d4rl` (130 runs) and `paper-exorl` (72 runs), the protocol
+## of Appendix A on the real simulators, which needs datasets in data/<suite>/<task>
+## (`successrl data import`) and far more compute; `paper-mt80` joins once the multitask
+## agent exists. Runs are resumable: re-running continues unfinished runs and skips done ones.
 SCALE ?= embedded
 RUNS ?= runs/figures-$(SCALE)
 JOBS ?= 2
 BIN := ./target/release/successrl
-# name:rule:config-overrides (optional), one per agent of the comparison
-AGENTS := td:td: hl-gauss:hl-gauss: c51:c51: psplus:psplus: psplus-log:psplus-log: \
-  psplus-beta-nu4:psplus-beta:configs/report/nu4.toml psplus-beta-nu8:psplus-beta:configs/report/nu8.toml
 ifeq ($(SCALE),paper)
-SEEDS ?= 0 1 2 3
-ENVS ?= $(foreach t,hammer pen pointmaze halfcheetah hopper,d4rl/$(t)) $(foreach t,cheetah-run quadruped-run walker-run,exorl/$(t))
+SWEEPS ?= paper-d4rl paper-exorl
 else
-SEEDS ?= 0 1 2
-ENVS ?= pendulum
+SWEEPS ?= embedded
 endif
 
 .PHONY: figures figures-tabular figures-deep
@@ -106,15 +104,9 @@ figures-tabular: build
 	for c in configs/tabular/*.toml; do $(BIN) ablate $$c || exit 1; done
 
 figures-deep: build $(if $(filter paper,$(SCALE)),setup)
-	@for env in $(ENVS); do for agent in $(AGENTS); do for seed in $(SEEDS); do \
-	  name=$${agent%%:*}; rest=$${agent#*:}; args="--rule $${rest%%:*}"; \
-	  cfg=$${rest#*:}; [ -n "$$cfg" ] && args="$$args --config $$cfg"; \
-	  out=$(RUNS)/$$env/$$name/seed$$seed; \
-	  case $$env in */*) where="--suite $${env%%/*} --task $${env#*/} --preset $${env%%/*} --offline-data data/$$env";; \
-	    *) where="--env $$env";; esac; \
-	  resume=; [ -d $$out/checkpoint ] && resume=--resume; \
-	  echo "$(BIN) train $$args $$where --seed $$seed --out $$out $$resume"; \
-	done; done; done | xargs -P $(JOBS) -I{} sh -c '{} > /dev/null || { echo "failed: {}"; exit 255; }'
+	for s in $(SWEEPS); do \
+	  $(BIN) sweep configs/sweeps/$$s.toml --run --jobs $(JOBS) --out $(RUNS)/$$s || exit 1; \
+	done
 
 clean:
 	$(CARGO) clean

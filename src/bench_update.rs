@@ -100,9 +100,11 @@ pub fn run(args: &UpdateBench) -> CliResult {
     if let Some(k) = args.bins {
         a.bins = k;
     }
-    if args.precision == "bf16" {
-        a.matmul_precision = successrl_deep::nets::Precision::Bf16;
-    }
+    // The presets' `auto` would pick by backend; the benchmark's flag says it outright.
+    a.matmul_precision = match args.precision.as_str() {
+        "bf16" => successrl_deep::config::MatmulPrecision::Bf16,
+        _ => successrl_deep::config::MatmulPrecision::F32,
+    };
     if a.rule == "psplus-beta" {
         a.n_step = 1;
     }

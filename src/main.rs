@@ -18,6 +18,7 @@ mod plot;
 mod plot_bars;
 mod report;
 mod solve;
+mod sweep;
 mod targets;
 mod tasks;
 mod train;
@@ -76,6 +77,8 @@ enum Command {
     },
     /// Train a deep SAC-style agent with one value-learning rule (resumable).
     Train(train::TrainArgs),
+    /// The runs of one of the paper's tables from a sweep spec: list them, or train them.
+    Sweep(sweep::SweepArgs),
     /// Offline datasets: import (Minari, ExORL, TD-MPC2), inspect, collect.
     #[command(subcommand)]
     Data(data::DataCommand),
@@ -107,6 +110,7 @@ fn main() -> ExitCode {
         Command::Targets(args) => targets::run(&args),
         Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
         Command::Train(args) => train::run_train(&args),
+        Command::Sweep(args) => sweep::run(&args),
         Command::Data(cmd) => data::run(&cmd),
         Command::Tasks(args) => tasks::run(&args),
         Command::Report(args) => report::run(&args),

@@ -2,15 +2,18 @@
 //! bar showing steps/s and the last returns.
 
 use crate::error::{CliError, CliResult};
-use clap::Args;
+use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use successrl_deep::config::Config;
+use successrl_deep::config::{self, Config};
 use successrl_deep::env::suites;
 use successrl_deep::train::{Progress, RunSpec, run};
 
-#[derive(Args)]
+/// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
+/// parsing them.
+#[derive(Parser)]
+#[command(name = "train")]
 pub struct TrainArgs {
     /// Value-learning rule: td, hl-gauss, c51, psplus, psplus-log, psplus-beta.
     #[arg(long)]
@@ -50,55 +53,14 @@ pub struct TrainArgs {
     /// Continue the run in --out from its latest checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Config keys set on the command line, over the preset and --config:
+    /// `agent.batch_size=64 train.eval_every=500` (values are TOML; bare words are strings).
+    #[arg(value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
 }
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
-    let mut config = Config::preset(&args.preset).map_err(CliError)?;
-    // The file's keys and --offline-data go over the preset in one layer, so the checks
-    // see them together (an offline protocol in the file needs the data of the flag).
-    let mut layer = toml::Table::new();
-    let mut origin = "--offline-data".to_string();
-    if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
-        layer =
-            toml::from_str(&text).map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
-        origin = path.display().to_string();
-    }
-    if let Some(path) = &args.offline_data {
-        let train = layer
-            .entry("train")
-            .or_insert_with(|| toml::Table::new().into());
-        if let Some(t) = train.as_table_mut() {
-            t.insert("offline_data".into(), path.display().to_string().into());
-        }
-    }
-    if !layer.is_empty() {
-        let text = toml::to_string(&layer).map_err(|e| CliError::new(e.to_string()))?;
-        config = config.with_overrides(&text, &origin).map_err(CliError)?;
-    }
-    config.agent.rule = args.rule.clone();
-    let env = match (&args.suite, &args.task) {
-        (Some(suite), Some(task)) => {
-            let task = suites::find(suite, task).map_err(CliError)?;
-            if let Some(gamma) = task.discount {
-                // MT80 tasks carry their own discount (TD-MPC2's rule from the episode length).
-                eprintln!(
-                    "agent.gamma = {gamma} (the discount of {})",
-                    task.env_name()
-                );
-                config.agent.gamma = gamma;
-            }
-            task.env_name()
-        }
-        _ => args.env.clone(),
-    };
-    if let Some(steps) = args.steps {
-        config.train.total_steps = steps;
-    }
-    config
-        .validate()
-        .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
+    let (config, env) = compose(args)?;
     let out = args
         .out
         .clone()
@@ -143,4 +105,68 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         None => println!("{} steps; run in {}", summary.steps, out.display()),
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The run's config and environment name from the flags: the preset, then one layer of the
+/// --config file's keys, --offline-data and the KEY=VALUE overrides (checked together, so
+/// an offline protocol in the file may take its data from the flag), then --rule, the
+/// task's discount, --steps and the backend's matmul precision.
+pub fn compose(args: &TrainArgs) -> Result<(Config, String), CliError> {
+    let mut config = Config::preset(&args.preset).map_err(CliError)?;
+    // The file's keys and --offline-data go over the preset in one layer, so the checks
+    // see them together (an offline protocol in the file needs the data of the flag).
+    let mut layer = toml::Table::new();
+    let mut origin = "--offline-data".to_string();
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+        layer =
+            toml::from_str(&text).map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+        origin = path.display().to_string();
+    }
+    let assigned = config::assignments(&args.overrides).map_err(CliError)?;
+    if !assigned.is_empty() {
+        origin = match &args.config {
+            Some(path) => format!("{} and the command line", path.display()),
+            None => "the command line".into(),
+        };
+    }
+    config::merge(&mut layer, assigned);
+    if let Some(path) = &args.offline_data {
+        let train = layer
+            .entry("train")
+            .or_insert_with(|| toml::Table::new().into());
+        if let Some(t) = train.as_table_mut() {
+            t.insert("offline_data".into(), path.display().to_string().into());
+        }
+    }
+    if !layer.is_empty() {
+        let text = toml::to_string(&layer).map_err(|e| CliError::new(e.to_string()))?;
+        config = config.with_overrides(&text, &origin).map_err(CliError)?;
+    }
+    config.agent.rule = args.rule.clone();
+    let env = match (&args.suite, &args.task) {
+        (Some(suite), Some(task)) => {
+            let task = suites::find(suite, task).map_err(CliError)?;
+            let gamma = config.agent.discount_on(task.discount);
+            if gamma != config.agent.gamma {
+                // agent.task_discount: TD-MPC2's per-task rule from the episode length.
+                eprintln!(
+                    "agent.gamma = {gamma} (the task discount of {})",
+                    task.env_name()
+                );
+                config.agent.gamma = gamma;
+            }
+            task.env_name()
+        }
+        _ => args.env.clone(),
+    };
+    if let Some(steps) = args.steps {
+        config.train.total_steps = steps;
+    }
+    config.agent.matmul_precision = config.agent.matmul_precision.resolved(&args.backend);
+    config
+        .validate()
+        .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
+    Ok((config, env))
 }

@@ -106,21 +106,33 @@ fn bad_input_is_one_error_line() {
     assert!(e.contains("bad.toml") && e.contains("learning_rat"), "{e}");
 }
 
+/// A Meta-World task of MT80 trains with the paper's γ = 0.99 (Appendix A.3), not
+/// TD-MPC2's 0.95 for 100-step episodes, unless `agent.task_discount=true` asks for it.
 #[test]
-fn a_suite_task_trains_on_the_real_simulator() {
+fn a_suite_task_trains_on_the_real_simulator_with_the_papers_discount() {
+    let gamma = |dir: &Path| {
+        let config = std::fs::read_to_string(dir.join("run/config.toml")).unwrap();
+        let line = config.lines().find(|l| l.starts_with("gamma = ")).unwrap();
+        line["gamma = ".len()..].parse::<f64>().unwrap()
+    };
+    let task = ["--suite", "mt80", "--task", "mw-reach"];
+    let dir = tempfile::tempdir().unwrap();
+    let o = train(dir.path(), "psplus", "150", &task);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(metric_rows(dir.path()), 2);
+    assert_eq!(gamma(dir.path()), 0.99);
+    assert!(!stderr(&o).contains("task discount"), "{}", stderr(&o));
+
     let dir = tempfile::tempdir().unwrap();
     let o = train(
         dir.path(),
         "psplus",
         "150",
-        &["--suite", "mt80", "--task", "cartpole-swingup"],
+        &[&task[..], &["agent.task_discount=true"]].concat(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    // MT80 tasks bring their own discount (TD-MPC2's rule: 500 steps → 0.99).
-    assert!(stderr(&o).contains("agent.gamma = 0.99"), "{}", stderr(&o));
-    assert_eq!(metric_rows(dir.path()), 2);
-    let config = std::fs::read_to_string(dir.path().join("run/config.toml")).unwrap();
-    assert!(config.contains("gamma = 0.99"), "{config}");
+    assert_eq!(gamma(dir.path()), 0.95);
+    assert!(stderr(&o).contains("agent.gamma = 0.95"), "{}", stderr(&o));
 }
 
 #[test]

@@ -171,7 +171,7 @@ impl Agent {
             0
         };
         let (obs, act) = (spec.obs_dim + embed, spec.action_dim);
-        let precision = config.matmul_precision;
+        let precision = config.matmul_precision.precision()?;
         let (mut actors, mut critics, mut embeddings) = (vec![], vec![], vec![]);
         for rng in rngs.iter_mut() {
             actors.push(Actor::new(

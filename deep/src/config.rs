@@ -42,14 +42,68 @@ pub struct AgentConfig {
     pub grad_clip_norm: Option<f64>,
     /// Task-embedding width of multitask runs (96 on MT80).
     pub task_embedding_dim: usize,
-    /// `f32` or `bf16` matrix products in the dense layers (Appendix A.2's bf16 forward
-    /// pass on GPUs; see [`Precision`]).
+    /// `f32`, `bf16` or `auto` matrix products in the dense layers (Appendix A.2's bf16
+    /// forward pass; see [`MatmulPrecision`]).
     #[serde(default)]
-    pub matmul_precision: Precision,
+    pub matmul_precision: MatmulPrecision,
+    /// `true`: TD-MPC2's per-task discount from the episode length
+    /// ([`crate::env::suites::tdmpc2_discount`], 0.95 on Meta-World, 0.99 on DMC) replaces
+    /// `gamma` on tasks whose suite defines one (MT80). The paper uses γ = 0.99 for every
+    /// agent and task (Appendix A.3), hence the default `false`.
+    #[serde(default)]
+    pub task_discount: bool,
     /// Record the update once as a device graph and replay it (CUDA graphs on the `cuda`
     /// backend; ignored by backends without graphs; see [`crate::capture`]).
     #[serde(default)]
     pub capture_update: bool,
+}
+
+impl AgentConfig {
+    /// γ of a run on a task whose suite gives it the discount `task_discount` (MT80's
+    /// TD-MPC2 rule): `gamma` (Appendix A.3), unless `agent.task_discount` asks for the
+    /// task's own.
+    pub fn discount_on(&self, task_discount: Option<f64>) -> f64 {
+        match task_discount {
+            Some(g) if self.task_discount => g,
+            _ => self.gamma,
+        }
+    }
+}
+
+/// `agent.matmul_precision`. The paper's forward pass runs in bf16 (Appendix A.2);
+/// `auto` (the paper presets' value) takes bf16 on the GPU backends (`cuda`, `tch-cuda`)
+/// and f32 on the CPU ones, which have no bf16 matrix units (a bf16 product there is an
+/// f32 product plus two casts). A run resolves `auto` when it starts and records the
+/// precision it used in its `config.toml`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MatmulPrecision {
+    #[default]
+    F32,
+    Bf16,
+    Auto,
+}
+
+impl MatmulPrecision {
+    /// The precision on the backend named `backend` (`successrl train --backend`).
+    pub fn resolved(self, backend: &str) -> Self {
+        match self {
+            Self::Auto if matches!(backend, "cuda" | "tch-cuda") => Self::Bf16,
+            Self::Auto => Self::F32,
+            other => other,
+        }
+    }
+
+    /// The dense layers' number format; `auto` must have been resolved first.
+    pub fn precision(self) -> Result<Precision, String> {
+        match self {
+            Self::F32 => Ok(Precision::F32),
+            Self::Bf16 => Ok(Precision::Bf16),
+            Self::Auto => Err("agent.matmul_precision = \"auto\" is resolved against the \
+                               backend when a run starts (MatmulPrecision::resolved)"
+                .into()),
+        }
+    }
 }
 
 /// The training protocol and its bookkeeping.
@@ -109,7 +163,7 @@ impl Config {
 
     /// Parses a complete config; `origin` names the text in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, String> {
-        let config: Self = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
+        let config: Self = toml::from_str(text).map_err(|e| toml_error(origin, text, &e))?;
         config.validate().map_err(|e| format!("{origin}: {e}"))?;
         Ok(config)
     }
@@ -117,10 +171,17 @@ impl Config {
     /// `overrides` (TOML, any subset of keys) laid over this config.
     pub fn with_overrides(self, overrides: &str, origin: &str) -> Result<Self, String> {
         let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
-        let over: toml::Table = toml::from_str(overrides).map_err(|e| format!("{origin}: {e}"))?;
+        let over: toml::Table =
+            toml::from_str(overrides).map_err(|e| toml_error(origin, overrides, &e))?;
         merge(&mut base, over);
-        let text = toml::to_string(&base).map_err(|e| e.to_string())?;
-        Self::parse(&text, origin)
+        // The merged text's line numbers are not the user's: name the key, not a line.
+        let config: Self = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                format!("{origin}: {}", e.message().trim().replace('\n', " "))
+            })?;
+        config.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(config)
     }
 
     /// Checks values that parse but cannot run, naming the key.
@@ -195,7 +256,55 @@ impl Config {
     }
 }
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
+/// Command-line assignments `KEY=VALUE` (`agent.batch_size=64`, `train.protocol=rlpd`,
+/// `agent.actor={width=64,depth=2}`) as one TOML layer for [`Config::with_overrides`]. VALUE
+/// is read as a TOML value (number, boolean, array, inline table), and as a string when it
+/// is not one, so paths and names need no quotes.
+pub fn assignments(items: &[String]) -> Result<toml::Table, String> {
+    let mut layer = toml::Table::new();
+    for item in items {
+        let (key, value) = item
+            .split_once('=')
+            .ok_or_else(|| format!("`{item}`: expected KEY=VALUE, e.g. agent.batch_size=64"))?;
+        let path: Vec<&str> = key.trim().split('.').collect();
+        if path.iter().any(|p| p.is_empty()) {
+            return Err(format!("`{item}`: empty key part in `{key}`"));
+        }
+        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => t.remove("v").expect("the key just parsed"),
+            Err(_) => toml::Value::String(value.to_string()),
+        };
+        let (last, parents) = path.split_last().expect("split gives one part");
+        let mut table = &mut layer;
+        for p in parents {
+            let entry = table
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Table::new().into());
+            table = entry
+                .as_table_mut()
+                .ok_or_else(|| format!("`{item}`: `{p}` was given a value above"))?;
+        }
+        table.insert(last.to_string(), value);
+    }
+    Ok(layer)
+}
+
+/// A TOML error as one line, `origin: line N: message` (toml's own display spans several
+/// lines with a source excerpt).
+pub fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> String {
+    let line = e
+        .span()
+        .and_then(|s| text.get(..s.start))
+        .map(|before| before.matches('\n').count() + 1);
+    let message = e.message().trim().replace('\n', " ");
+    match line {
+        Some(l) => format!("{origin}: line {l}: {message}"),
+        None => format!("{origin}: {message}"),
+    }
+}
+
+/// Lays `over` into `base`, table by table (a key of `over` replaces the same key).
+pub fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
@@ -273,6 +382,42 @@ mod tests {
         Config::preset("pendulum").unwrap();
     }
 
+    /// Appendix A.3: γ = 0.99 for every agent, MT80 included; TD-MPC2's per-task rule
+    /// (0.95 on Meta-World's 100-step episodes) only when asked for.
+    #[test]
+    fn mt80_discount_is_the_papers_unless_the_task_rule_is_asked_for() {
+        let mt80 = Config::preset("mt80").unwrap().agent;
+        let reach = crate::env::suites::find("mt80", "mw-reach").unwrap();
+        assert_eq!(reach.discount, Some(0.95));
+        assert!(!mt80.task_discount);
+        assert_eq!(mt80.discount_on(reach.discount), 0.99);
+        let per_task = AgentConfig {
+            task_discount: true,
+            ..mt80
+        };
+        assert_eq!(per_task.discount_on(reach.discount), 0.95);
+        assert_eq!(
+            per_task.discount_on(None),
+            0.99,
+            "suites without a task discount"
+        );
+    }
+
+    /// The paper presets train with a bf16 forward pass on GPUs (Appendix A.2), f32 on CPU.
+    #[test]
+    fn paper_presets_take_bf16_on_gpu_backends_only() {
+        for name in ["d4rl", "exorl", "mt80"] {
+            let p = Config::preset(name).unwrap().agent.matmul_precision;
+            assert_eq!(p, MatmulPrecision::Auto, "{name}");
+            assert_eq!(p.resolved("cuda").precision(), Ok(Precision::Bf16));
+            assert_eq!(p.resolved("tch-cuda").precision(), Ok(Precision::Bf16));
+            assert_eq!(p.resolved("flex").precision(), Ok(Precision::F32));
+            assert!(p.precision().is_err(), "unresolved auto is refused");
+        }
+        let forced = MatmulPrecision::F32.resolved("cuda");
+        assert_eq!(forced, MatmulPrecision::F32, "an explicit choice stays");
+    }
+
     #[test]
     fn overrides_replace_keys_and_unknown_keys_are_named() {
         let c = Config::preset("pendulum").unwrap();
@@ -309,5 +454,39 @@ mod tests {
             .unwrap_err();
         assert!(err.contains("offline_data"), "{err}");
         assert!(Config::preset("atari").unwrap_err().contains("pendulum"));
+    }
+
+    #[test]
+    fn command_line_assignments_are_typed_toml_or_strings() {
+        let items = [
+            "agent.batch_size=64",
+            "agent.actor={width=32,depth=2}",
+            "train.offline_data=data/d4rl/pen",
+            "agent.grad_clip_norm=1e2",
+            "agent.capture_update=true",
+        ]
+        .map(String::from);
+        let layer = assignments(&items).unwrap();
+        let text = toml::to_string(&layer).unwrap();
+        let c = Config::preset("pendulum")
+            .unwrap()
+            .with_overrides(&text, "command line")
+            .unwrap();
+        assert_eq!((c.agent.batch_size, c.agent.actor.width), (64, 32));
+        assert_eq!(c.train.offline_data.as_deref(), Some("data/d4rl/pen"));
+        assert_eq!(c.agent.grad_clip_norm, Some(100.0));
+        assert!(c.agent.capture_update);
+        for bad in ["agent.batch_size", "agent..bins=3", "=3"] {
+            let e = assignments(&[bad.to_string()]).unwrap_err();
+            assert!(e.contains(bad), "{e}");
+        }
+        let e = assignments(&["agent=1".into(), "agent.bins=3".into()]).unwrap_err();
+        assert!(e.contains("agent.bins=3"), "{e}");
+        let layer = assignments(&["agent.batch=3".into()]).unwrap();
+        let e = Config::preset("pendulum")
+            .unwrap()
+            .with_overrides(&toml::to_string(&layer).unwrap(), "command line")
+            .unwrap_err();
+        assert!(e.contains("command line") && e.contains("batch"), "{e}");
     }
 }

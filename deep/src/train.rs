@@ -179,6 +179,9 @@ pub fn run(
             ));
         }
         check_same_agent(out, cfg)?;
+        // The `[train]` keys may change on resume (a longer total_steps): the stored config
+        // says what the run now is, so `report` scores it at its new last step.
+        write_config(out, cfg)?;
         agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
         replay = Replay::load(&dir.join("replay.bin"))?;
         rng = state.rng.restore()?;
@@ -195,8 +198,7 @@ pub fn run(
                 out.display()
             ));
         }
-        let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
-        fs::write(out.join("config.toml"), text).map_err(|e| format!("{}: {e}", out.display()))?;
+        write_config(out, cfg)?;
         let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
         if let Some(data) = &offline {
             // The offline rewards clipped at load (the metrics' `clipped_rewards` counts
@@ -280,8 +282,11 @@ pub fn run(
             }
         }
 
-        // 2. Sample a batch (RLPD: half offline, half online) and update.
-        let ready = !online || replay.len >= t.random_steps.max(1);
+        // 2. Sample a batch (RLPD: half offline, half online) and update. Online batches
+        // wait for the random warm-up and for a replay that holds at least their online
+        // rows: a smaller one would repeat a handful of transitions across the batch (the
+        // first online steps of `offline-online`, where `random_steps` is 0).
+        let ready = ready(cfg, online, replay.len, offline.is_some());
         if ready {
             let batch = sample(&replay, offline.as_ref(), online, cfg, &mut rng);
             match agent.update(&batch, &mut rng) {
@@ -378,6 +383,12 @@ fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
             now.get(key).map_or("nothing".into(), |x| x.to_string())
         )),
     }
+}
+
+fn write_config(out: &Path, cfg: &Config) -> Result<(), String> {
+    let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
+    let path = out.join("config.toml");
+    fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// A run directory's resolved `config.toml`, and its path.
@@ -493,14 +504,37 @@ fn sample(
     match (offline, online) {
         (Some(data), false) => replay::sample(data, rows, n, rng),
         (Some(data), true) if cfg.train.offline_ratio > 0.0 => {
-            let from_offline = (rows as f64 * cfg.train.offline_ratio).round() as usize;
-            replay::sample(data, from_offline, n, rng).concat(replay.sample(
-                rows - from_offline,
+            let from_online = online_rows(cfg, true);
+            replay::sample(data, rows - from_online, n, rng).concat(replay.sample(
+                from_online,
                 n,
                 rng,
             ))
         }
         _ => replay.sample(rows, n, rng),
+    }
+}
+
+/// Whether this step updates: offline batches always; online ones once the replay holds
+/// `random_steps` and at least the batch's online rows.
+fn ready(cfg: &Config, online: bool, replay_len: usize, has_offline: bool) -> bool {
+    let need = cfg
+        .train
+        .random_steps
+        .max(online_rows(cfg, has_offline))
+        .max(1);
+    !online || replay_len >= need
+}
+
+/// The rows of an online batch drawn from the online replay: all of them, or with offline
+/// data the share `1 − offline_ratio` (RLPD's half; during `offline-online` fine-tuning
+/// `offline_ratio` says whether the offline data keeps being sampled).
+fn online_rows(cfg: &Config, has_offline: bool) -> usize {
+    let rows = cfg.agent.batch_size;
+    if has_offline && cfg.train.offline_ratio > 0.0 {
+        rows - (rows as f64 * cfg.train.offline_ratio).round() as usize
+    } else {
+        rows
     }
 }
 
@@ -730,6 +764,31 @@ mod tests {
         assert!(e.contains("clip_rewards"), "{e}");
         assert_eq!(bounded_reward(2.5, &spec(), true), Ok(2.0));
         assert_eq!(bounded_reward(-7.0, &spec(), true), Ok(-1.0));
+    }
+
+    /// ExORL's fine-tuning starts with an empty online replay and no random warm-up: no
+    /// update may draw a 1024-row batch from fewer transitions; RLPD needs its half.
+    #[test]
+    fn online_updates_wait_for_a_replay_that_holds_their_rows() {
+        let mut exorl = Config::preset("exorl").unwrap();
+        exorl.train.offline_data = Some("unused".into());
+        assert_eq!(exorl.train.random_steps, 0);
+        assert!(ready(&exorl, false, 0, true), "offline phase");
+        assert!(!ready(&exorl, true, 1, true));
+        assert!(!ready(&exorl, true, 1023, true));
+        assert!(ready(&exorl, true, 1024, true));
+        exorl.train.offline_ratio = 0.25;
+        assert_eq!(online_rows(&exorl, true), 768);
+        assert!(ready(&exorl, true, 768, true) && !ready(&exorl, true, 767, true));
+        let mut rlpd = Config::preset("d4rl").unwrap();
+        rlpd.train.random_steps = 0;
+        assert_eq!(online_rows(&rlpd, true), 128);
+        assert_eq!(
+            online_rows(&rlpd, false),
+            256,
+            "no offline data: all rows online"
+        );
+        assert!(!ready(&rlpd, true, 127, true) && ready(&rlpd, true, 128, true));
     }
 
     /// RLPD's batches: `offline_ratio` of the rows from the dataset (observations +1

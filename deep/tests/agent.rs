@@ -8,7 +8,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use successrl_deep::agent::{Agent, UpdateStats, resolve_rule};
-use successrl_deep::config::Config;
+use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::env::{Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Segments, Target};
 use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
@@ -418,7 +418,7 @@ fn bf16_matmuls_track_the_f32_update() {
     let replay = random_replay(1000, &mut ChaCha8Rng::seed_from_u64(11));
     let spec = Pendulum::new().spec().clone();
     for rule in ["psplus", "c51"] {
-        let run = |precision: Precision, init: u64| {
+        let run = |precision: MatmulPrecision, init: u64| {
             let mut config = small_config(rule);
             config.agent.matmul_precision = precision;
             let mut rng = ChaCha8Rng::seed_from_u64(init);
@@ -450,8 +450,8 @@ fn bf16_matmuls_track_the_f32_update() {
                 .sum::<f64>()
                 .sqrt()
         };
-        let (start, f32_end, f32_loss) = run(Precision::F32, 1);
-        let (_, bf16_end, bf16_loss) = run(Precision::Bf16, 1);
+        let (start, f32_end, f32_loss) = run(MatmulPrecision::F32, 1);
+        let (_, bf16_end, bf16_loss) = run(MatmulPrecision::Bf16, 1);
         let travelled = dist(&f32_end, &start);
         let apart = dist(&bf16_end, &f32_end);
         assert!(
@@ -463,7 +463,7 @@ fn bf16_matmuls_track_the_f32_update() {
             rel < 0.01,
             "{rule}: late critic loss {bf16_loss} vs {f32_loss}"
         );
-        let (_, other_end, _) = run(Precision::F32, 2);
+        let (_, other_end, _) = run(MatmulPrecision::F32, 2);
         assert!(
             dist(&other_end, &f32_end) > 4.0 * travelled,
             "{rule}: the control must be far"

@@ -5,7 +5,7 @@
 //! offline phase in grey), Figure 4 (β-KL at its ν floors beside Ps⁺).
 
 mod figures;
-mod paper;
+pub mod paper;
 mod runs;
 pub mod stats;
 mod tables;
@@ -47,6 +47,10 @@ pub struct Suite {
     pub steps: Vec<usize>,
     /// The last step of the offline phase, if any run had one.
     pub offline_until: Option<usize>,
+    /// (task, agent) → per-seed D4RL-normalised final scores, for the tasks with
+    /// reference scores (`reference_tasks`).
+    pub reference: BTreeMap<(String, Agent), Vec<f64>>,
+    pub reference_tasks: Vec<String>,
 }
 
 pub fn run(args: &ReportArgs) -> CliResult {
@@ -77,6 +81,14 @@ pub fn run(args: &ReportArgs) -> CliResult {
         write(&args.out, &format!("{stem}.tex"), &table.latex())?;
         index.push_str(&table.markdown());
         index.push('\n');
+        if let Some(table) = reference_table(suite, args) {
+            let stem = format!("table-{}-d4rl-score", suite.name);
+            write(&args.out, &format!("{stem}.md"), &table.markdown())?;
+            write(&args.out, &format!("{stem}.csv"), &table.csv())?;
+            write(&args.out, &format!("{stem}.tex"), &table.latex())?;
+            index.push_str(&table.markdown());
+            index.push('\n');
+        }
         if let Some(published) = paper::table(&suite.name).map_err(CliError)? {
             index.push_str("Published (the paper's Appendix B):\n\n");
             index.push_str(&published.markdown());
@@ -139,8 +151,21 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
     agents.dedup();
     let mut finals = BTreeMap::new();
     let mut curves = BTreeMap::new();
+    let mut reference = BTreeMap::new();
+    let mut reference_tasks = Vec::new();
     for task in &tasks {
         let task_runs: Vec<&Run> = runs.iter().filter(|r| &r.task == task).collect();
+        if !task_runs[0].prenormalised() && task_runs.iter().all(|r| r.ref_scores.is_some()) {
+            reference_tasks.push(task.clone());
+            for r in &task_runs {
+                let ret = r.final_point()?.eval_return;
+                let score = stats::d4rl_score(ret, r.ref_scores.expect("checked above"));
+                reference
+                    .entry((task.clone(), r.agent.clone()))
+                    .or_insert_with(Vec::new)
+                    .push(score);
+            }
+        }
         let raw_final = task_runs
             .iter()
             .map(|r| r.final_point().map(|p| r.score(p)))
@@ -187,6 +212,8 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
         curves,
         steps,
         offline_until,
+        reference,
+        reference_tasks,
     })
 }
 
@@ -210,38 +237,65 @@ pub fn aggregate(
     Some(stratified_bootstrap(&per_task?, resamples, seed))
 }
 
+/// Rows of per-task cells and a last row over all `tasks` (equal task weights).
+fn rows(
+    scores: &BTreeMap<(String, Agent), Vec<f64>>,
+    tasks: &[String],
+    agents: &[Agent],
+    total_label: &str,
+    args: &ReportArgs,
+) -> Vec<(String, Vec<Option<Cell>>)> {
+    let cells = |tasks: &[String]| {
+        agents
+            .iter()
+            .map(|a| aggregate(scores, tasks, a, args.resamples, args.seed).map(Cell::from))
+            .collect()
+    };
+    let mut rows: Vec<_> = tasks
+        .iter()
+        .map(|t| (t.clone(), cells(std::slice::from_ref(t))))
+        .collect();
+    rows.push((total_label.to_string(), cells(tasks)));
+    rows
+}
+
+/// The final returns as D4RL-normalised scores, beside the best-run normalisation of
+/// Appendix A.1, for the tasks with reference scores.
+fn reference_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
+    if suite.reference_tasks.is_empty() {
+        return None;
+    }
+    Some(Table {
+        title: format!(
+            "{}: D4RL-normalised score 100·(R − ref_min)/(ref_max − ref_min) (reference \
+             returns from each run's dataset metadata, else the task registry), 95% \
+             task-stratified bootstrap CIs",
+            suite.name
+        ),
+        agents: suite.agents.iter().map(|a| a.label.clone()).collect(),
+        rows: rows(
+            &suite.reference,
+            &suite.reference_tasks,
+            &suite.agents,
+            "Total",
+            args,
+        ),
+    })
+}
+
 fn table(suite: &Suite, args: &ReportArgs) -> Table {
     let total_label = if suite.name == "mt80" {
         "Normalized score"
     } else {
         "Total"
     };
-    let mut rows = Vec::new();
-    for task in &suite.tasks {
-        let cells = suite
-            .agents
-            .iter()
-            .map(|a| {
-                aggregate(
-                    &suite.finals,
-                    std::slice::from_ref(task),
-                    a,
-                    args.resamples,
-                    args.seed,
-                )
-                .map(Cell::from)
-            })
-            .collect();
-        rows.push((task.clone(), cells));
-    }
-    let totals = suite
-        .agents
-        .iter()
-        .map(|a| {
-            aggregate(&suite.finals, &suite.tasks, a, args.resamples, args.seed).map(Cell::from)
-        })
-        .collect();
-    rows.push((total_label.to_string(), totals));
+    let rows = rows(
+        &suite.finals,
+        &suite.tasks,
+        &suite.agents,
+        total_label,
+        args,
+    );
     let seeds: Vec<usize> = suite.finals.values().map(Vec::len).collect();
     let (lo, hi) = (
         seeds.iter().min().copied().unwrap_or(0),

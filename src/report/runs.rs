@@ -2,6 +2,7 @@
 //! task (from `run.json`), the agent (from `config.toml`: rule, bins, ν floor) and the
 //! evaluation curve (`metrics.csv`).
 
+use crate::sweep::{SPEC_FILE, Spec};
 use serde::Deserialize;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -28,19 +29,29 @@ pub struct Run {
     pub seed: u64,
     pub total_steps: usize,
     pub curve: Vec<Point>,
+    /// D4RL's reference returns `[min, max]` of the task: the run's Minari dataset's own
+    /// (`ref_min_score`/`ref_max_score` in its metadata), else the task registry's.
+    pub ref_scores: Option<[f64; 2]>,
 }
 
-/// An agent as the paper's tables name it; ordered as their columns.
+/// An agent as the paper's tables name it; ordered as their columns: a sweep's agents in
+/// the order of its spec, then agents of runs made outside a sweep in the paper's order of
+/// rules.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Agent {
-    rank: u8,
+    order: usize,
     bins: usize,
     /// ν floor × 1000 (β-KL only), so agents compare exactly.
     nu_milli: u64,
     pub label: String,
+    rule: String,
 }
 
+/// Column positions of agents named by no sweep come after any sweep's.
+const OUTSIDE_A_SWEEP: usize = 1 << 20;
+
 impl Agent {
+    /// The agent of a run made outside a sweep, from its config (rule, bins, ν floor).
     pub fn of(config: &Config) -> Result<Self, String> {
         let a = &config.agent;
         let (rank, label) = match a.rule.as_str() {
@@ -52,25 +63,36 @@ impl Agent {
             "psplus-beta" => (5, format!("Ps⁺ β-KL (ν={})", a.nu_floor)),
             other => return Err(format!("rule `{other}` has no column in the report")),
         };
-        let binned = matches!(rank, 1 | 2);
-        Ok(Self {
-            rank,
+        Ok(Self::new(OUTSIDE_A_SWEEP + rank, label, config))
+    }
+
+    /// Agent `index` of a sweep spec, under the spec's label.
+    pub fn in_sweep(index: usize, label: &str, config: &Config) -> Self {
+        Self::new(index, label.to_string(), config)
+    }
+
+    fn new(order: usize, label: String, config: &Config) -> Self {
+        let a = &config.agent;
+        let binned = matches!(a.rule.as_str(), "hl-gauss" | "c51");
+        Self {
+            order,
             bins: if binned { a.bins } else { 0 },
-            nu_milli: if rank == 5 {
+            nu_milli: if a.rule == "psplus-beta" {
                 (a.nu_floor * 1000.0).round() as u64
             } else {
                 0
             },
             label,
-        })
+            rule: a.rule.clone(),
+        }
     }
 
     pub fn is_beta_kl(&self) -> bool {
-        self.rank == 5
+        self.rule == "psplus-beta"
     }
 
     pub fn is_psplus(&self) -> bool {
-        self.rank == 3
+        self.rule == "psplus"
     }
 }
 
@@ -81,13 +103,24 @@ struct RunFile {
 }
 
 /// Every run (a directory with `run.json`) under `root`, sorted by suite, task, agent,
-/// seed.
+/// seed. Runs of a sweep (under a directory holding its `sweep.toml`) take their agent's
+/// label and column from the spec, so two agents of one rule (say, two learning rates)
+/// stay two columns.
 pub fn find(root: &Path) -> Result<Vec<Run>, String> {
-    let mut dirs = Vec::new();
-    walk(root, &mut dirs)?;
+    let (mut dirs, mut sweeps) = (Vec::new(), Vec::new());
+    walk(root, &mut dirs, &mut sweeps)?;
+    let mut named = std::collections::BTreeMap::new();
+    for dir in &sweeps {
+        let path = dir.join(SPEC_FILE);
+        let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let spec = Spec::parse(&text, &path.display().to_string())?;
+        for r in spec.runs(Some(dir))? {
+            named.insert(r.out, (r.agent_index, r.agent));
+        }
+    }
     let mut runs = dirs
         .iter()
-        .map(|d| read(d))
+        .map(|d| read(d, named.get(d)))
         .collect::<Result<Vec<_>, _>>()?;
     if runs.is_empty() {
         return Err(format!(
@@ -101,10 +134,13 @@ pub fn find(root: &Path) -> Result<Vec<Run>, String> {
     Ok(runs)
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
+fn walk(dir: &Path, out: &mut Vec<PathBuf>, sweeps: &mut Vec<PathBuf>) -> Result<(), String> {
     if dir.join("run.json").is_file() {
         out.push(dir.to_path_buf());
         return Ok(());
+    }
+    if dir.join(SPEC_FILE).is_file() {
+        sweeps.push(dir.to_path_buf());
     }
     let entries = fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut subdirs: Vec<PathBuf> = entries
@@ -114,12 +150,12 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
         .collect();
     subdirs.sort();
     for d in subdirs {
-        walk(&d, out)?;
+        walk(&d, out, sweeps)?;
     }
     Ok(())
 }
 
-fn read(dir: &Path) -> Result<Run, String> {
+fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     let at = |f: &str| dir.join(f);
     let text = |f: &str| fs::read_to_string(at(f)).map_err(|e| format!("{}: {e}", at(f).display()));
     let run: RunFile = serde_json::from_str(&text("run.json")?)
@@ -128,12 +164,26 @@ fn read(dir: &Path) -> Result<Run, String> {
         &text("config.toml")?,
         &at("config.toml").display().to_string(),
     )?;
-    let agent = Agent::of(&config).map_err(|e| format!("{}: {e}", at("config.toml").display()))?;
+    let agent = match in_sweep {
+        Some((index, label)) => Agent::in_sweep(*index, label, &config),
+        None => Agent::of(&config).map_err(|e| format!("{}: {e}", at("config.toml").display()))?,
+    };
     let (suite, task) = match run.env.split_once('/') {
         Some((s, t)) => (s.to_string(), t.to_string()),
         None => (run.env.clone(), run.env.clone()),
     };
+    let dataset = config
+        .train
+        .offline_data
+        .as_ref()
+        .and_then(|d| successrl_deep::dataset::read_meta(Path::new(d)).ok())
+        .and_then(|m| m.source.ref_min_score.zip(m.source.ref_max_score))
+        .map(|(lo, hi)| [lo, hi]);
+    let registry = successrl_deep::env::suites::find(&suite, &task)
+        .ok()
+        .and_then(|t| t.ref_scores);
     Ok(Run {
+        ref_scores: dataset.or(registry),
         curve: curve(&at("metrics.csv"))?,
         dir: dir.to_path_buf(),
         env: run.env,

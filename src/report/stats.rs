@@ -27,6 +27,12 @@ pub fn normalise(returns: &[f64], floor: f64) -> Vec<f64> {
         .collect()
 }
 
+/// D4RL's normalised score `100 (R − ref_min)/(ref_max − ref_min)` (Fu et al. 2020), the
+/// number other papers report for these tasks.
+pub fn d4rl_score(ret: f64, [min, max]: [f64; 2]) -> f64 {
+    100.0 * (ret - min) / (max - min)
+}
+
 /// The task-stratified bootstrap of Appendix A.1 over `tasks` = (task, per-seed scores):
 /// each of `resamples` draws resamples the seeds of every task with replacement,
 /// averages them per task, and averages the tasks with equal weight; the interval is

@@ -121,3 +121,80 @@ fn bad_run_directories_are_one_error_line() {
         "{e}"
     );
 }
+
+/// A D4RL run directory as `train` leaves it, written by hand: the report reads only
+/// `run.json`, `config.toml` and `metrics.csv`, so a final return can be chosen.
+fn d4rl_run(dir: &Path, task: &str, rule: &str, seed: u64, ret: f64, data: &Path) {
+    let out = dir.join(format!("runs/d4rl/{task}/{rule}/seed{seed}"));
+    std::fs::create_dir_all(&out).unwrap();
+    let run = format!("{{\"env\":\"d4rl/{task}\",\"seed\":{seed}}}\n");
+    std::fs::write(out.join("run.json"), run).unwrap();
+    let preset = include_str!("../configs/deep/d4rl.toml")
+        .replace("rule = \"psplus\"", &format!("rule = \"{rule}\""))
+        .replace("total_steps = 2_000_000", "total_steps = 100")
+        .replace("matmul_precision = \"auto\"", "matmul_precision = \"f32\"")
+        .replace(
+            "offline_data = \"data/d4rl/halfcheetah\"",
+            &format!("offline_data = {:?}", data.display().to_string()),
+        );
+    std::fs::write(out.join("config.toml"), preset).unwrap();
+    let metrics =
+        format!("step,phase,eval_return,eval_success\n50,online,0,0\n100,online,{ret},0\n");
+    std::fs::write(out.join("metrics.csv"), metrics).unwrap();
+}
+
+/// The D4RL-normalised table: 100·(R − ref_min)/(ref_max − ref_min) with the registry's
+/// references (pen: D4RL's infos.py), and a dataset's own metadata winning over them
+/// (hammer here, with made-up references that the registry does not have).
+#[test]
+fn d4rl_scores_use_the_datasets_reference_returns_over_the_registry() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data/hammer");
+    std::fs::create_dir_all(&data).unwrap();
+    let meta = serde_json::json!({
+        "format": "successrl-dataset-1", "obs_dim": 46, "action_dim": 26, "episodes": 1,
+        "transitions": 1, "tasks": 1, "clipped_actions": 0, "task": "d4rl/hammer",
+        "source": { "format": "minari", "path": "x", "dataset_id": "D4RL/hammer/expert-v2",
+                    "ref_min_score": 0.0, "ref_max_score": 1000.0, "relabelled_for": null }
+    });
+    std::fs::write(data.join("meta.json"), meta.to_string()).unwrap();
+    let none = dir.path().join("data/none");
+    for (seed, (td, ps)) in [(1000.0, 2000.0), (1500.0, 2500.0)].into_iter().enumerate() {
+        d4rl_run(dir.path(), "pen", "td", seed as u64, td, &none);
+        d4rl_run(dir.path(), "pen", "psplus", seed as u64, ps, &none);
+        d4rl_run(dir.path(), "hammer", "td", seed as u64, td / 10.0, &data);
+        d4rl_run(
+            dir.path(),
+            "hammer",
+            "psplus",
+            seed as u64,
+            ps / 10.0,
+            &data,
+        );
+    }
+    let o = report(dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.path().join("report/table-d4rl-d4rl-score.csv")).unwrap();
+    let cell = |row: &str, agent: &str| -> f64 {
+        let line = csv
+            .lines()
+            .find(|l| l.starts_with(&format!("{row},{agent},")))
+            .unwrap_or_else(|| panic!("{row} {agent}: {csv}"));
+        line.split(',').nth(2).unwrap().parse().unwrap()
+    };
+    // D4RL infos.py: pen 96.262799 / 3076.8331017826877.
+    let pen = |r: f64| 100.0 * (r - 96.262799) / (3076.8331017826877 - 96.262799);
+    assert!(
+        (cell("pen", "TD") - (pen(1000.0) + pen(1500.0)) / 2.0).abs() < 1e-9,
+        "{csv}"
+    );
+    assert!(
+        (cell("pen", "Ps⁺") - (pen(2000.0) + pen(2500.0)) / 2.0).abs() < 1e-9,
+        "{csv}"
+    );
+    // Hammer: the dataset's [0, 1000], not the registry's D4RL [−274.9, 12794.1].
+    assert!((cell("hammer", "TD") - 12.5).abs() < 1e-9, "{csv}");
+    assert!((cell("hammer", "Ps⁺") - 22.5).abs() < 1e-9, "{csv}");
+    let index = std::fs::read_to_string(dir.path().join("report/README.md")).unwrap();
+    assert!(index.contains("D4RL-normalised score"), "{index}");
+}

@@ -1,5 +1,6 @@
 //! `successrl tasks`: the benchmark tasks of the registry (`deep/src/env/tasks.toml`)
-//! with dimensions, episode length, action repeat, reward range and dataset.
+//! with dimensions, episode length, action repeat, reward range and dataset (`--sources`:
+//! where the reward bounds and the reference scores come from).
 
 use crate::error::{CliError, CliResult};
 use clap::Args;
@@ -11,7 +12,7 @@ pub struct TasksArgs {
     /// Only this suite (d4rl, exorl, mt80, debug).
     #[arg(long)]
     suite: Option<String>,
-    /// Also print where each reward bound comes from.
+    /// Also print where each reward bound and reference score comes from.
     #[arg(long)]
     sources: bool,
 }
@@ -44,6 +45,9 @@ pub fn run(args: &TasksArgs) -> CliResult {
             );
             if args.sources {
                 println!("      reward bounds: {}", t.reward_source);
+                if let (Some([lo, hi]), Some(source)) = (t.ref_scores, &t.ref_scores_source) {
+                    println!("      reference scores [{lo}, {hi}]: {source}");
+                }
             }
         }
         if let Some((o, a)) = tasks.first().and_then(|t| t.pad) {

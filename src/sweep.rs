@@ -136,7 +136,7 @@ pub struct Run {
     /// `train`'s arguments (after the word `train`).
     #[serde(skip)]
     pub args: Vec<String>,
-    /// The run's last step, from its composed config (unknown for multitask runs).
+    /// The run's last step, from its composed config.
     #[serde(skip)]
     pub total_steps: Option<usize>,
 }
@@ -271,17 +271,14 @@ impl Spec {
                         .join(&a.name)
                         .join(format!("seed{seed}"));
                     let args = self.train_args(task, a, seed, &out);
-                    let mut total_steps = None;
-                    if !self.multitask {
-                        let here = format!("{}: agents[{index}] ({})", self.origin, a.label);
-                        let parsed = TrainArgs::try_parse_from(
-                            std::iter::once("train".to_string()).chain(args.iter().cloned()),
-                        )
-                        .map_err(|e| format!("{here}: {}", first_line(&e.to_string())))?;
-                        let (config, _) =
-                            compose(&parsed).map_err(|e| format!("{here}: {}", e.0))?;
-                        total_steps = Some(config.train.total_steps);
-                    }
+                    let here = format!("{}: agents[{index}] ({})", self.origin, a.label);
+                    let parsed = TrainArgs::try_parse_from(
+                        std::iter::once("train".to_string()).chain(args.iter().cloned()),
+                    )
+                    .map_err(|e| format!("{here}: {}", first_line(&e.to_string())))?;
+                    let (config, _, _) =
+                        compose(&parsed).map_err(|e| format!("{here}: {}", e.0))?;
+                    let total_steps = Some(config.train.total_steps);
                     let command = std::iter::once("successrl train".to_string())
                         .chain(args.iter().map(|s| shell_quote(s)))
                         .collect::<Vec<_>>()
@@ -420,13 +417,6 @@ pub fn run(args: &SweepArgs) -> CliResult {
     }
     if !args.run {
         return Err(CliError::new("sweep: say --list or --run"));
-    }
-    if spec.multitask {
-        return Err(CliError::new(format!(
-            "{}: multitask runs (`train --tasks`) need the multitask agent, which this build \
-             does not have yet; `--list` shows them",
-            args.spec
-        )));
     }
     if args.jobs == 0 {
         return Err(CliError::new("--jobs must be at least 1"));

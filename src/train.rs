@@ -2,18 +2,19 @@
 //! bar showing steps/s and the last returns.
 
 use crate::error::{CliError, CliResult};
-use clap::Parser;
+use clap::{ArgGroup, Parser};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::suites;
+use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
 use successrl_deep::train::{Progress, RunSpec, run};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
 /// parsing them.
 #[derive(Parser)]
-#[command(name = "train")]
+#[command(name = "train", group(ArgGroup::new("which").args(["task", "tasks"])))]
 pub struct TrainArgs {
     /// Value-learning rule: td, hl-gauss, c51, psplus, psplus-log, psplus-beta.
     #[arg(long)]
@@ -23,11 +24,15 @@ pub struct TrainArgs {
     env: String,
     /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
     /// real simulator through the bridge (needs `make setup`).
-    #[arg(long, requires = "task")]
+    #[arg(long, requires = "which")]
     suite: Option<String>,
     /// Task of --suite (e.g. halfcheetah, walker-run, mw-reach).
-    #[arg(long, requires = "suite")]
+    #[arg(long, requires = "suite", conflicts_with = "tasks")]
     task: Option<String>,
+    /// One multitask agent on a task set of --suite, offline: `all`, `mt30` (MT80's 30
+    /// DeepMind-Control tasks) or `NAME,NAME,…` (at least two).
+    #[arg(long, requires = "suite")]
+    tasks: Option<String>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Base preset (configs/deep/): pendulum (small networks, online; the CPU default for
@@ -60,12 +65,13 @@ pub struct TrainArgs {
 }
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
-    let (config, env) = compose(args)?;
+    let (config, env, set) = compose(args)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/{env}/{}/seed{}", args.rule, args.seed)));
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    let total = config.train.total_steps;
     let spec = RunSpec {
         config,
         env,
@@ -74,7 +80,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         device,
         stop_after: None,
     };
-    let bar = ProgressBar::new(spec.config.train.total_steps as u64).with_style(
+    let bar = ProgressBar::new(total as u64).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed} < {eta}]")
             .expect("valid template"),
     );
@@ -92,7 +98,21 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             ));
         }
     };
-    let summary = run(&spec, args.resume, &mut show).map_err(CliError)?;
+    let summary = match set {
+        Some(set) => {
+            let spec = MultitaskSpec {
+                config: spec.config,
+                set,
+                seed: spec.seed,
+                out: spec.out,
+                device: spec.device,
+                stop_after: None,
+            };
+            multitask::run(&spec, args.resume, &mut show)
+        }
+        None => run(&spec, args.resume, &mut show),
+    }
+    .map_err(CliError)?;
     bar.finish_and_clear();
     match summary.last_eval {
         Some(e) => println!(
@@ -111,7 +131,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
 /// --config file's keys, --offline-data and the KEY=VALUE overrides (checked together, so
 /// an offline protocol in the file may take its data from the flag), then --rule, the
 /// task's discount, --steps and the backend's matmul precision.
-pub fn compose(args: &TrainArgs) -> Result<(Config, String), CliError> {
+pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), CliError> {
     let mut config = Config::preset(&args.preset).map_err(CliError)?;
     // The file's keys and --offline-data go over the preset in one layer, so the checks
     // see them together (an offline protocol in the file needs the data of the flag).
@@ -145,7 +165,20 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String), CliError> {
         config = config.with_overrides(&text, &origin).map_err(CliError)?;
     }
     config.agent.rule = args.rule.clone();
+    let mut set = None;
     let env = match (&args.suite, &args.task) {
+        (Some(suite), None) => {
+            let names = args.tasks.as_deref().unwrap_or("all");
+            let tasks = TaskSet::parse(suite, names).map_err(CliError)?;
+            if config.agent.task_discount {
+                return Err(CliError::new(
+                    "agent.task_discount: a multitask run has one γ (agent.gamma) for its tasks",
+                ));
+            }
+            let name = tasks.env_name();
+            set = Some(tasks);
+            name
+        }
         (Some(suite), Some(task)) => {
             let task = suites::find(suite, task).map_err(CliError)?;
             let gamma = config.agent.discount_on(task.discount);
@@ -168,5 +201,5 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String), CliError> {
     config
         .validate()
         .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
-    Ok((config, env))
+    Ok((config, env, set))
 }

@@ -76,9 +76,6 @@ fn bad_specs_are_one_error_line_naming_the_key() {
     let o = successrl(&["sweep", "no-such-sweep", "--list"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("paper-d4rl"), "{}", stderr(&o));
-    let o = successrl(&["sweep", "paper-mt80", "--run"]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("multitask"), "{}", stderr(&o));
 }
 
 fn spec(steps: usize) -> String {

@@ -62,8 +62,10 @@ impl Actor {
 
     /// `a = tanh(μ + σ ε)` for standard-normal `noise` ε `[B, A]`, with
     /// `log π(a|s) = Σ_i [log N(u_i; μ_i, σ_i) − log(1 − tanh(u_i)²)]`, the Jacobian term
-    /// in the stable form `2(log 2 − u − softplus(−2u))`.
-    pub fn sample(&self, x: Tensor<2>, noise: Tensor<2>) -> Sample {
+    /// in the stable form `2(log 2 − u − softplus(−2u))`. With an action `mask` `[B, A]`
+    /// of 0/1 (a multitask agent's padded dimensions, Appendix A / TD-MPC2), masked
+    /// dimensions are 0 in the action and carry no log-probability, so they get no gradient.
+    pub fn sample(&self, x: Tensor<2>, noise: Tensor<2>, mask: Option<&Tensor<2>>) -> Sample {
         let (mean, log_std) = self.distribution(x);
         let u = mean + log_std.clone().exp() * noise.clone();
         let gauss =
@@ -71,15 +73,22 @@ impl Actor {
         let jacobian = (u.clone().neg().add_scalar(std::f64::consts::LN_2)
             - softplus(u.clone().mul_scalar(-2.0), 1.0))
         .mul_scalar(2.0);
-        let log_prob = (gauss - jacobian).sum_dim(1).squeeze_dim::<1>(1);
+        let (per_dim, action) = match mask {
+            Some(m) => ((gauss - jacobian) * m.clone(), u.tanh() * m.clone()),
+            None => (gauss - jacobian, u.tanh()),
+        };
         Sample {
-            action: u.tanh(),
-            log_prob,
+            action,
+            log_prob: per_dim.sum_dim(1).squeeze_dim::<1>(1),
         }
     }
 
-    /// The deterministic evaluation action `tanh(μ(s))`.
-    pub fn mode(&self, x: Tensor<2>) -> Tensor<2> {
-        self.distribution(x).0.tanh()
+    /// The deterministic evaluation action `tanh(μ(s))`, masked like [`Actor::sample`].
+    pub fn mode(&self, x: Tensor<2>, mask: Option<&Tensor<2>>) -> Tensor<2> {
+        let a = self.distribution(x).0.tanh();
+        match mask {
+            Some(m) => a * m.clone(),
+            None => a,
+        }
     }
 }

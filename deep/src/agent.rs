@@ -76,7 +76,11 @@ pub struct Agent {
     pub temperature_opt: Adam,
     /// Target entropy per task (−0.5 × that task's action dimension).
     pub target_entropy: Vec<f64>,
+    /// The padded action width every task acts in.
     pub action_dim: usize,
+    /// Per task, 1 on its own action dimensions and 0 on the padding (`[tasks · A]`);
+    /// `None` when every task uses all `A` dimensions (single-task agents).
+    pub action_masks: Option<Vec<f32>>,
     /// Independent agents in this one (1 unless built by [`Agent::population`]).
     pub seeds: usize,
     /// The plain device (batches, target critic) and its autodiff twin (parameters).
@@ -204,6 +208,17 @@ impl Agent {
                 (tasks > 1).then(|| TaskEmbedding::stack(embeddings)),
             ),
         };
+        if let Some(&d) = task_action_dims.iter().find(|&&d| d == 0 || d > act) {
+            return Err(format!(
+                "a task's action dimension {d} must be in 1..={act} (the padded width)"
+            ));
+        }
+        let action_masks = task_action_dims.iter().any(|&d| d < act).then(|| {
+            task_action_dims
+                .iter()
+                .flat_map(|&d| (0..act).map(move |i| if i < d { 1.0 } else { 0.0 }))
+                .collect()
+        });
         let log_alpha = config.init_temperature.ln() as f32;
         let temperature = Temperature {
             log_alpha: Param::from_data(
@@ -226,6 +241,7 @@ impl Agent {
                 .map(|&d| config.target_entropy_per_dim * d as f64)
                 .collect(),
             action_dim: act,
+            action_masks,
             seeds,
             config: config.clone(),
             device: device.clone(),
@@ -384,6 +400,22 @@ impl Agent {
             TensorData::new(entropy, [rows]),
             &dev,
         );
+        if let Some(masks) = &self.action_masks {
+            let a = self.action_dim;
+            let per_row: Vec<f32> = batch
+                .task
+                .iter()
+                .flat_map(|&t| {
+                    let t = (t % tasks) as usize;
+                    masks[t * a..(t + 1) * a].iter().copied()
+                })
+                .collect();
+            overwrite(
+                &mut i.action_mask,
+                TensorData::new(per_row, [rows, a]),
+                &dev,
+            );
+        }
         // Drawn in the order the update uses them: next-state actions, then the actor's,
         // each seed from its own generator.
         let (per_seed, a) = (rows / self.seeds, self.action_dim);
@@ -420,7 +452,7 @@ impl Agent {
         let next_action = self
             .actor
             .valid()
-            .sample(next_in.clone(), b.next_noise)
+            .sample(next_in.clone(), b.next_noise, b.action_mask.as_ref())
             .action;
         let next = Head::aggregate(
             self.target
@@ -431,7 +463,12 @@ impl Agent {
         );
         let target = self.head.target(&b.segments, next);
         let obs_in = self.inputs(b.obs.clone(), &b.task, true);
-        let outs = self.online.critic.forward(obs_in, b.action.clone());
+        // Padded action dimensions reach the critic as zeros, whatever the data holds.
+        let action = match &b.action_mask {
+            Some(m) => b.action.clone() * m.clone(),
+            None => b.action.clone(),
+        };
+        let outs = self.online.critic.forward(obs_in, action);
         let value = outs
             .iter()
             .map(|o| means(self.head.value(o.clone().inner())))
@@ -454,7 +491,9 @@ impl Agent {
 
         // 2. Actor: maximise the readout at a reparameterised sample minus α log π.
         let obs_in = self.inputs(b.obs.clone(), &b.task, false);
-        let sample = self.actor.sample(obs_in.clone(), b.noise);
+        let sample = self
+            .actor
+            .sample(obs_in.clone(), b.noise, b.action_mask.as_ref());
         let frozen = self.online.critic.clone().no_grad();
         let readout = frozen
             .forward(obs_in, sample.action)
@@ -574,7 +613,8 @@ impl Agent {
     /// one-seed agent; a population does not act).
     pub fn act_deterministic(&self, obs: &[f32], task: u32) -> Vec<f32> {
         let x = self.observation_tensor(obs, task);
-        to_vec(self.actor.valid().mode(x))
+        let mask = self.task_mask(task);
+        to_vec(self.actor.valid().mode(x, mask.as_ref()))
     }
 
     /// A stochastic action for one observation (exploration), noise from `rng` (a
@@ -582,7 +622,20 @@ impl Agent {
     pub fn act(&self, obs: &[f32], task: u32, rng: &mut impl Rng) -> Vec<f32> {
         let x = self.observation_tensor(obs, task);
         let noise = normal_tensor(1, self.action_dim, rng, &self.device);
-        to_vec(self.actor.valid().sample(x, noise).action)
+        let mask = self.task_mask(task);
+        to_vec(self.actor.valid().sample(x, noise, mask.as_ref()).action)
+    }
+
+    /// `[1, A]`: the action mask of `task`, if the agent has masks.
+    fn task_mask(&self, task: u32) -> Option<Tensor<2>> {
+        let a = self.action_dim;
+        self.action_masks.as_ref().map(|m| {
+            let t = task as usize;
+            Tensor::from_data(
+                TensorData::new(m[t * a..(t + 1) * a].to_vec(), [1, a]),
+                &self.device,
+            )
+        })
     }
 
     fn observation_tensor(&self, obs: &[f32], task: u32) -> Tensor<2> {
@@ -713,6 +766,8 @@ struct Inputs {
     target_entropy: Option<Tensor<1>>,
     next_noise: Option<Tensor<2>>,
     noise: Option<Tensor<2>>,
+    /// Per-row action masks (multitask agents with padded actions only).
+    action_mask: Option<Tensor<2>>,
 }
 
 /// [`Inputs`] as the update reads them.
@@ -725,6 +780,7 @@ struct BatchTensors {
     target_entropy: Tensor<1>,
     next_noise: Tensor<2>,
     noise: Tensor<2>,
+    action_mask: Option<Tensor<2>>,
 }
 
 impl Inputs {
@@ -745,6 +801,7 @@ impl Inputs {
             target_entropy: get(&self.target_entropy),
             next_noise: get(&self.next_noise),
             noise: get(&self.noise),
+            action_mask: self.action_mask.clone(),
         }
     }
 }

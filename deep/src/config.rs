@@ -131,6 +131,10 @@ pub struct TrainConfig {
     /// Evaluation environments stepped at once (simulators run in parallel processes).
     pub eval_envs: usize,
     pub checkpoint_every: usize,
+    /// Multitask batches: `uniform` over the set's transitions (as TD-MPC2 samples its
+    /// MT80 buffer) or `stratified` (a task uniformly, then one of its transitions).
+    #[serde(default = "uniform")]
+    pub task_sampling: String,
     /// A training reward outside the task's `[−R₋, R₊]` stops the run, naming the step;
     /// `true` clips it into the range instead and counts it (`clipped_rewards`).
     pub clip_rewards: bool,
@@ -141,6 +145,10 @@ pub struct TrainConfig {
 pub struct Config {
     pub agent: AgentConfig,
     pub train: TrainConfig,
+}
+
+fn uniform() -> String {
+    "uniform".into()
 }
 
 /// The shipped presets (`configs/deep/*.toml`).
@@ -244,6 +252,12 @@ impl Config {
             return Err(format!(
                 "train.protocol `{}` needs train.offline_data",
                 t.protocol
+            ));
+        }
+        if !["uniform", "stratified"].contains(&t.task_sampling.as_str()) {
+            return Err(format!(
+                "train.task_sampling `{}`: expected uniform or stratified",
+                t.task_sampling
             ));
         }
         if !(0.0..=1.0).contains(&t.offline_ratio) {

@@ -26,6 +26,7 @@ pub mod env;
 pub mod heads;
 pub mod losses;
 pub mod matmul_probe;
+pub mod multitask;
 pub mod nets;
 pub mod noise;
 pub mod params;

@@ -156,6 +156,19 @@ pub fn sample(data: &impl Segments, rows: usize, n: usize, rng: &mut impl Rng) -
     b
 }
 
+/// The `n`-step segments starting at the transitions `starts`.
+pub fn sample_at(data: &impl Segments, starts: Vec<usize>, n: usize) -> Batch {
+    let mut b = Batch {
+        rows: starts.len(),
+        n,
+        ..Batch::default()
+    };
+    for start in starts {
+        push_segment(data, &mut b, start);
+    }
+    b
+}
+
 /// Appends the `b.n`-step segment starting at transition `start` to `b`.
 fn push_segment(data: &impl Segments, b: &mut Batch, start: usize) {
     let n = b.n;

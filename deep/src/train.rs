@@ -75,32 +75,32 @@ pub struct EvalRow {
 
 /// Loop state saved with every checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct LoopState {
-    env: String,
-    seed: u64,
-    step: usize,
-    episode: u64,
-    episode_return: f64,
-    last_return: Option<f64>,
-    obs: Vec<f32>,
-    env_state: Option<Vec<f64>>,
-    rng: RngState,
-    adam_steps: [u64; 3],
-    evals: usize,
-    window: Window,
+pub(crate) struct LoopState {
+    pub(crate) env: String,
+    pub(crate) seed: u64,
+    pub(crate) step: usize,
+    pub(crate) episode: u64,
+    pub(crate) episode_return: f64,
+    pub(crate) last_return: Option<f64>,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) env_state: Option<Vec<f64>>,
+    pub(crate) rng: RngState,
+    pub(crate) adam_steps: [u64; 3],
+    pub(crate) evals: usize,
+    pub(crate) window: Window,
     #[serde(default)]
-    clipped_rewards: u64,
+    pub(crate) clipped_rewards: u64,
 }
 
 /// Update statistics averaged between evaluations.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-struct Window {
+pub(crate) struct Window {
     count: usize,
     sums: [f64; 7],
 }
 
 impl Window {
-    fn add(&mut self, s: &UpdateStats) {
+    pub(crate) fn add(&mut self, s: &UpdateStats) {
         let v = [
             s.critic_loss,
             s.actor_loss,
@@ -114,7 +114,7 @@ impl Window {
         self.sums.iter_mut().zip(v).for_each(|(a, b)| *a += b);
     }
 
-    fn means(&self) -> [f64; 7] {
+    pub(crate) fn means(&self) -> [f64; 7] {
         let n = self.count.max(1) as f64;
         self.sums
             .map(|s| if self.count == 0 { f64::NAN } else { s / n })
@@ -371,7 +371,7 @@ pub fn run(
 
 /// A resumed run must keep the agent it was started with (rule, networks, update); the
 /// `[train]` keys (e.g. a longer `total_steps`) may change.
-fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
+pub(crate) fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     let (saved, path) = read_config(out)?;
     let table = |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| e.to_string());
     let (before, now) = (table(&saved)?, table(cfg)?);
@@ -385,14 +385,14 @@ fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     }
 }
 
-fn write_config(out: &Path, cfg: &Config) -> Result<(), String> {
+pub(crate) fn write_config(out: &Path, cfg: &Config) -> Result<(), String> {
     let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
     let path = out.join("config.toml");
     fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// A run directory's resolved `config.toml`, and its path.
-fn read_config(out: &Path) -> Result<(Config, PathBuf), String> {
+pub(crate) fn read_config(out: &Path) -> Result<(Config, PathBuf), String> {
     let path = out.join("config.toml");
     let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((Config::parse(&text, &path.display().to_string())?, path))
@@ -406,7 +406,7 @@ pub(crate) fn episode_seed(seed: u64, episode: u64) -> u64 {
 /// Ends a run on an error: the message (with where the last good checkpoint is) goes to
 /// `failure.txt` and back to the caller. Checkpoints are only ever replaced whole, so the
 /// last one is intact.
-fn stop(out: &Path, what: &str) -> String {
+pub(crate) fn stop(out: &Path, what: &str) -> String {
     let msg = format!(
         "{what}; the last good checkpoint is kept in {}",
         checkpoint::dir(out).display()
@@ -636,7 +636,7 @@ fn offline_rewards(data: &mut Dataset, spec: &env::EnvSpec, clip: bool) -> Resul
     Ok(())
 }
 
-fn save_checkpoint(
+pub(crate) fn save_checkpoint(
     out: &Path,
     state: &LoopState,
     agent: &Agent,
@@ -651,7 +651,7 @@ fn save_checkpoint(
     .map_err(|e| format!("{}: writing the checkpoint failed: {e}", out.display()))
 }
 
-fn read_state(dir: &Path) -> Result<LoopState, String> {
+pub(crate) fn read_state(dir: &Path) -> Result<LoopState, String> {
     let path = dir.join("state.json");
     let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
@@ -659,7 +659,7 @@ fn read_state(dir: &Path) -> Result<LoopState, String> {
 
 const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,eval_success,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,clipped_rewards,wall_seconds";
 
-fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
+pub(crate) fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
     let csv = out.join("metrics.csv");
     let fresh = !csv.exists();
     let mut f = fs::OpenOptions::new()
@@ -705,7 +705,7 @@ fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
 }
 
 /// Drops metric rows after `step` (written after the checkpoint a resume starts from).
-fn truncate_metrics(out: &Path, step: usize) -> Result<(), String> {
+pub(crate) fn truncate_metrics(out: &Path, step: usize) -> Result<(), String> {
     for name in ["metrics.csv", "metrics.jsonl"] {
         let path = out.join(name);
         let Ok(text) = fs::read_to_string(&path) else {

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use successrl_deep::agent::{Agent, UpdateStats, resolve_rule};
 use successrl_deep::config::{Config, MatmulPrecision};
-use successrl_deep::env::{Environment, pendulum::Pendulum};
+use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Segments, Target};
 use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
 use successrl_deep::params::{NamedTensor, first_non_finite, load, snapshot};
@@ -37,6 +37,47 @@ fn small_config(rule: &str) -> Config {
         depth: 3,
     };
     c
+}
+
+/// Pendulum transitions labelled task `i % dims.len()`, their actions padded to the
+/// widest task (`max dims`): task `t` draws its first `dims[t]` action values (the first
+/// one drives the pendulum) and leaves the padding at 0, as TD-MPC2's data does.
+fn padded_replay(steps: usize, dims: &[usize], rng: &mut ChaCha8Rng) -> (Replay, EnvSpec) {
+    let width = *dims.iter().max().unwrap();
+    let mut env = Pendulum::new();
+    let mut spec = env.spec().clone();
+    spec.action_dim = width;
+    let mut replay = Replay::new(3, width, steps);
+    let mut obs = env.reset(0).unwrap();
+    for i in 0..steps {
+        let task = i % dims.len();
+        let action: Vec<f32> = (0..width)
+            .map(|k| {
+                if k < dims[task] {
+                    rng.random_range(-1.0f32..1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let s = env.step(&action[..1]).unwrap();
+        let end = s.terminated || s.truncated;
+        replay.push(Transition {
+            obs: &obs,
+            action: &action,
+            reward: s.reward as f32,
+            next_obs: &s.obs,
+            terminated: s.terminated,
+            episode_end: end,
+            task: task as u32,
+        });
+        obs = if end {
+            env.reset(i as u64 + 1).unwrap()
+        } else {
+            s.obs
+        };
+    }
+    (replay, spec)
 }
 
 /// `steps` uniform-random Pendulum transitions.
@@ -234,12 +275,8 @@ fn every_rule_runs_300_updates_without_non_finite_values() {
 #[test]
 fn multitask_embeddings_stay_on_the_unit_ball_with_one_temperature_per_task() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut replay = random_replay(600, &mut rng);
-    // Three tasks, one per third of the data, with different action dimensions' targets.
-    for (i, t) in replay.task.iter_mut().enumerate() {
-        *t = (i % 3) as u32;
-    }
-    let spec = Pendulum::new().spec().clone();
+    // Three tasks, one per third of the data, with different action dimensions.
+    let (replay, spec) = padded_replay(600, &[1, 2, 4], &mut rng);
     let config = small_config("psplus");
     let mut agent =
         Agent::new(&config.agent, &spec, &[1, 2, 4], &Device::flex(), &mut rng).unwrap();
@@ -283,6 +320,98 @@ fn multitask_embeddings_stay_on_the_unit_ball_with_one_temperature_per_task() {
     );
     let stored = snapshot(embedding);
     assert_eq!(stored[0].shape, vec![3, 96]);
+}
+
+/// A multitask agent's padded action dimensions (Appendix A, TD-MPC2's masks): trained
+/// only on a 1-d task of a 3-wide agent, the actor's output columns of the masked
+/// dimensions (their means and log σ) never move, its actions there are exactly 0, and the
+/// temperature of a task absent from every batch stays at its start while the others move.
+#[test]
+fn masked_action_dimensions_get_no_gradient_and_absent_tasks_keep_their_temperature() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let dims = [1, 3, 2];
+    let (mut replay, spec) = padded_replay(400, &dims, &mut rng);
+    // Only task 0 (one action dimension of three) and task 1 in the data; no task 2.
+    for t in replay.task.iter_mut() {
+        *t = u32::from(*t == 1);
+    }
+    let config = small_config("psplus");
+    let mut agent = Agent::new(&config.agent, &spec, &dims, &Device::flex(), &mut rng).unwrap();
+    let output = |agent: &Agent| -> NamedTensor {
+        let mut layers: Vec<NamedTensor> = agent
+            .snapshot()
+            .into_iter()
+            .filter(|t| t.path.starts_with("actor/") && t.path.contains("output"))
+            .collect();
+        layers.retain(|t| t.path.ends_with("weight"));
+        assert_eq!(layers.len(), 1, "one actor output layer");
+        layers.remove(0)
+    };
+    let log_alpha = |agent: &Agent| -> Vec<f32> {
+        agent
+            .temperature
+            .log_alpha
+            .val()
+            .into_data()
+            .try_into_vec()
+            .unwrap()
+    };
+    let before = (output(&agent), log_alpha(&agent));
+    let only_task0: Vec<usize> = (0..replay.len).filter(|&i| replay.task[i] == 0).collect();
+    assert!(!only_task0.is_empty());
+    let mut task0 = Replay::new(3, 3, only_task0.len());
+    for i in only_task0 {
+        task0.push(Transition {
+            obs: &replay.obs[i * 3..i * 3 + 3],
+            action: &replay.action[i * 3..i * 3 + 3],
+            reward: replay.reward[i],
+            next_obs: &replay.next_obs[i * 3..i * 3 + 3],
+            terminated: replay.terminated[i],
+            episode_end: true,
+            task: 0,
+        });
+    }
+    for _ in 0..30 {
+        let batch = task0.sample(16, 1, &mut rng);
+        agent.update(&batch, &mut rng).unwrap();
+    }
+    let after = output(&agent);
+    let [width, columns] = [after.shape[1], after.shape[2]];
+    assert_eq!(columns, 6, "(μ, log σ) for 3 dimensions");
+    let column = |t: &NamedTensor, c: usize| -> Vec<f32> {
+        (0..width).map(|r| t.values[r * columns + c]).collect()
+    };
+    for c in [0, 3] {
+        assert_ne!(
+            column(&after, c),
+            column(&before.0, c),
+            "task 0's own dimension learns"
+        );
+    }
+    for c in [1, 2, 4, 5] {
+        assert_eq!(
+            column(&after, c),
+            column(&before.0, c),
+            "masked column {c} moved"
+        );
+    }
+    let action = agent.act(&[0.1, 0.2, 0.3], 0, &mut rng);
+    assert_eq!(&action[1..], &[0.0, 0.0], "{action:?}");
+    assert!(action[0] != 0.0);
+    let mode = agent.act_deterministic(&[0.1, 0.2, 0.3], 2);
+    assert_eq!(mode[2], 0.0, "task 2 acts in two dimensions: {mode:?}");
+
+    // Now tasks 0 and 1: their temperatures move, task 2's does not.
+    for _ in 0..30 {
+        let batch = replay.sample(16, 1, &mut rng);
+        agent.update(&batch, &mut rng).unwrap();
+    }
+    let alphas = log_alpha(&agent);
+    assert_ne!(alphas[0], before.1[0]);
+    assert_ne!(alphas[1], before.1[1]);
+    assert_eq!(alphas[2], before.1[2], "task 2 was in no batch: {alphas:?}");
+    let e = Agent::new(&config.agent, &spec, &[1, 4], &Device::flex(), &mut rng).err();
+    assert!(e.unwrap().contains("1..=3"));
 }
 
 #[test]
@@ -486,13 +615,9 @@ fn population_config(rule: &str) -> Config {
     c
 }
 
-/// [`random_replay`] with the transitions alternately labelled task 0 and 1.
-fn two_task_replay(steps: usize, rng: &mut ChaCha8Rng) -> Replay {
-    let mut replay = random_replay(steps, rng);
-    for (i, t) in replay.task.iter_mut().enumerate() {
-        *t = (i % 2) as u32;
-    }
-    replay
+/// [`padded_replay`] of tasks alternately 0 and 1, with [`TASKS`]' action dimensions.
+fn two_task_replay(steps: usize, rng: &mut ChaCha8Rng) -> (Replay, EnvSpec) {
+    padded_replay(steps, &TASKS, rng)
 }
 
 /// Seed `g`'s block of every population tensor (each is `G` equal blocks along its first
@@ -518,8 +643,7 @@ fn seed_block(population: &[NamedTensor], g: usize) -> Vec<(String, Vec<f32>)> {
 /// order); clipping on 47–69 of the 120 seed-steps.
 #[test]
 fn a_population_trains_each_seed_as_its_separate_run_does() {
-    let spec = Pendulum::new().spec().clone();
-    let data = two_task_replay(800, &mut ChaCha8Rng::seed_from_u64(1));
+    let (data, spec) = two_task_replay(800, &mut ChaCha8Rng::seed_from_u64(1));
     // Clipped at about the median critic gradient norm of unclipped runs of this test, so
     // that clipping engages on some seeds' steps and not on others.
     for (rule, clip) in [("psplus", 0.003), ("c51", 0.013), ("psplus-beta", 1.8)] {
@@ -612,8 +736,7 @@ fn close_stats(got: &UpdateStats, want: &UpdateStats, what: &str) {
 /// A population's non-finite value is named with its seed: a NaN in seed 1's batch.
 #[test]
 fn a_population_names_the_seed_of_a_non_finite_loss() {
-    let spec = Pendulum::new().spec().clone();
-    let data = two_task_replay(200, &mut ChaCha8Rng::seed_from_u64(3));
+    let (data, spec) = two_task_replay(200, &mut ChaCha8Rng::seed_from_u64(3));
     let c = population_config("psplus");
     let mut rngs: Vec<_> = (0..SEEDS)
         .map(|g| ChaCha8Rng::seed_from_u64(g as u64))

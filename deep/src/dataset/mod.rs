@@ -28,7 +28,7 @@ pub mod collect;
 pub mod import;
 pub mod writer;
 
-use crate::replay::Segments;
+use crate::replay::{Batch, Segments};
 use memmap2::Mmap;
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File};
@@ -97,6 +97,23 @@ pub struct Dataset {
     /// are not touched.
     reward_clip: Option<RewardRange>,
     clipped_rewards: u64,
+    /// A multitask view ([`Dataset::select_tasks`]).
+    task_set: Option<TaskSet>,
+}
+
+/// The task set of a multitask view: where each stored task index sits in the set (the
+/// agent's task index), and the set's episodes with their cumulative lengths, so a start
+/// is found by binary search over episodes (memory per episode, not per transition).
+struct TaskSet {
+    position: Vec<Option<u32>>,
+    episodes: Vec<u32>,
+    /// `cum[k]`: transitions in `episodes[..k]` (`cum.len() = episodes.len() + 1`).
+    cum: Vec<u64>,
+    /// Per set position, the range of `episodes` holding its episodes (they are stored
+    /// grouped by position for stratified draws).
+    by_task: Vec<std::ops::Range<usize>>,
+    /// Per-stored-task clipping ranges of multitask clipping.
+    clip: Option<Vec<RewardRange>>,
 }
 
 const TERMINATED: u8 = 1;
@@ -138,6 +155,7 @@ impl Dataset {
             selected_task: None,
             reward_clip: None,
             clipped_rewards: 0,
+            task_set: None,
             dir: dir.to_path_buf(),
             meta,
         };
@@ -240,6 +258,105 @@ impl Dataset {
         Ok(self)
     }
 
+    /// A multitask view of the tasks `set` (stored task indices, in the agent's order) at
+    /// the stored, padded widths: segments start only in the set's episodes and carry their
+    /// task's position in `set`. Every task of the set must have transitions.
+    pub fn select_tasks(mut self, set: &[u32], names: &[String]) -> Result<Self, String> {
+        let mut position = vec![None; self.meta.tasks];
+        for (p, &t) in set.iter().enumerate() {
+            let slot = position.get_mut(t as usize).ok_or_else(|| {
+                format!(
+                    "{}: task index {t} is beyond its {} task slots",
+                    self.dir.display(),
+                    self.meta.tasks
+                )
+            })?;
+            *slot = Some(p as u32);
+        }
+        let starts = self.episode_starts();
+        let mut grouped: Vec<Vec<u32>> = vec![Vec::new(); set.len()];
+        for (e, &t) in self.task_of().iter().enumerate() {
+            if let Some(p) = position[t as usize] {
+                grouped[p as usize].push(e as u32);
+            }
+        }
+        if let Some(p) = grouped.iter().position(Vec::is_empty) {
+            return Err(format!(
+                "{}: holds no transitions of task {} (task index {})",
+                self.dir.display(),
+                names.get(p).map_or("?", String::as_str),
+                set[p]
+            ));
+        }
+        let (mut episodes, mut cum, mut by_task) = (Vec::new(), vec![0u64], Vec::new());
+        for group in grouped {
+            let first = episodes.len();
+            for e in group {
+                let len = starts[e as usize + 1] - starts[e as usize];
+                cum.push(cum.last().expect("starts at 0") + len);
+                episodes.push(e);
+            }
+            by_task.push(first..episodes.len());
+        }
+        self.task_set = Some(TaskSet {
+            position,
+            episodes,
+            cum,
+            by_task,
+            clip: None,
+        });
+        Ok(self)
+    }
+
+    /// The view at narrower widths than stored (a task set whose widest observation or
+    /// action is below the stored padding); the columns dropped are the padding.
+    pub fn narrow(mut self, obs_dim: usize, action_dim: usize) -> Result<Self, String> {
+        if obs_dim > self.meta.obs_dim || action_dim > self.meta.action_dim {
+            return Err(format!(
+                "{}: holds {}-d observations and {}-d actions, asked for {obs_dim} and {action_dim}",
+                self.dir.display(),
+                self.meta.obs_dim,
+                self.meta.action_dim
+            ));
+        }
+        self.obs_width = obs_dim;
+        self.action_width = action_dim;
+        Ok(self)
+    }
+
+    /// `rows` segments drawn stratified by task: a task of the set uniformly, then one of
+    /// its transitions uniformly (`train.task_sampling = "stratified"`; uniform over all
+    /// transitions, as TD-MPC2 samples, is [`crate::replay::sample`]).
+    pub fn sample_stratified(&self, rows: usize, n: usize, rng: &mut impl rand::Rng) -> Batch {
+        let set = self
+            .task_set
+            .as_ref()
+            .expect("stratified sampling needs a task set (Dataset::select_tasks)");
+        let starts = (0..rows).map(|_| {
+            let range = set.by_task[rng.random_range(0..set.by_task.len())].clone();
+            let (lo, hi) = (set.cum[range.start], set.cum[range.end]);
+            self.start_at(set, rng.random_range(lo..hi))
+        });
+        crate::replay::sample_at(self, starts.collect::<Vec<_>>(), n)
+    }
+
+    /// The transition that is the `k`-th of the set's episodes.
+    fn start_at(&self, set: &TaskSet, k: u64) -> usize {
+        let slot = set.cum.partition_point(|&c| c <= k) - 1;
+        (self.episode_starts()[set.episodes[slot] as usize] + (k - set.cum[slot])) as usize
+    }
+
+    /// Clips each sampled reward into its own task's range `range_of(stored task)`
+    /// (multitask views); returns and keeps how many lie outside.
+    pub fn clip_rewards_per_task(&mut self, range_of: impl Fn(u32) -> RewardRange) -> u64 {
+        self.clipped_rewards = self.check_rewards(&range_of).outside;
+        let ranges = (0..self.meta.tasks as u32).map(&range_of).collect();
+        if let Some(set) = self.task_set.as_mut() {
+            set.clip = Some(ranges);
+        }
+        self.clipped_rewards
+    }
+
     /// The rewards a run samples (the selected task's, or all) against the range of their
     /// episode's task index, `range_of(task)`.
     pub fn check_rewards(&self, range_of: impl Fn(u32) -> RewardRange) -> RewardCheck {
@@ -248,6 +365,11 @@ impl Dataset {
         for (e, w) in self.episode_starts().windows(2).enumerate() {
             let task = tasks[e];
             if self.selected_task.is_some_and(|t| t != task) {
+                continue;
+            }
+            if let Some(set) = &self.task_set
+                && set.position[task as usize].is_none()
+            {
                 continue;
             }
             let range = range_of(task);
@@ -414,11 +536,17 @@ pub struct Summary {
 
 impl Segments for Dataset {
     fn starts(&self) -> usize {
+        if let Some(set) = &self.task_set {
+            return *set.cum.last().expect("starts at 0") as usize;
+        }
         self.selection
             .as_ref()
             .map_or(self.meta.transitions, Vec::len)
     }
     fn start(&self, j: usize) -> usize {
+        if let Some(set) = &self.task_set {
+            return self.start_at(set, j as u64);
+        }
         self.selection.as_ref().map_or(j, |s| s[j] as usize)
     }
     fn obs(&self, i: usize) -> &[f32] {
@@ -431,6 +559,10 @@ impl Segments for Dataset {
     }
     fn reward(&self, i: usize) -> f32 {
         let r = self.rewards()[i];
+        if let Some(clip) = self.task_set.as_ref().and_then(|s| s.clip.as_ref()) {
+            let range = clip[self.task_of()[self.episode(i)] as usize];
+            return r.clamp(range.lo, range.hi) as f32;
+        }
         match self.reward_clip {
             Some(range) => r.clamp(range.lo, range.hi) as f32,
             None => r as f32,
@@ -443,6 +575,10 @@ impl Segments for Dataset {
         self.flags[i] & TERMINATED != 0
     }
     fn task(&self, i: usize) -> u32 {
+        if let Some(set) = &self.task_set {
+            let stored = self.task_of()[self.episode(i)] as usize;
+            return set.position[stored].expect("segments start in the set's episodes");
+        }
         // Single-task views are task 0 of their agent.
         match self.selection {
             Some(_) => 0,

@@ -1,0 +1,536 @@
+//! One agent over a task set: the MT80 protocol (Section 5.1, Appendix A.2–A.3, Table 3).
+//! Offline on a multitask dataset (TD-MPC2's MT80, imported), memory-mapped; inputs padded
+//! to the set's widest observation and action with per-task action masks, a learnable
+//! task embedding (ℓ2 ≤ 1) on the actor's and critic's inputs, one temperature per task
+//! with target entropy −0.5 × that task's action dimension. Every evaluation runs every
+//! task of the set and scores it as TD-MPC2 does (Meta-World success × 100, DMC return
+//! ÷ 10, mean over tasks).
+//!
+//! The loop reads top to bottom: sample a batch (uniform over the set's transitions, as
+//! TD-MPC2 samples, or stratified by task), update, evaluate, checkpoint.
+
+use crate::agent::Agent;
+use crate::checkpoint::{self, RngState, read_tensors};
+use crate::config::Config;
+use crate::dataset::Dataset;
+use crate::env::suites::{self, Task};
+use crate::env::{self, EnvSpec, Environment};
+use crate::replay::{self, Replay};
+use crate::train::{
+    EvalRow, LoopState, Progress, Summary, Window, append_metrics, check_same_agent, read_state,
+    save_checkpoint, stop, truncate_metrics, write_config,
+};
+use burn::tensor::Device;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use successrl_tabular::reward_range::RewardRange;
+
+/// The tasks of one suite that one agent trains on: `all`, TD-MPC2's `mt30` (MT80's 30
+/// DeepMind-Control tasks), or names `a,b,…`, in the suite's order (the agent's task
+/// index is the position in the set).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskSet {
+    pub suite: String,
+    /// How the set was named (`all`, `mt30`, `a,b`): the run's environment is
+    /// `suite/label`.
+    pub label: String,
+    pub tasks: Vec<Task>,
+}
+
+impl TaskSet {
+    pub fn parse(suite: &str, names: &str) -> Result<Self, String> {
+        let all = suites::suite(suite)?;
+        let tasks: Vec<Task> = match names {
+            "all" => all,
+            "mt30" if suite == "mt80" => all.into_iter().filter(|t| t.source == "dmc").collect(),
+            list => {
+                let wanted: Vec<&str> = list.split(',').map(str::trim).collect();
+                if wanted.iter().any(|w| w.is_empty()) {
+                    return Err(format!("--tasks `{list}`: an empty task name"));
+                }
+                for w in &wanted {
+                    suites::find(suite, w)?;
+                    if wanted.iter().filter(|x| *x == w).count() > 1 {
+                        return Err(format!("--tasks `{list}`: `{w}` is named twice"));
+                    }
+                }
+                all.into_iter()
+                    .filter(|t| wanted.contains(&t.name.as_str()))
+                    .collect()
+            }
+        };
+        if tasks.len() < 2 {
+            return Err(format!(
+                "--tasks `{names}`: a multitask run needs at least two tasks (one task: --task)"
+            ));
+        }
+        Ok(Self {
+            suite: suite.into(),
+            label: names.into(),
+            tasks,
+        })
+    }
+
+    /// `suite/label`, the run's environment name.
+    pub fn env_name(&self) -> String {
+        format!("{}/{}", self.suite, self.label)
+    }
+
+    /// What the agent sees: the set's widest observation and action, the union of the
+    /// tasks' reward ranges (one range for every task: the rules' supports and the
+    /// success construction of Definition 4.3 are shared), the longest episode.
+    pub fn agent_spec(&self) -> EnvSpec {
+        let max = |f: fn(&Task) -> usize| self.tasks.iter().map(f).max().unwrap_or(0);
+        let lo = self
+            .tasks
+            .iter()
+            .map(|t| t.reward.lo)
+            .fold(f64::INFINITY, f64::min);
+        let hi = self
+            .tasks
+            .iter()
+            .map(|t| t.reward.hi)
+            .fold(f64::NEG_INFINITY, f64::max);
+        EnvSpec {
+            name: self.env_name(),
+            obs_dim: max(|t| t.obs_dim),
+            action_dim: max(|t| t.action_dim),
+            reward_range: RewardRange::new(lo, hi).expect("the tasks' ranges are valid"),
+            max_episode_steps: max(|t| t.episode_steps),
+            reports_success: self.tasks.iter().any(|t| t.source == "metaworld"),
+        }
+    }
+
+    pub fn action_dims(&self) -> Vec<usize> {
+        self.tasks.iter().map(|t| t.action_dim).collect()
+    }
+}
+
+/// TD-MPC2's normalised score of one task (`tdmpc2/evaluate.py`): Meta-World success rate
+/// × 100, DeepMind-Control return ÷ 10.
+pub fn tdmpc2_score(task: &Task, mean_return: f64, success_rate: f64) -> f64 {
+    match task.source.as_str() {
+        "metaworld" => 100.0 * success_rate,
+        _ => mean_return / 10.0,
+    }
+}
+
+/// One task's evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskEval {
+    pub task: String,
+    pub mean_return: f64,
+    pub return_std: f64,
+    /// Share of successful episodes (Meta-World; NaN elsewhere).
+    pub success: f64,
+    pub score: f64,
+}
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct MultitaskSpec {
+    pub config: Config,
+    pub set: TaskSet,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub device: Device,
+    /// As [`crate::train::RunSpec::stop_after`].
+    pub stop_after: Option<usize>,
+}
+
+/// Runs (or, with `resume`, continues) a multitask run.
+pub fn run(
+    spec: &MultitaskSpec,
+    resume: bool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Summary, String> {
+    let (cfg, out, set) = (&spec.config, &spec.out, &spec.set);
+    let t = &cfg.train;
+    if t.protocol != "offline" {
+        return Err(format!(
+            "train.protocol `{}`: a multitask run trains offline on its dataset (\"offline\")",
+            t.protocol
+        ));
+    }
+    let path = t
+        .offline_data
+        .as_ref()
+        .ok_or("a multitask run needs train.offline_data (a TD-MPC2 import)")?;
+    fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let agent_spec = set.agent_spec();
+    let (data, clipped) = load(Path::new(path), set, &agent_spec, t.clip_rewards)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let mut agent = Agent::new(
+        &cfg.agent,
+        &agent_spec,
+        &set.action_dims(),
+        &spec.device,
+        &mut rng,
+    )?;
+    // Checkpoints hold a replay buffer; an offline run's is empty.
+    let replay = Replay::new(agent_spec.obs_dim, agent_spec.action_dim, 1);
+    let name = set.env_name();
+
+    let mut state = if resume {
+        let dir = checkpoint::latest(out)
+            .ok_or_else(|| format!("{}: no checkpoint to resume from", out.display()))?;
+        let state = read_state(&dir)?;
+        if state.env != name || state.seed != spec.seed {
+            return Err(format!(
+                "{}: checkpoint is env {} seed {}, asked for env {name} seed {}",
+                dir.display(),
+                state.env,
+                state.seed,
+                spec.seed
+            ));
+        }
+        check_same_agent(out, cfg)?;
+        write_config(out, cfg)?;
+        agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
+        rng = state.rng.restore()?;
+        truncate_metrics(out, state.step)?;
+        truncate_task_metrics(out, state.step)?;
+        state
+    } else {
+        if checkpoint::latest(out).is_some() {
+            return Err(format!(
+                "{}: already holds a run; pass --resume to continue it or choose another --out",
+                out.display()
+            ));
+        }
+        write_config(out, cfg)?;
+        let names: Vec<&str> = set.tasks.iter().map(|t| t.name.as_str()).collect();
+        let mut run = serde_json::json!({ "env": name, "seed": spec.seed, "tasks": names });
+        if t.clip_rewards {
+            run["offline_clipped_rewards"] = clipped.into();
+        }
+        fs::write(out.join("run.json"), format!("{run}\n"))
+            .map_err(|e| format!("{}: {e}", out.display()))?;
+        for file in ["metrics.csv", "metrics.jsonl", TASK_METRICS] {
+            let _ = fs::remove_file(out.join(file));
+        }
+        LoopState {
+            env: name.clone(),
+            seed: spec.seed,
+            step: 0,
+            episode: 0,
+            episode_return: 0.0,
+            last_return: None,
+            obs: Vec::new(),
+            env_state: None,
+            rng: RngState::of(&rng),
+            adam_steps: [0; 3],
+            evals: 0,
+            window: Window::default(),
+            clipped_rewards: 0,
+        }
+    };
+
+    let started = Instant::now();
+    let first_step = state.step;
+    let last_step = spec
+        .stop_after
+        .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
+    let (rows, n) = (cfg.agent.batch_size, cfg.agent.n_step);
+    let mut last_eval = None;
+    while state.step < last_step {
+        // 1. A batch of the set's transitions, and an update.
+        let batch = match t.task_sampling.as_str() {
+            "stratified" => data.sample_stratified(rows, n, &mut rng),
+            _ => replay::sample(&data, rows, n, &mut rng),
+        };
+        match agent.update(&batch, &mut rng) {
+            Ok(stats) => state.window.add(&stats),
+            Err(e) => return Err(stop(out, &format!("stopped at step {}: {e}", state.step))),
+        }
+        state.step += 1;
+
+        // 2. Evaluate every task with the deterministic actor; 3. checkpoint.
+        let mut eval = None;
+        if state.step.is_multiple_of(t.eval_every) || state.step == t.total_steps {
+            let per_task = evaluate(&agent, set, spec.seed, state.evals, t).map_err(|e| {
+                stop(
+                    out,
+                    &format!("stopped evaluating at step {}: {e}", state.step),
+                )
+            })?;
+            state.evals += 1;
+            let row = eval_row(&state, &per_task, started.elapsed().as_secs_f64());
+            state.window = Window::default();
+            append_task_metrics(out, state.step, &per_task)?;
+            append_metrics(out, &row)?;
+            eval = Some(row.clone());
+            last_eval = Some(row);
+        }
+        if state.step.is_multiple_of(t.checkpoint_every) || state.step == last_step {
+            if let Some(path) = agent.first_non_finite_parameter() {
+                let msg = format!(
+                    "stopped at step {}: non-finite parameter {path}",
+                    state.step
+                );
+                return Err(stop(out, &msg));
+            }
+            state.rng = RngState::of(&rng);
+            state.adam_steps = agent.adam_steps();
+            save_checkpoint(out, &state, &agent, &replay)?;
+        }
+        let done = state.step - first_step;
+        if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
+            progress(&Progress {
+                step: state.step,
+                total: t.total_steps,
+                steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
+                last_return: None,
+                eval,
+            });
+        }
+    }
+    Ok(Summary {
+        steps: state.step,
+        last_eval,
+    })
+}
+
+/// The metrics row of one evaluation: `eval_return` is the set's TD-MPC2 normalised
+/// score (the number Table 6 reports), `eval_return_std` its spread over tasks,
+/// `eval_success` the mean success rate of the set's Meta-World tasks.
+fn eval_row(state: &LoopState, per_task: &[TaskEval], wall_seconds: f64) -> EvalRow {
+    let n = per_task.len() as f64;
+    let score = per_task.iter().map(|e| e.score).sum::<f64>() / n;
+    let spread = (per_task
+        .iter()
+        .map(|e| (e.score - score).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let rates: Vec<f64> = per_task
+        .iter()
+        .map(|e| e.success)
+        .filter(|s| !s.is_nan())
+        .collect();
+    let success = match rates.len() {
+        0 => f64::NAN,
+        k => rates.iter().sum::<f64>() / k as f64,
+    };
+    let m = state.window.means();
+    EvalRow {
+        step: state.step,
+        phase: "offline".into(),
+        eval_return: score,
+        eval_return_std: spread,
+        eval_success: success,
+        train_return: f64::NAN,
+        critic_loss: m[0],
+        actor_loss: m[1],
+        temperature: m[2],
+        entropy: m[3],
+        value: m[4],
+        critic_grad_norm: m[5],
+        floor_fraction: m[6],
+        clipped_rewards: 0,
+        wall_seconds,
+    }
+}
+
+/// The set's data at the agent's padded widths, its rewards checked against each task's
+/// own range (clipped into it with `clip`); returns the clipped count.
+fn load(
+    path: &Path,
+    set: &TaskSet,
+    agent_spec: &EnvSpec,
+    clip: bool,
+) -> Result<(Dataset, u64), String> {
+    let data = Dataset::open(path)?;
+    let (o, a) = data.widths();
+    if data.meta.tasks <= 1 {
+        return Err(format!(
+            "{}: single-task data; a multitask run needs a multitask import \
+             (`successrl data import … --format tdmpc2`)",
+            path.display()
+        ));
+    }
+    if let Some(t) = set.tasks.iter().find(|t| t.index >= data.meta.tasks) {
+        return Err(format!(
+            "{}: {} task slots, task {} is index {}",
+            path.display(),
+            data.meta.tasks,
+            t.env_name(),
+            t.index
+        ));
+    }
+    if let Some(t) = set.tasks.iter().find(|t| t.obs_dim > o || t.action_dim > a) {
+        return Err(format!(
+            "{}: observations {o}-d and actions {a}-d, narrower than task {} ({} and {})",
+            path.display(),
+            t.env_name(),
+            t.obs_dim,
+            t.action_dim
+        ));
+    }
+    let indices: Vec<u32> = set.tasks.iter().map(|t| t.index as u32).collect();
+    let names: Vec<String> = set.tasks.iter().map(Task::env_name).collect();
+    let mut data = data
+        .select_tasks(&indices, &names)?
+        .narrow(agent_spec.obs_dim, agent_spec.action_dim)?;
+    let all = suites::suite(&set.suite)?;
+    let range_of = |i: u32| all[i as usize].reward;
+    let check = data.check_rewards(range_of);
+    if let Some(at) = check.non_finite {
+        return Err(format!(
+            "{}: episode {} step {}: reward {} is not finite (a damaged dataset; import it again)",
+            path.display(),
+            at.episode,
+            at.step,
+            at.reward
+        ));
+    }
+    if let Some(at) = check.first_outside.filter(|_| !clip) {
+        return Err(format!(
+            "{}: episode {} step {}: reward {} is outside the range [{}, {}] of {} ({} of the \
+             set's {} rewards are; set train.clip_rewards = true to clip and count them)",
+            path.display(),
+            at.episode,
+            at.step,
+            at.reward,
+            at.range.lo,
+            at.range.hi,
+            all[at.task as usize].env_name(),
+            check.outside,
+            check.checked
+        ));
+    }
+    let clipped = if clip {
+        data.clip_rewards_per_task(range_of)
+    } else {
+        0
+    };
+    Ok((data, clipped))
+}
+
+/// Every task of the set, `eval_episodes` episodes each, `eval_envs` simulators (of
+/// different tasks) stepped at once; observations are zero-padded to the agent's width
+/// and only a task's own action dimensions reach its simulator.
+fn evaluate(
+    agent: &Agent,
+    set: &TaskSet,
+    seed: u64,
+    index: usize,
+    t: &crate::config::TrainConfig,
+) -> Result<Vec<TaskEval>, String> {
+    let width = set.agent_spec().obs_dim;
+    let episodes = t.eval_episodes.max(1);
+    let eval_seed =
+        |e: usize| (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
+    let mut results = Vec::with_capacity(set.tasks.len());
+    for chunk in set.tasks.chunks(t.eval_envs.max(1)) {
+        let base = results.len();
+        let mut envs: Vec<Box<dyn Environment>> = chunk
+            .iter()
+            .map(|task| env::make(&task.env_name()))
+            .collect::<Result<_, _>>()?;
+        // Per simulator: its returns, successes, and the running episode's observation.
+        let mut returns = vec![vec![0.0; episodes]; chunk.len()];
+        let mut successes = vec![vec![false; episodes]; chunk.len()];
+        let mut running: Vec<Option<(usize, Vec<f32>)>> = Vec::with_capacity(chunk.len());
+        for env in envs.iter_mut() {
+            running.push(Some((0, env.reset(eval_seed(0))?)));
+        }
+        while running.iter().any(Option::is_some) {
+            for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
+                if let Some((_, obs)) = slot {
+                    let task = &chunk[k];
+                    let mut padded = obs.clone();
+                    padded.resize(width, 0.0);
+                    let action = agent.act_deterministic(&padded, (base + k) as u32);
+                    env.send(&action[..task.action_dim])?;
+                }
+            }
+            for (k, (env, slot)) in envs.iter_mut().zip(running.iter_mut()).enumerate() {
+                let Some((e, obs)) = slot else { continue };
+                let s = env.receive()?;
+                returns[k][*e] += s.reward;
+                if s.terminated || s.truncated {
+                    successes[k][*e] = s.success;
+                    *slot = if *e + 1 < episodes {
+                        let next = *e + 1;
+                        Some((next, env.reset(eval_seed(next))?))
+                    } else {
+                        None
+                    };
+                } else {
+                    *obs = s.obs;
+                }
+            }
+        }
+        for (k, task) in chunk.iter().enumerate() {
+            let n = episodes as f64;
+            let mean = returns[k].iter().sum::<f64>() / n;
+            let std = (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let success = if task.source == "metaworld" {
+                successes[k].iter().filter(|s| **s).count() as f64 / n
+            } else {
+                f64::NAN
+            };
+            results.push(TaskEval {
+                task: task.name.clone(),
+                mean_return: mean,
+                return_std: std,
+                success,
+                score: tdmpc2_score(task, mean, if success.is_nan() { 0.0 } else { success }),
+            });
+        }
+    }
+    Ok(results)
+}
+
+/// Per-task evaluations, one row per task and evaluation.
+pub const TASK_METRICS: &str = "tasks.csv";
+const TASK_HEADER: &str = "step,task,eval_return,eval_return_std,eval_success,score";
+
+fn append_task_metrics(out: &Path, step: usize, per_task: &[TaskEval]) -> Result<(), String> {
+    let path = out.join(TASK_METRICS);
+    let fresh = !path.exists();
+    let mut text = String::new();
+    if fresh {
+        text.push_str(TASK_HEADER);
+        text.push('\n');
+    }
+    for e in per_task {
+        text.push_str(&format!(
+            "{step},{},{},{},{},{}\n",
+            e.task, e.mean_return, e.return_std, e.success, e.score
+        ));
+    }
+    let mut f = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    f.write_all(text.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Drops per-task rows after `step` (written after the checkpoint a resume starts from).
+fn truncate_task_metrics(out: &Path, step: usize) -> Result<(), String> {
+    let path = out.join(TASK_METRICS);
+    let Ok(text) = fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| {
+            *i == 0
+                || l.split(',')
+                    .next()
+                    .and_then(|s| s.parse::<usize>().ok())
+                    .is_some_and(|s| s <= step)
+        })
+        .map(|(_, l)| l)
+        .collect();
+    fs::write(&path, kept.join("\n") + "\n").map_err(|e| format!("{}: {e}", path.display()))
+}

@@ -82,16 +82,16 @@ bench-bridge: build setup
 ## (configs/sweeps/; `successrl sweep SPEC --list` prints their runs), which also give the
 ## report its agents' labels and column order. SCALE=embedded (default): `embedded`, every
 ## rule on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on
-## 2 cores. SCALE=paper: `paper-d4rl` (130 runs) and `paper-exorl` (72 runs), the protocol
-## of Appendix A on the real simulators, which needs datasets in data/<suite>/<task>
-## (`successrl data import`) and far more compute; `paper-mt80` joins once the multitask
-## agent exists. Runs are resumable: re-running continues unfinished runs and skips done ones.
+## 2 cores. SCALE=paper: `paper-d4rl` (130 runs), `paper-exorl` (72) and `paper-mt80` (5
+## multitask runs), the protocol of Appendix A on the real simulators, which needs datasets
+## in data/<suite>/<task> and data/mt80 (`successrl data import`) and far more compute.
+## Runs are resumable: re-running continues unfinished runs and skips done ones.
 SCALE ?= embedded
 RUNS ?= runs/figures-$(SCALE)
 JOBS ?= 2
 BIN := ./target/release/successrl
 ifeq ($(SCALE),paper)
-SWEEPS ?= paper-d4rl paper-exorl
+SWEEPS ?= paper-d4rl paper-exorl paper-mt80
 else
 SWEEPS ?= embedded
 endif

@@ -23,6 +23,8 @@ pub enum BenchCommand {
     Bridge(crate::bench_bridge::BridgeBench),
     /// A dense layer's three matrix products alone (TFLOP/s), against PyTorch's.
     Matmul(crate::bench_matmul::MatmulBench),
+    /// Batches per second drawn from a multitask dataset, and resident memory.
+    Sample(crate::bench_sample::SampleBench),
 }
 
 #[derive(Args)]
@@ -167,6 +169,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Update(args) => return crate::bench_update::run(args),
         BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
         BenchCommand::Matmul(args) => return crate::bench_matmul::run(args),
+        BenchCommand::Sample(args) => return crate::bench_sample::run(args),
     };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(

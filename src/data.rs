@@ -20,6 +20,32 @@ pub enum DataCommand {
     /// Collect episodes on a simulator into a Minari dataset (D4RL tasks) or ExORL files
     /// (dm_control tasks) with a random or trained policy.
     Collect(CollectArgs),
+    /// A synthetic multitask dataset in the layout of TD-MPC2's MT80 data as imported
+    /// (80 task slots, widths padded to 39 and 6, 100-transition episodes), uniform within
+    /// each task's widths and reward range: for trying the multitask protocol and the
+    /// sampling benchmark without the real data.
+    Synth(SynthArgs),
+}
+
+#[derive(Args)]
+pub struct SynthArgs {
+    /// The suite whose tasks and padding the data takes (mt80).
+    #[arg(long, default_value = "mt80")]
+    suite: String,
+    /// Task set: all, mt30, or NAME,NAME,… (as `train --tasks`).
+    #[arg(long, default_value = "all")]
+    tasks: String,
+    /// Transitions in all (rounded up to whole episodes).
+    #[arg(long)]
+    transitions: usize,
+    /// Transitions per episode (TD-MPC2's rows hold 100).
+    #[arg(long, default_value_t = 100)]
+    episode: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The dataset directory to write (must not exist).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -82,7 +108,43 @@ pub fn run(cmd: &DataCommand) -> CliResult {
         DataCommand::Import(a) => run_import(a),
         DataCommand::Inspect(a) => run_inspect(a),
         DataCommand::Collect(a) => run_collect(a),
+        DataCommand::Synth(a) => run_synth(a),
     }
+}
+
+fn run_synth(a: &SynthArgs) -> CliResult {
+    let set = successrl_deep::multitask::TaskSet::parse(&a.suite, &a.tasks).map_err(CliError)?;
+    let all = suites::suite(&a.suite).map_err(CliError)?;
+    let pad = all[0].pad.ok_or_else(|| {
+        CliError::new(format!(
+            "suite {} has no multitask padding (mt80 has)",
+            a.suite
+        ))
+    })?;
+    if a.transitions == 0 || a.episode == 0 {
+        return Err(CliError::new(
+            "--transitions and --episode must be positive",
+        ));
+    }
+    let episodes = a.transitions.div_ceil(a.episode);
+    let meta = successrl_deep::dataset::synthetic::write(
+        &a.out,
+        &set.tasks,
+        all.len(),
+        pad,
+        episodes,
+        a.episode,
+        a.seed,
+    )
+    .map_err(CliError)?;
+    println!(
+        "{} episodes, {} transitions of {} tasks in {}",
+        meta.episodes,
+        meta.transitions,
+        set.tasks.len(),
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn bar(total: usize, unit: &str) -> ProgressBar {

@@ -8,6 +8,7 @@ mod ablate_plots;
 mod bench;
 mod bench_bridge;
 mod bench_matmul;
+mod bench_sample;
 mod bench_tabular;
 mod bench_update;
 mod beta_plot;

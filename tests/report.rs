@@ -198,3 +198,50 @@ fn d4rl_scores_use_the_datasets_reference_returns_over_the_registry() {
     let index = std::fs::read_to_string(dir.path().join("report/README.md")).unwrap();
     assert!(index.contains("D4RL-normalised score"), "{index}");
 }
+
+/// Multitask MT80 runs (hand-written as `train --tasks` leaves them): Table 6's cell is the
+/// set's TD-MPC2 score from `metrics.csv`, the per-task table reads `tasks.csv`'s last
+/// evaluation, and the paper's Table 6 sits beside them.
+#[test]
+fn mt80_multitask_runs_give_table_6_and_a_per_task_table() {
+    let dir = tempfile::tempdir().unwrap();
+    for (rule, score, reach) in [("td", 40.0, 20.0), ("psplus", 60.0, 90.0)] {
+        let out = dir.path().join(format!("runs/mt80/all/{rule}/seed0"));
+        std::fs::create_dir_all(&out).unwrap();
+        let run = "{\"env\":\"mt80/mw-reach,cheetah-run\",\"seed\":0,\"tasks\":[\"mw-reach\",\"cheetah-run\"]}";
+        std::fs::write(out.join("run.json"), run).unwrap();
+        let preset = include_str!("../configs/deep/mt80.toml")
+            .replace("rule = \"psplus\"", &format!("rule = \"{rule}\""))
+            .replace("total_steps = 3_800_000", "total_steps = 100")
+            .replace("matmul_precision = \"auto\"", "matmul_precision = \"f32\"");
+        std::fs::write(out.join("config.toml"), preset).unwrap();
+        let metrics = format!(
+            "step,phase,eval_return,eval_success\n50,offline,1,0\n100,offline,{score},0.5\n"
+        );
+        std::fs::write(out.join("metrics.csv"), metrics).unwrap();
+        let tasks = format!(
+            "step,task,eval_return,eval_return_std,eval_success,score\n\
+             50,mw-reach,1,0,0,0\n50,cheetah-run,10,0,NaN,1\n\
+             100,mw-reach,5,0,{},{reach}\n100,cheetah-run,{},0,NaN,{}\n",
+            reach / 100.0,
+            10.0 * (2.0 * score - reach),
+            2.0 * score - reach
+        );
+        std::fs::write(out.join("tasks.csv"), tasks).unwrap();
+    }
+    let o = report(dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.path().join("report/table-mt80.csv")).unwrap();
+    assert!(csv.contains("Normalized score,TD,40,"), "{csv}");
+    assert!(csv.contains("Normalized score,Ps⁺,60,"), "{csv}");
+    let per_task = std::fs::read_to_string(dir.path().join("report/table-mt80-tasks.csv")).unwrap();
+    assert!(per_task.contains("mw-reach,Ps⁺,90,"), "{per_task}");
+    assert!(per_task.contains("cheetah-run,TD,60,"), "{per_task}");
+    assert!(
+        per_task.contains("Normalized score,Ps⁺,60,"),
+        "the mean over tasks: {per_task}"
+    );
+    let index = std::fs::read_to_string(dir.path().join("report/README.md")).unwrap();
+    assert!(index.contains("Paper, Table 6"), "{index}");
+    assert!(dir.path().join("report/figure3-mt80.png").is_file());
+}

@@ -161,3 +161,38 @@ fn tasks_lists_every_suite() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("unknown suite `atari`"));
 }
+
+/// `--tasks` names a set of the suite; a bad set or data that is not multitask is one
+/// error line naming the task or the file.
+#[test]
+fn bad_task_sets_are_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    for (tasks, want) in [("mw-reach,nope", "nope"), ("mw-reach", "at least two")] {
+        let o = train(
+            dir.path(),
+            "td",
+            "10",
+            &["--suite", "mt80", "--tasks", tasks],
+        );
+        assert_eq!(o.status.code(), Some(2), "{tasks}");
+        let e = stderr(&o);
+        assert!(e.contains(want) && e.lines().count() == 1, "{tasks}: {e}");
+    }
+    let o = successrl(&[
+        "train",
+        "--rule",
+        "td",
+        "--suite",
+        "mt80",
+        "--tasks",
+        "all",
+        "--preset",
+        "mt80",
+        "--offline-data",
+        "no/such/dir",
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no/such/dir"), "{}", stderr(&o));
+}

@@ -51,6 +51,10 @@ pub struct Suite {
     /// reference scores (`reference_tasks`).
     pub reference: BTreeMap<(String, Agent), Vec<f64>>,
     pub reference_tasks: Vec<String>,
+    /// Multitask runs: (task of the set, agent) → per-seed final TD-MPC2 scores, and the
+    /// set's tasks in order.
+    pub set_scores: BTreeMap<(String, Agent), Vec<f64>>,
+    pub set_tasks: Vec<String>,
 }
 
 pub fn run(args: &ReportArgs) -> CliResult {
@@ -81,6 +85,14 @@ pub fn run(args: &ReportArgs) -> CliResult {
         write(&args.out, &format!("{stem}.tex"), &table.latex())?;
         index.push_str(&table.markdown());
         index.push('\n');
+        if let Some(table) = per_task_table(suite, args) {
+            let stem = format!("table-{}-tasks", suite.name);
+            write(&args.out, &format!("{stem}.md"), &table.markdown())?;
+            write(&args.out, &format!("{stem}.csv"), &table.csv())?;
+            write(&args.out, &format!("{stem}.tex"), &table.latex())?;
+            index.push_str(&table.markdown());
+            index.push('\n');
+        }
         if let Some(table) = reference_table(suite, args) {
             let stem = format!("table-{}-d4rl-score", suite.name);
             write(&args.out, &format!("{stem}.md"), &table.markdown())?;
@@ -153,6 +165,19 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
     let mut curves = BTreeMap::new();
     let mut reference = BTreeMap::new();
     let mut reference_tasks = Vec::new();
+    let mut set_scores = BTreeMap::new();
+    let mut set_tasks: Vec<String> = Vec::new();
+    for r in runs {
+        for (task, score) in r.task_scores.iter().flatten() {
+            if !set_tasks.contains(task) {
+                set_tasks.push(task.clone());
+            }
+            set_scores
+                .entry((task.clone(), r.agent.clone()))
+                .or_insert_with(Vec::new)
+                .push(*score);
+        }
+    }
     for task in &tasks {
         let task_runs: Vec<&Run> = runs.iter().filter(|r| &r.task == task).collect();
         if !task_runs[0].prenormalised() && task_runs.iter().all(|r| r.ref_scores.is_some()) {
@@ -214,6 +239,8 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
         offline_until,
         reference,
         reference_tasks,
+        set_scores,
+        set_tasks,
     })
 }
 
@@ -257,6 +284,29 @@ fn rows(
         .collect();
     rows.push((total_label.to_string(), cells(tasks)));
     rows
+}
+
+/// Multitask runs task by task (an MT80 appendix table the paper does not have): each
+/// task's TD-MPC2 score at the last evaluation, and their mean (Table 6's number).
+fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
+    if suite.set_tasks.is_empty() {
+        return None;
+    }
+    Some(Table {
+        title: format!(
+            "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
+             DMC return ÷ 10) of the multitask runs",
+            suite.name
+        ),
+        agents: suite.agents.iter().map(|a| a.label.clone()).collect(),
+        rows: rows(
+            &suite.set_scores,
+            &suite.set_tasks,
+            &suite.agents,
+            "Normalized score",
+            args,
+        ),
+    })
 }
 
 /// The final returns as D4RL-normalised scores, beside the best-run normalisation of

@@ -29,6 +29,8 @@ pub struct Run {
     pub seed: u64,
     pub total_steps: usize,
     pub curve: Vec<Point>,
+    /// A multitask run's per-task TD-MPC2 scores at its last evaluation (`tasks.csv`).
+    pub task_scores: Option<Vec<(String, f64)>>,
     /// D4RL's reference returns `[min, max]` of the task: the run's Minari dataset's own
     /// (`ref_min_score`/`ref_max_score` in its metadata), else the task registry's.
     pub ref_scores: Option<[f64; 2]>,
@@ -100,6 +102,8 @@ impl Agent {
 struct RunFile {
     env: String,
     seed: u64,
+    /// The task set of a multitask run.
+    tasks: Option<Vec<String>>,
 }
 
 /// Every run (a directory with `run.json`) under `root`, sorted by suite, task, agent,
@@ -182,7 +186,12 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     let registry = successrl_deep::env::suites::find(&suite, &task)
         .ok()
         .and_then(|t| t.ref_scores);
+    let task_scores = match &run.tasks {
+        Some(_) => Some(task_scores(&at(successrl_deep::multitask::TASK_METRICS))?),
+        None => None,
+    };
     Ok(Run {
+        task_scores,
         ref_scores: dataset.or(registry),
         curve: curve(&at("metrics.csv"))?,
         dir: dir.to_path_buf(),
@@ -193,6 +202,33 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         seed: run.seed,
         total_steps: config.train.total_steps,
     })
+}
+
+/// The per-task scores of the last evaluation in a multitask run's `tasks.csv`.
+fn task_scores(path: &Path) -> Result<Vec<(String, f64)>, String> {
+    let mut reader =
+        csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut rows: Vec<(usize, String, f64)> = Vec::new();
+    for (i, row) in reader.records().enumerate() {
+        let row = row.map_err(|e| format!("{}: {e}", path.display()))?;
+        let bad = || {
+            format!(
+                "{}: line {}: expected step,task,…,score",
+                path.display(),
+                i + 2
+            )
+        };
+        let step = row.get(0).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+        let task = row.get(1).ok_or_else(bad)?.to_string();
+        let score = row.get(5).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+        rows.push((step, task, score));
+    }
+    let last = rows.iter().map(|r| r.0).max();
+    Ok(rows
+        .into_iter()
+        .filter(|r| Some(r.0) == last)
+        .map(|(_, t, s)| (t, s))
+        .collect())
 }
 
 fn curve(path: &Path) -> Result<Vec<Point>, String> {
@@ -253,6 +289,10 @@ impl Run {
     /// The score the paper reports for one evaluation: the return, except on MT80 where
     /// TD-MPC2's normalised score is used (Meta-World success × 100, DMC return ÷ 10).
     pub fn score(&self, p: &Point) -> f64 {
+        if self.task_scores.is_some() {
+            // A multitask run's metrics already hold the set's TD-MPC2 score.
+            return p.eval_return;
+        }
         match self.suite.as_str() {
             "mt80" if self.task.starts_with("mw-") => 100.0 * p.eval_success,
             "mt80" => p.eval_return / 10.0,

@@ -26,6 +26,7 @@
 
 pub mod collect;
 pub mod import;
+pub mod synthetic;
 pub mod writer;
 
 use crate::replay::{Batch, Segments};

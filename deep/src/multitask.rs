@@ -10,15 +10,15 @@
 //! TD-MPC2 samples, or stratified by task), update, evaluate, checkpoint.
 
 use crate::agent::Agent;
-use crate::checkpoint::{self, RngState, read_tensors};
+use crate::checkpoint::{RngState, read_tensors};
 use crate::config::Config;
 use crate::dataset::Dataset;
 use crate::env::suites::{self, Task};
 use crate::env::{self, EnvSpec, Environment};
 use crate::replay::{self, Replay};
 use crate::train::{
-    EvalRow, LoopState, Progress, Summary, Window, append_metrics, check_same_agent, read_state,
-    save_checkpoint, stop, truncate_metrics, write_config,
+    EvalRow, LoopState, Progress, Summary, Window, append_metrics, resume_from, save_checkpoint,
+    start_fresh, stop, truncate_metrics,
 };
 use burn::tensor::Device;
 use rand::SeedableRng;
@@ -176,58 +176,21 @@ pub fn run(
     let name = set.env_name();
 
     let mut state = if resume {
-        let dir = checkpoint::latest(out)
-            .ok_or_else(|| format!("{}: no checkpoint to resume from", out.display()))?;
-        let state = read_state(&dir)?;
-        if state.env != name || state.seed != spec.seed {
-            return Err(format!(
-                "{}: checkpoint is env {} seed {}, asked for env {name} seed {}",
-                dir.display(),
-                state.env,
-                state.seed,
-                spec.seed
-            ));
-        }
-        check_same_agent(out, cfg)?;
-        write_config(out, cfg)?;
+        let (dir, state) = resume_from(out, &name, spec.seed, cfg)?;
         agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
         rng = state.rng.restore()?;
         truncate_metrics(out, state.step)?;
         truncate_task_metrics(out, state.step)?;
         state
     } else {
-        if checkpoint::latest(out).is_some() {
-            return Err(format!(
-                "{}: already holds a run; pass --resume to continue it or choose another --out",
-                out.display()
-            ));
-        }
-        write_config(out, cfg)?;
         let names: Vec<&str> = set.tasks.iter().map(|t| t.name.as_str()).collect();
         let mut run = serde_json::json!({ "env": name, "seed": spec.seed, "tasks": names });
         if t.clip_rewards {
             run["offline_clipped_rewards"] = clipped.into();
         }
-        fs::write(out.join("run.json"), format!("{run}\n"))
-            .map_err(|e| format!("{}: {e}", out.display()))?;
-        for file in ["metrics.csv", "metrics.jsonl", TASK_METRICS] {
-            let _ = fs::remove_file(out.join(file));
-        }
-        LoopState {
-            env: name.clone(),
-            seed: spec.seed,
-            step: 0,
-            episode: 0,
-            episode_return: 0.0,
-            last_return: None,
-            obs: Vec::new(),
-            env_state: None,
-            rng: RngState::of(&rng),
-            adam_steps: [0; 3],
-            evals: 0,
-            window: Window::default(),
-            clipped_rewards: 0,
-        }
+        start_fresh(out, cfg, &run, &[TASK_METRICS])?;
+        // No environment steps: the state's observation stays empty.
+        LoopState::new(&name, spec.seed, Vec::new(), &rng)
     };
 
     let started = Instant::now();

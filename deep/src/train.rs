@@ -92,6 +92,76 @@ pub(crate) struct LoopState {
     pub(crate) clipped_rewards: u64,
 }
 
+impl LoopState {
+    /// The state of a run before its first step.
+    pub(crate) fn new(env: &str, seed: u64, obs: Vec<f32>, rng: &ChaCha8Rng) -> Self {
+        Self {
+            env: env.into(),
+            seed,
+            step: 0,
+            episode: 0,
+            episode_return: 0.0,
+            last_return: None,
+            obs,
+            env_state: None,
+            rng: RngState::of(rng),
+            adam_steps: [0; 3],
+            evals: 0,
+            window: Window::default(),
+            clipped_rewards: 0,
+        }
+    }
+}
+
+/// The latest checkpoint of the run in `out` and its loop state, which must be of `env`
+/// and `seed` with the agent of `cfg`; the run's `config.toml` then records `cfg` (its
+/// `[train]` keys may change on resume, e.g. a longer total_steps, and `report` scores the
+/// run at its new last step).
+pub(crate) fn resume_from(
+    out: &Path,
+    env: &str,
+    seed: u64,
+    cfg: &Config,
+) -> Result<(PathBuf, LoopState), String> {
+    let dir = checkpoint::latest(out)
+        .ok_or_else(|| format!("{}: no checkpoint to resume from", out.display()))?;
+    let state = read_state(&dir)?;
+    if state.env != env || state.seed != seed {
+        return Err(format!(
+            "{}: checkpoint is env {} seed {}, asked for env {env} seed {seed}",
+            dir.display(),
+            state.env,
+            state.seed,
+        ));
+    }
+    check_same_agent(out, cfg)?;
+    write_config(out, cfg)?;
+    Ok((dir, state))
+}
+
+/// A new run's files in `out`: `config.toml`, `run.json` (`run`), and no metrics of an
+/// earlier attempt (nor the `extra` files); a directory that holds a run is refused.
+pub(crate) fn start_fresh(
+    out: &Path,
+    cfg: &Config,
+    run: &serde_json::Value,
+    extra: &[&str],
+) -> Result<(), String> {
+    if checkpoint::latest(out).is_some() {
+        return Err(format!(
+            "{}: already holds a run; pass --resume to continue it or choose another --out",
+            out.display()
+        ));
+    }
+    write_config(out, cfg)?;
+    fs::write(out.join("run.json"), format!("{run}\n"))
+        .map_err(|e| format!("{}: {e}", out.display()))?;
+    for name in ["metrics.csv", "metrics.jsonl"].iter().chain(extra) {
+        let _ = fs::remove_file(out.join(name));
+    }
+    Ok(())
+}
+
 /// Update statistics averaged between evaluations.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Window {
@@ -165,23 +235,7 @@ pub fn run(
 
     // Fresh start or resume.
     let mut state = if resume {
-        let dir = checkpoint::latest(out)
-            .ok_or_else(|| format!("{}: no checkpoint to resume from", out.display()))?;
-        let mut state = read_state(&dir)?;
-        if state.env != spec.env || state.seed != spec.seed {
-            return Err(format!(
-                "{}: checkpoint is env {} seed {}, asked for env {} seed {}",
-                dir.display(),
-                state.env,
-                state.seed,
-                spec.env,
-                spec.seed
-            ));
-        }
-        check_same_agent(out, cfg)?;
-        // The `[train]` keys may change on resume (a longer total_steps): the stored config
-        // says what the run now is, so `report` scores it at its new last step.
-        write_config(out, cfg)?;
+        let (dir, mut state) = resume_from(out, &spec.env, spec.seed, cfg)?;
         agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
         replay = Replay::load(&dir.join("replay.bin"))?;
         rng = state.rng.restore()?;
@@ -192,39 +246,15 @@ pub fn run(
         truncate_metrics(out, state.step)?;
         state
     } else {
-        if checkpoint::latest(out).is_some() {
-            return Err(format!(
-                "{}: already holds a run; pass --resume to continue it or choose another --out",
-                out.display()
-            ));
-        }
-        write_config(out, cfg)?;
         let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
         if let Some(data) = &offline {
             // The offline rewards clipped at load (the metrics' `clipped_rewards` counts
             // the online ones).
             run["offline_clipped_rewards"] = data.clipped_rewards().into();
         }
-        fs::write(out.join("run.json"), format!("{run}\n"))
-            .map_err(|e| format!("{}: {e}", out.display()))?;
-        for name in ["metrics.csv", "metrics.jsonl"] {
-            let _ = fs::remove_file(out.join(name));
-        }
-        LoopState {
-            env: spec.env.clone(),
-            seed: spec.seed,
-            step: 0,
-            episode: 0,
-            episode_return: 0.0,
-            last_return: None,
-            obs: env.reset(episode_seed(spec.seed, 0))?,
-            env_state: None,
-            rng: RngState::of(&rng),
-            adam_steps: [0; 3],
-            evals: 0,
-            window: Window::default(),
-            clipped_rewards: 0,
-        }
+        start_fresh(out, cfg, &run, &[])?;
+        let obs = env.reset(episode_seed(spec.seed, 0))?;
+        LoopState::new(&spec.env, spec.seed, obs, &rng)
     };
 
     let started = Instant::now();

@@ -80,31 +80,9 @@ fn padded_replay(steps: usize, dims: &[usize], rng: &mut ChaCha8Rng) -> (Replay,
     (replay, spec)
 }
 
-/// `steps` uniform-random Pendulum transitions.
+/// `steps` uniform-random Pendulum transitions (one task).
 fn random_replay(steps: usize, rng: &mut ChaCha8Rng) -> Replay {
-    let mut env = Pendulum::new();
-    let mut replay = Replay::new(3, 1, steps);
-    let mut obs = env.reset(0).unwrap();
-    for i in 0..steps {
-        let action = [rng.random_range(-1.0f32..1.0)];
-        let s = env.step(&action).unwrap();
-        let end = s.terminated || s.truncated;
-        replay.push(Transition {
-            obs: &obs,
-            action: &action,
-            reward: s.reward as f32,
-            next_obs: &s.obs,
-            terminated: s.terminated,
-            episode_end: end,
-            task: 0,
-        });
-        obs = if end {
-            env.reset(i as u64 + 1).unwrap()
-        } else {
-            s.obs
-        };
-    }
-    replay
+    padded_replay(steps, &[1], rng).0
 }
 
 /// For every rule: the gradient of the mean critic loss (fixed inputs, fixed target)

@@ -78,23 +78,14 @@ pub fn run(args: &ReportArgs) -> CliResult {
         args.seed
     ));
     for suite in &suites {
-        let table = table(suite, args);
-        let stem = format!("table-{}", suite.name);
-        write(&args.out, &format!("{stem}.md"), &table.markdown())?;
-        write(&args.out, &format!("{stem}.csv"), &table.csv())?;
-        write(&args.out, &format!("{stem}.tex"), &table.latex())?;
-        index.push_str(&table.markdown());
-        index.push('\n');
-        if let Some(table) = per_task_table(suite, args) {
-            let stem = format!("table-{}-tasks", suite.name);
-            write(&args.out, &format!("{stem}.md"), &table.markdown())?;
-            write(&args.out, &format!("{stem}.csv"), &table.csv())?;
-            write(&args.out, &format!("{stem}.tex"), &table.latex())?;
-            index.push_str(&table.markdown());
-            index.push('\n');
-        }
-        if let Some(table) = reference_table(suite, args) {
-            let stem = format!("table-{}-d4rl-score", suite.name);
+        let tables = [
+            (String::new(), Some(table(suite, args))),
+            ("-tasks".to_string(), per_task_table(suite, args)),
+            ("-d4rl-score".to_string(), reference_table(suite, args)),
+        ];
+        for (suffix, table) in tables {
+            let Some(table) = table else { continue };
+            let stem = format!("table-{}{suffix}", suite.name);
             write(&args.out, &format!("{stem}.md"), &table.markdown())?;
             write(&args.out, &format!("{stem}.csv"), &table.csv())?;
             write(&args.out, &format!("{stem}.tex"), &table.latex())?;

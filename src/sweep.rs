@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
 use std::sync::Mutex;
 use std::time::Instant;
+use successrl_deep::agent::RULES;
 use successrl_deep::config::toml_error;
 use successrl_deep::env::suites;
 
@@ -140,15 +141,6 @@ pub struct Run {
     #[serde(skip)]
     pub total_steps: Option<usize>,
 }
-
-const RULES: [&str; 6] = [
-    "td",
-    "hl-gauss",
-    "c51",
-    "psplus",
-    "psplus-log",
-    "psplus-beta",
-];
 
 impl Spec {
     /// A spec by shipped name or path.

@@ -90,6 +90,16 @@ pub struct Agent {
     capture: Capture,
 }
 
+/// The value-learning rules a deep agent trains with (`agent.rule`), in the paper's order.
+pub const RULES: [&str; 6] = [
+    "td",
+    "hl-gauss",
+    "c51",
+    "psplus",
+    "psplus-log",
+    "psplus-beta",
+];
+
 /// The rule of `config` on an environment with `spec` (supports from the reward range).
 pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String> {
     let ctx = Ctx {
@@ -125,9 +135,7 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
             nu_floor: config.nu_floor,
         },
         other => {
-            return Err(format!(
-                "unknown rule `{other}` (td, hl-gauss, c51, psplus, psplus-log, psplus-beta)"
-            ));
+            return Err(format!("unknown rule `{other}` ({})", RULES.join(", ")));
         }
     };
     Head::new(rule, ctx)

@@ -7,22 +7,13 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use successrl_deep::agent::{Agent, UpdateStats, resolve_rule};
+use successrl_deep::agent::{Agent, RULES, UpdateStats, resolve_rule};
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Segments, Target};
 use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
 use successrl_deep::params::{NamedTensor, first_non_finite, load, snapshot};
 use successrl_deep::replay::{Replay, Transition};
-
-const RULES: [&str; 6] = [
-    "td",
-    "hl-gauss",
-    "c51",
-    "psplus",
-    "psplus-log",
-    "psplus-beta",
-];
 
 fn small_config(rule: &str) -> Config {
     let mut c = Config::preset("pendulum").unwrap();

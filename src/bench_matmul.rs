@@ -1,7 +1,7 @@
 //! `successrl bench matmul`: the backend's matrix products alone, at a dense layer's three
 //! shapes (forward `X·W`, input gradient `dY·Wᵀ`, weight gradient `Xᵀ·dY`), against
 //! `benches/matmul_torch.py` doing the same products in the same run. It separates the
-//! GEMM's throughput from the rest of the update (issue 8: is the MT80 gap the products?).
+//! GEMM's throughput from the rest of the update (is the MT80 gap the products?).
 
 use crate::error::{CliError, CliResult};
 use clap::Args;

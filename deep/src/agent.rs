@@ -63,7 +63,7 @@ pub struct UpdateStats {
 
 /// Everything an agent learns, with its optimisers; or, as a population, everything
 /// `seeds` independent agents learn, each seed's networks a block of one batched network
-/// (issue 8's population mode: one update trains every seed).
+/// (population mode: one update trains every seed).
 pub struct Agent {
     pub head: Head,
     pub config: AgentConfig,

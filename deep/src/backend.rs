@@ -56,7 +56,7 @@ fn cuda() -> Result<Device, String> {
 }
 
 // burn 0.22 deprecates its LibTorch backend; it stays here as the cuBLAS route for GPUs on
-// which burn-cuda's own matrix products are slow (BENCHMARKS.md, issue 8).
+// which burn-cuda's own matrix products are slow (BENCHMARKS.md, GPU update).
 #[cfg(feature = "tch")]
 #[allow(deprecated)]
 fn libtorch(gpu: bool) -> Result<Device, String> {

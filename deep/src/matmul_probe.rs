@@ -1,6 +1,6 @@
 //! Timing a dense layer's three matrix products on a device (forward `X·W`, input gradient
 //! `dY·Wᵀ`, weight gradient `Xᵀ·dY`), apart from the rest of the update: `successrl bench
-//! matmul` uses it to tell whether an update is slow in its GEMMs (issue 8).
+//! matmul` uses it to tell whether an update is slow in its GEMMs.
 
 use crate::backend::Device;
 use crate::nets::{Dense, Precision};
@@ -23,7 +23,7 @@ pub fn product_shapes(rows: usize, width: usize) -> [(usize, usize, usize); 3] {
 /// products after `warmup` untimed ones, between device synchronisations. The transposes
 /// are strided views of the stored operands, as autodiff makes them, not copies. With
 /// `members` > 1 each product is one batched product over that many independent layers
-/// (a critic ensemble or a population of seeds as one kernel; issue 8).
+/// (a critic ensemble or a population of seeds as one kernel).
 pub fn time_products(
     members: usize,
     rows: usize,

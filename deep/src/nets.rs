@@ -23,7 +23,7 @@ pub enum Precision {
 /// `E` independent dense layers `y_e = x_e W_e + b_e` as one batched product (an ensemble
 /// of critics, or one layer when `E = 1`): `W` stored `[E, in, out]`, `b` `[E, 1, out]`.
 /// Batching the members gives the GPU one larger product instead of `E` small ones, which
-/// at D4RL's shapes cannot fill it (issue 8); each member's arithmetic is unchanged.
+/// at D4RL's shapes cannot fill a GPU; each member's arithmetic is unchanged.
 #[derive(Module, Debug)]
 pub struct Dense {
     pub weight: Param<Tensor<3>>,

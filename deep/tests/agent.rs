@@ -569,7 +569,7 @@ fn bf16_matmuls_track_the_f32_update() {
     }
 }
 
-// Population mode (issue 8): several seeds trained in one agent, each seed's networks a
+// Population mode: several seeds trained in one agent, each seed's networks a
 // block of one batched network, are the agents their separate runs would train.
 
 const SEEDS: usize = 3;

@@ -10,7 +10,7 @@ collected by the Rust runner can be read back by `datasets.py`.
 Minari: `minari.DataCollector` wraps the gymnasium env and records it; on QUIT the
 dataset is written to DIR/<dataset_id>/data. ExORL: every served episode becomes
 DIR/<domain>/<algorithm>/buffer/<stamp>_<idx>_<len>.npz with the keys of
-/work/shared/notes/datasets.md ("ExORL"); <stamp> is the local time plus the process id
+ExORL's replay buffers (denisyarats/exorl, `np.savez_compressed`); <stamp> is the local time plus the process id
 (parallel children never share a name), <idx> counts this process's episodes.
 
 An episode cut short (a reset or QUIT before it ended) is recorded too, its last step

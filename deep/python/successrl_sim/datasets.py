@@ -6,7 +6,8 @@
     python -m successrl_sim.datasets --format tdmpc2 --source FILE.pt|DIR
 
 Each reader streams (one episode in memory at a time). The on-disk formats are those of
-/work/shared/notes/datasets.md. On a problem with the data the process writes one line
+the projects' own writers (Minari's `main_data.hdf5`, ExORL's buffer `.npz`, TD-MPC2's
+`torch.save`d TensorDict chunks). On a problem with the data the process writes one line
 naming the file, the episode and the key to stderr and exits with status 2 (any other
 failure: a traceback on stderr, status 2 too). Frames already written stay valid; a
 stream without its DONE frame is incomplete.

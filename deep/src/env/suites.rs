@@ -226,8 +226,8 @@ mod tests {
         }
     }
 
-    /// TD-MPC2's task order: 30 DMC tasks then 50 Meta-World tasks, per
-    /// `../shared/notes/datasets.md`, with the discounts its formula gives.
+    /// TD-MPC2's task order: 30 DMC tasks then 50 Meta-World tasks, as TD-MPC2's
+    /// `TASK_SET['mt80']` (tdmpc2/common/__init__.py), with the discounts its formula gives.
     #[test]
     fn mt80_order_lengths_and_discounts() {
         let mt80 = suite("mt80").unwrap();

@@ -1,6 +1,6 @@
 """Writes `chunk_0.pt`: a tiny TD-MPC2 MT80 chunk laid out as TD-MPC2 stores its data
 (a `tensordict.TensorDict` with batch size [N, 101], saved by `torch.save`; see
-/work/shared/notes/datasets.md, "TD-MPC2 MT80").
+TD-MPC2's tdmpc2/common/buffer.py for the layout).
 
 Run: .venv-torch/bin/python deep/tests/data/tdmpc2/make_chunk.py   (needs torch + tensordict)
 

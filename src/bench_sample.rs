@@ -56,9 +56,7 @@ pub fn run(args: &SampleBench) -> CliResult {
     let opened = Instant::now();
     let data = Dataset::open(&args.data).map_err(CliError)?;
     let transitions = data.meta.transitions;
-    let indices: Vec<u32> = set.tasks.iter().map(|t| t.index as u32).collect();
-    let names: Vec<String> = set.tasks.iter().map(|t| t.env_name()).collect();
-    let data = data.select_tasks(&indices, &names).map_err(CliError)?;
+    let data = set.select(data).map_err(CliError)?;
     let open_s = opened.elapsed().as_secs_f64();
     println!(
         "{}: {transitions} transitions, {} tasks; opened and indexed in {open_s:.2} s",

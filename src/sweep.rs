@@ -9,7 +9,6 @@
 use crate::error::{CliError, CliResult};
 use crate::train::{TrainArgs, compose};
 use clap::{Args, Parser};
-
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::fs;
@@ -20,6 +19,7 @@ use std::time::Instant;
 use successrl_deep::agent::RULES;
 use successrl_deep::config::toml_error;
 use successrl_deep::env::suites;
+use successrl_deep::multitask::TaskSet;
 
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
 /// directory).
@@ -69,7 +69,7 @@ pub struct SweepArgs {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Spec {
-    /// What the sweep reproduces (shown by `--list` nowhere; for the reader).
+    /// What the sweep reproduces, for the reader of the spec.
     #[serde(default)]
     pub about: String,
     /// `d4rl`, `exorl`, `mt80` (tasks of `successrl tasks`) or `native` (`--env`).
@@ -139,7 +139,7 @@ pub struct Run {
     pub args: Vec<String>,
     /// The run's last step, from its composed config.
     #[serde(skip)]
-    pub total_steps: Option<usize>,
+    pub total_steps: usize,
 }
 
 impl Spec {
@@ -198,10 +198,8 @@ impl Spec {
                 "native" => {
                     successrl_deep::env::describe(task).map_err(|e| format!("tasks: {e}"))?;
                 }
-                _ if self.multitask => {
-                    if task != "all" {
-                        suites::find(&self.suite, task).map_err(|e| format!("tasks: {e}"))?;
-                    }
+                suite if self.multitask => {
+                    TaskSet::parse(suite, task).map_err(|e| format!("tasks: {e}"))?;
                 }
                 suite => {
                     suites::find(suite, task).map_err(|e| format!("tasks: {e}"))?;
@@ -252,9 +250,8 @@ impl Spec {
     /// would, so a bad key fails here, naming the agent.
     pub fn runs(&self, root: Option<&Path>) -> Result<Vec<Run>, String> {
         let root = root.map_or_else(|| PathBuf::from(&self.out), Path::to_path_buf);
-        let tasks: Vec<&String> = self.tasks.iter().collect();
         let mut runs = Vec::new();
-        for task in tasks {
+        for task in &self.tasks {
             for (index, a) in self.agents.iter().enumerate() {
                 for seed in 0..a.seeds.unwrap_or(self.seeds) as u64 {
                     let out = root
@@ -270,7 +267,7 @@ impl Spec {
                     .map_err(|e| format!("{here}: {}", first_line(&e.to_string())))?;
                     let (config, _, _) =
                         compose(&parsed).map_err(|e| format!("{here}: {}", e.0))?;
-                    let total_steps = Some(config.train.total_steps);
+                    let total_steps = config.train.total_steps;
                     let command = std::iter::once("successrl train".to_string())
                         .chain(args.iter().map(|s| shell_quote(s)))
                         .collect::<Vec<_>>()
@@ -364,11 +361,8 @@ pub fn state(run: &Run) -> State {
     if successrl_deep::checkpoint::latest(&run.out).is_none() {
         return State::Missing;
     }
-    match (
-        run.total_steps,
-        last_metrics_step(&run.out.join("metrics.csv")),
-    ) {
-        (Some(t), Some(l)) if l == t => State::Finished,
+    match last_metrics_step(&run.out.join("metrics.csv")) {
+        Some(last) if last == run.total_steps => State::Finished,
         _ => State::Unfinished,
     }
 }

@@ -72,14 +72,6 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         .unwrap_or_else(|| PathBuf::from(format!("runs/{env}/{}/seed{}", args.rule, args.seed)));
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let total = config.train.total_steps;
-    let spec = RunSpec {
-        config,
-        env,
-        seed: args.seed,
-        out: out.clone(),
-        device,
-        stop_after: None,
-    };
     let bar = ProgressBar::new(total as u64).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed} < {eta}]")
             .expect("valid template"),
@@ -98,19 +90,30 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             ));
         }
     };
+    let (seed, stop_after) = (args.seed, None);
     let summary = match set {
         Some(set) => {
             let spec = MultitaskSpec {
-                config: spec.config,
+                config,
                 set,
-                seed: spec.seed,
-                out: spec.out,
-                device: spec.device,
-                stop_after: None,
+                seed,
+                out: out.clone(),
+                device,
+                stop_after,
             };
             multitask::run(&spec, args.resume, &mut show)
         }
-        None => run(&spec, args.resume, &mut show),
+        None => {
+            let spec = RunSpec {
+                config,
+                env,
+                seed,
+                out: out.clone(),
+                device,
+                stop_after,
+            };
+            run(&spec, args.resume, &mut show)
+        }
     }
     .map_err(CliError)?;
     bar.finish_and_clear();

@@ -17,8 +17,8 @@ use crate::env::suites::{self, Task};
 use crate::env::{self, EnvSpec, Environment};
 use crate::replay::{self, Replay};
 use crate::train::{
-    EvalRow, LoopState, Progress, Summary, Window, append_metrics, resume_from, save_checkpoint,
-    start_fresh, stop, truncate_metrics,
+    EvalRow, LoopState, Progress, Summary, Window, append_metrics, eval_seed, lockstep_episodes,
+    offline_rewards, resume_from, save_checkpoint, start_fresh, stop, truncate_metrics,
 };
 use burn::tensor::Device;
 use rand::SeedableRng;
@@ -105,6 +105,14 @@ impl TaskSet {
         }
     }
 
+    /// The view of multitask `data` that the set trains on ([`Dataset::select_tasks`]):
+    /// its tasks' episodes, each under its position in the set.
+    pub fn select(&self, data: Dataset) -> Result<Dataset, String> {
+        let indices: Vec<u32> = self.tasks.iter().map(|t| t.index as u32).collect();
+        let names: Vec<String> = self.tasks.iter().map(Task::env_name).collect();
+        data.select_tasks(&indices, &names)
+    }
+
     pub fn action_dims(&self) -> Vec<usize> {
         self.tasks.iter().map(|t| t.action_dim).collect()
     }
@@ -162,7 +170,7 @@ pub fn run(
         .ok_or("a multitask run needs train.offline_data (a TD-MPC2 import)")?;
     fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let agent_spec = set.agent_spec();
-    let (data, clipped) = load(Path::new(path), set, &agent_spec, t.clip_rewards)?;
+    let data = load(Path::new(path), set, &agent_spec, t.clip_rewards)?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let mut agent = Agent::new(
         &cfg.agent,
@@ -179,14 +187,13 @@ pub fn run(
         let (dir, state) = resume_from(out, &name, spec.seed, cfg)?;
         agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
         rng = state.rng.restore()?;
-        truncate_metrics(out, state.step)?;
-        truncate_task_metrics(out, state.step)?;
+        truncate_metrics(out, state.step, &[TASK_METRICS])?;
         state
     } else {
         let names: Vec<&str> = set.tasks.iter().map(|t| t.name.as_str()).collect();
         let mut run = serde_json::json!({ "env": name, "seed": spec.seed, "tasks": names });
         if t.clip_rewards {
-            run["offline_clipped_rewards"] = clipped.into();
+            run["offline_clipped_rewards"] = data.clipped_rewards().into();
         }
         start_fresh(out, cfg, &run, &[TASK_METRICS])?;
         // No environment steps: the state's observation stays empty.
@@ -300,13 +307,8 @@ fn eval_row(state: &LoopState, per_task: &[TaskEval], wall_seconds: f64) -> Eval
 }
 
 /// The set's data at the agent's padded widths, its rewards checked against each task's
-/// own range (clipped into it with `clip`); returns the clipped count.
-fn load(
-    path: &Path,
-    set: &TaskSet,
-    agent_spec: &EnvSpec,
-    clip: bool,
-) -> Result<(Dataset, u64), String> {
+/// own range (clipped into it with `clip`).
+fn load(path: &Path, set: &TaskSet, agent_spec: &EnvSpec, clip: bool) -> Result<Dataset, String> {
     let data = Dataset::open(path)?;
     let (o, a) = data.widths();
     if data.meta.tasks <= 1 {
@@ -334,44 +336,16 @@ fn load(
             t.action_dim
         ));
     }
-    let indices: Vec<u32> = set.tasks.iter().map(|t| t.index as u32).collect();
-    let names: Vec<String> = set.tasks.iter().map(Task::env_name).collect();
-    let mut data = data
-        .select_tasks(&indices, &names)?
+    let mut data = set
+        .select(data)?
         .narrow(agent_spec.obs_dim, agent_spec.action_dim)?;
     let all = suites::suite(&set.suite)?;
-    let range_of = |i: u32| all[i as usize].reward;
-    let check = data.check_rewards(range_of);
-    if let Some(at) = check.non_finite {
-        return Err(format!(
-            "{}: episode {} step {}: reward {} is not finite (a damaged dataset; import it again)",
-            path.display(),
-            at.episode,
-            at.step,
-            at.reward
-        ));
-    }
-    if let Some(at) = check.first_outside.filter(|_| !clip) {
-        return Err(format!(
-            "{}: episode {} step {}: reward {} is outside the range [{}, {}] of {} ({} of the \
-             set's {} rewards are; set train.clip_rewards = true to clip and count them)",
-            path.display(),
-            at.episode,
-            at.step,
-            at.reward,
-            at.range.lo,
-            at.range.hi,
-            all[at.task as usize].env_name(),
-            check.outside,
-            check.checked
-        ));
-    }
-    let clipped = if clip {
-        data.clip_rewards_per_task(range_of)
-    } else {
-        0
-    };
-    Ok((data, clipped))
+    offline_rewards(
+        &mut data,
+        |i| (all[i as usize].reward, all[i as usize].env_name()),
+        clip,
+    )?;
+    Ok(data)
 }
 
 /// Every task of the set, `eval_episodes` episodes each, `eval_envs` simulators (of
@@ -386,8 +360,6 @@ fn evaluate(
 ) -> Result<Vec<TaskEval>, String> {
     let width = set.agent_spec().obs_dim;
     let episodes = t.eval_episodes.max(1);
-    let eval_seed =
-        |e: usize| (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
     let mut results = Vec::with_capacity(set.tasks.len());
     for chunk in set.tasks.chunks(t.eval_envs.max(1)) {
         let base = results.len();
@@ -395,39 +367,25 @@ fn evaluate(
             .iter()
             .map(|task| env::make(&task.env_name()))
             .collect::<Result<_, _>>()?;
-        // Per simulator: its returns, successes, and the running episode's observation.
+        // Simulator `k` runs its own task's episodes; slot `k · episodes + e`.
+        let mut handed = vec![0; chunk.len()];
+        let next = |k: usize| {
+            let e = handed[k];
+            handed[k] += 1;
+            (e < episodes).then(|| (k * episodes + e, eval_seed(seed, index, episodes, e)))
+        };
+        let act = |k: usize, obs: &[f32]| {
+            let mut padded = obs.to_vec();
+            padded.resize(width, 0.0);
+            let mut action = agent.act_deterministic(&padded, (base + k) as u32);
+            action.truncate(chunk[k].action_dim);
+            action
+        };
         let mut returns = vec![vec![0.0; episodes]; chunk.len()];
         let mut successes = vec![vec![false; episodes]; chunk.len()];
-        let mut running: Vec<Option<(usize, Vec<f32>)>> = Vec::with_capacity(chunk.len());
-        for env in envs.iter_mut() {
-            running.push(Some((0, env.reset(eval_seed(0))?)));
-        }
-        while running.iter().any(Option::is_some) {
-            for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
-                if let Some((_, obs)) = slot {
-                    let task = &chunk[k];
-                    let mut padded = obs.clone();
-                    padded.resize(width, 0.0);
-                    let action = agent.act_deterministic(&padded, (base + k) as u32);
-                    env.send(&action[..task.action_dim])?;
-                }
-            }
-            for (k, (env, slot)) in envs.iter_mut().zip(running.iter_mut()).enumerate() {
-                let Some((e, obs)) = slot else { continue };
-                let s = env.receive()?;
-                returns[k][*e] += s.reward;
-                if s.terminated || s.truncated {
-                    successes[k][*e] = s.success;
-                    *slot = if *e + 1 < episodes {
-                        let next = *e + 1;
-                        Some((next, env.reset(eval_seed(next))?))
-                    } else {
-                        None
-                    };
-                } else {
-                    *obs = s.obs;
-                }
-            }
+        for (slot, ret, success) in lockstep_episodes(&mut envs, next, act)? {
+            returns[slot / episodes][slot % episodes] = ret;
+            successes[slot / episodes][slot % episodes] = success;
         }
         for (k, task) in chunk.iter().enumerate() {
             let n = episodes as f64;
@@ -475,25 +433,4 @@ fn append_task_metrics(out: &Path, step: usize, per_task: &[TaskEval]) -> Result
         .map_err(|e| format!("{}: {e}", path.display()))?;
     f.write_all(text.as_bytes())
         .map_err(|e| format!("{}: {e}", path.display()))
-}
-
-/// Drops per-task rows after `step` (written after the checkpoint a resume starts from).
-fn truncate_task_metrics(out: &Path, step: usize) -> Result<(), String> {
-    let path = out.join(TASK_METRICS);
-    let Ok(text) = fs::read_to_string(&path) else {
-        return Ok(());
-    };
-    let kept: Vec<&str> = text
-        .lines()
-        .enumerate()
-        .filter(|(i, l)| {
-            *i == 0
-                || l.split(',')
-                    .next()
-                    .and_then(|s| s.parse::<usize>().ok())
-                    .is_some_and(|s| s <= step)
-        })
-        .map(|(_, l)| l)
-        .collect();
-    fs::write(&path, kept.join("\n") + "\n").map_err(|e| format!("{}: {e}", path.display()))
 }

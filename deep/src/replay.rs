@@ -145,19 +145,16 @@ pub trait Segments {
 /// `rows` segments with uniformly drawn starts.
 pub fn sample(data: &impl Segments, rows: usize, n: usize, rng: &mut impl Rng) -> Batch {
     assert!(data.starts() > 0, "sampling an empty buffer");
-    let mut b = Batch {
-        rows,
-        n,
-        ..Batch::default()
-    };
-    for _ in 0..rows {
-        push_segment(data, &mut b, data.start(rng.random_range(0..data.starts())));
-    }
-    b
+    let starts = (0..rows).map(|_| data.start(rng.random_range(0..data.starts())));
+    sample_at(data, starts, n)
 }
 
 /// The `n`-step segments starting at the transitions `starts`.
-pub fn sample_at(data: &impl Segments, starts: Vec<usize>, n: usize) -> Batch {
+pub fn sample_at(
+    data: &impl Segments,
+    starts: impl ExactSizeIterator<Item = usize>,
+    n: usize,
+) -> Batch {
     let mut b = Batch {
         rows: starts.len(),
         n,

@@ -21,6 +21,7 @@ use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use successrl_tabular::reward_range::RewardRange;
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -243,7 +244,7 @@ pub fn run(
             Some(s) => env.restore(s)?,
             None => state.obs = env.reset(episode_seed(spec.seed, state.episode))?,
         }
-        truncate_metrics(out, state.step)?;
+        truncate_metrics(out, state.step, &[])?;
         state
     } else {
         let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
@@ -474,43 +475,19 @@ fn evaluate(
     index: usize,
     episodes: usize,
 ) -> Result<(f64, f64, f64), String> {
-    let eval_seed =
-        |e: usize| (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64;
+    let mut handed = 0;
+    let next = |_: usize| {
+        let e = handed;
+        handed += 1;
+        (e < episodes).then(|| (e, eval_seed(seed, index, episodes, e)))
+    };
     let mut returns = vec![0.0; episodes];
     let mut successes = vec![false; episodes];
-    // (episode, observation) per environment; `None` once no episode is left for it.
-    let mut running: Vec<Option<(usize, Vec<f32>)>> = Vec::with_capacity(envs.len());
-    let mut next = 0;
-    for env in envs.iter_mut() {
-        running.push(if next < episodes {
-            next += 1;
-            Some((next - 1, env.reset(eval_seed(next - 1))?))
-        } else {
-            None
-        });
-    }
-    while running.iter().any(Option::is_some) {
-        for (env, slot) in envs.iter_mut().zip(&running) {
-            if let Some((_, obs)) = slot {
-                env.send(&agent.act_deterministic(obs, 0))?;
-            }
-        }
-        for (env, slot) in envs.iter_mut().zip(running.iter_mut()) {
-            let Some((e, obs)) = slot else { continue };
-            let s = env.receive()?;
-            returns[*e] += s.reward;
-            if s.terminated || s.truncated {
-                successes[*e] = s.success;
-                *slot = if next < episodes {
-                    next += 1;
-                    Some((next - 1, env.reset(eval_seed(next - 1))?))
-                } else {
-                    None
-                };
-            } else {
-                *obs = s.obs;
-            }
-        }
+    for (e, ret, success) in
+        lockstep_episodes(envs, next, |_, obs| agent.act_deterministic(obs, 0))?
+    {
+        returns[e] = ret;
+        successes[e] = success;
     }
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
@@ -521,6 +498,56 @@ fn evaluate(
         f64::NAN
     };
     Ok((mean, var.sqrt(), success))
+}
+
+/// The reset seed of episode `e` of evaluation `index` (`episodes` per evaluation); it
+/// never touches the training generator.
+pub(crate) fn eval_seed(seed: u64, index: usize, episodes: usize, e: usize) -> u64 {
+    (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64
+}
+
+/// Steps `envs` in lockstep — every running one is sent its action before any is read,
+/// so simulators in child processes step at the same time — each running the episodes
+/// `next(k)` hands environment `k` (an episode's slot and reset seed) until it hands none,
+/// acting with `act(k, obs)`. Returns every episode's slot, return and success.
+pub(crate) fn lockstep_episodes(
+    envs: &mut [Box<dyn Environment>],
+    mut next: impl FnMut(usize) -> Option<(usize, u64)>,
+    act: impl Fn(usize, &[f32]) -> Vec<f32>,
+) -> Result<Vec<(usize, f64, bool)>, String> {
+    let mut done = Vec::new();
+    // Per environment: the running episode's slot, return so far and observation.
+    let mut running: Vec<Option<(usize, f64, Vec<f32>)>> = Vec::with_capacity(envs.len());
+    for (k, env) in envs.iter_mut().enumerate() {
+        running.push(match next(k) {
+            Some((slot, reset)) => Some((slot, 0.0, env.reset(reset)?)),
+            None => None,
+        });
+    }
+    while running.iter().any(Option::is_some) {
+        for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
+            if let Some((_, _, obs)) = slot {
+                env.send(&act(k, obs))?;
+            }
+        }
+        for (k, (env, slot)) in envs.iter_mut().zip(running.iter_mut()).enumerate() {
+            let Some((episode, ret, obs)) = slot else {
+                continue;
+            };
+            let s = env.receive()?;
+            *ret += s.reward;
+            if s.terminated || s.truncated {
+                done.push((*episode, *ret, s.success));
+                *slot = match next(k) {
+                    Some((e, reset)) => Some((e, 0.0, env.reset(reset)?)),
+                    None => None,
+                };
+            } else {
+                *obs = s.obs;
+            }
+        }
+    }
+    Ok(done)
 }
 
 fn sample(
@@ -620,18 +647,25 @@ fn load_offline(path: &Path, spec: &env::EnvSpec, clip: bool) -> Result<Dataset,
             spec.action_dim
         ));
     }
-    offline_rewards(&mut data, spec, clip)?;
+    let task = (spec.reward_range, spec.name.clone());
+    offline_rewards(&mut data, |_| task.clone(), clip)?;
     Ok(data)
 }
 
-/// Offline rewards must lie in the task's `[−R₋, R₊]` like online ones
+/// Offline rewards must lie in their task's `[−R₋, R₊]` like online ones
 /// ([`bounded_reward`]): outside it the Ps⁺ target of Eq. (6) leaves `[0, 1]`. A reward
 /// outside stops the run naming the episode and step, unless `clip` (`train.clip_rewards`)
 /// clips them on read and counts them (`offline_clipped_rewards` in run.json). NaN or
-/// infinite rewards (a damaged file) stop it either way.
-fn offline_rewards(data: &mut Dataset, spec: &env::EnvSpec, clip: bool) -> Result<(), String> {
-    let range = spec.reward_range;
-    let check = data.check_rewards(|_| range);
+/// infinite rewards (a damaged file) stop it either way. `task_of(index)` gives the
+/// range and name of a task index of the data (one task for single-task runs; each
+/// episode's own for multitask data).
+pub(crate) fn offline_rewards(
+    data: &mut Dataset,
+    task_of: impl Fn(u32) -> (RewardRange, String),
+    clip: bool,
+) -> Result<(), String> {
+    let range_of = |i: u32| task_of(i).0;
+    let check = data.check_rewards(range_of);
     let dir = data.dir.display().to_string();
     if let Some(at) = check.non_finite {
         return Err(format!(
@@ -643,25 +677,20 @@ fn offline_rewards(data: &mut Dataset, spec: &env::EnvSpec, clip: bool) -> Resul
     let Some(at) = check.first_outside else {
         return Ok(());
     };
+    let name = task_of(at.task).1;
     if !clip {
         return Err(format!(
-            "{dir}: episode {} step {}: reward {} is outside the range [{}, {}] of {} ({} of \
-             its {} rewards are; set train.clip_rewards = true to clip and count them)",
-            at.episode,
-            at.step,
-            at.reward,
-            range.lo,
-            range.hi,
-            spec.name,
-            check.outside,
-            check.checked
+            "{dir}: episode {} step {}: reward {} is outside the range [{}, {}] of {name} ({} \
+             of its {} rewards are; set train.clip_rewards = true to clip and count them)",
+            at.episode, at.step, at.reward, at.range.lo, at.range.hi, check.outside, check.checked
         ));
     }
-    let clipped = data.clip_rewards(range);
+    let clipped = data.clip_rewards(range_of);
     eprintln!(
-        "note: {dir}: {clipped} of {} offline rewards are outside the range [{}, {}] of {} and \
-         are clipped into it (train.clip_rewards; offline_clipped_rewards in run.json)",
-        check.checked, range.lo, range.hi, spec.name
+        "note: {dir}: {clipped} of {} offline rewards are outside their task's range (first: \
+         [{}, {}] of {name}) and are clipped into it (train.clip_rewards; \
+         offline_clipped_rewards in run.json)",
+        check.checked, at.range.lo, at.range.hi
     );
     Ok(())
 }
@@ -734,9 +763,10 @@ pub(crate) fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
     writeln!(f, "{line}").map_err(|e| format!("{}: {e}", jsonl.display()))
 }
 
-/// Drops metric rows after `step` (written after the checkpoint a resume starts from).
-pub(crate) fn truncate_metrics(out: &Path, step: usize) -> Result<(), String> {
-    for name in ["metrics.csv", "metrics.jsonl"] {
+/// Drops metric rows after `step` (written after the checkpoint a resume starts from),
+/// in the metrics and in the `extra` CSV files whose first column is the step.
+pub(crate) fn truncate_metrics(out: &Path, step: usize, extra: &[&str]) -> Result<(), String> {
+    for name in ["metrics.csv", "metrics.jsonl"].iter().chain(extra) {
         let path = out.join(name);
         let Ok(text) = fs::read_to_string(&path) else {
             continue;
@@ -770,7 +800,6 @@ fn row_step(line: &str, file: &str) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use successrl_tabular::reward_range::RewardRange;
 
     fn spec() -> env::EnvSpec {
         env::EnvSpec {

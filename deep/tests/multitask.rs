@@ -4,66 +4,26 @@
 //! tasks of different widths, evaluated on the real simulators; the score is TD-MPC2's,
 //! recomputed here from the per-task numbers; a killed and resumed run is bit-identical.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 use successrl_deep::backend::Device;
 use successrl_deep::config::{Config, MatmulPrecision};
-use successrl_deep::dataset::Provenance;
-use successrl_deep::dataset::writer::{Episode, Writer};
+use successrl_deep::dataset::synthetic;
 use successrl_deep::env::suites;
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
 use successrl_deep::nets::MlpShape;
 
 const SET: &str = "cartpole-balance,cheetah-run,mw-reach,mw-button-press";
 
-/// Three 30-step episodes per task of `SET`, random within each task's native widths and
-/// reward range, zero beyond them.
+/// Three 30-step episodes per task of `SET` in the MT80 layout (80 slots, 39/6 padding),
+/// written by the synthetic-data writer of `successrl data synth`: random within each
+/// task's native widths and reward range, zero beyond them.
 fn write_dataset(dir: &Path) {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut w = Writer::create(dir, 39, 6, 80).unwrap();
-    for name in SET.split(',') {
-        let task = suites::find("mt80", name).unwrap();
-        for _ in 0..3 {
-            let steps = 30;
-            let row = |width: usize, native: usize, rng: &mut ChaCha8Rng| -> Vec<f32> {
-                (0..width)
-                    .map(|k| {
-                        if k < native {
-                            rng.random_range(-1.0..1.0)
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            };
-            let obs: Vec<f32> = (0..=steps)
-                .flat_map(|_| row(39, task.obs_dim, &mut rng))
-                .collect();
-            let actions: Vec<f32> = (0..steps)
-                .flat_map(|_| row(6, task.action_dim, &mut rng))
-                .collect();
-            let rewards: Vec<f64> = (0..steps)
-                .map(|_| rng.random_range(task.reward.lo..task.reward.hi))
-                .collect();
-            let mut truncated = vec![false; steps];
-            truncated[steps - 1] = true;
-            w.episode(&Episode {
-                observations: &obs,
-                actions: &actions,
-                rewards: &rewards,
-                terminated: &vec![false; steps],
-                truncated: &truncated,
-                task: task.index as u32,
-            })
-            .unwrap();
-        }
-    }
-    let source = Provenance {
-        format: "tdmpc2".into(),
-        ..Provenance::default()
-    };
-    w.finish(None, source).unwrap();
+    let tasks: Vec<_> = SET
+        .split(',')
+        .map(|name| suites::find("mt80", name).unwrap())
+        .collect();
+    let meta = synthetic::write(dir, &tasks, 80, (39, 6), 12, 30, 0).unwrap();
+    assert_eq!((meta.episodes, meta.transitions, meta.tasks), (12, 360, 80));
 }
 
 fn config(data: &Path) -> Config {

@@ -94,9 +94,9 @@ pub struct Dataset {
     /// belong to.
     selection: Option<Vec<u64>>,
     selected_task: Option<u32>,
-    /// Served rewards are clipped into this range ([`Dataset::clip_rewards`]); the files
-    /// are not touched.
-    reward_clip: Option<RewardRange>,
+    /// Served rewards are clipped into their episode's task range, one per task slot
+    /// ([`Dataset::clip_rewards`]); the files are not touched.
+    reward_clip: Option<Vec<RewardRange>>,
     clipped_rewards: u64,
     /// A multitask view ([`Dataset::select_tasks`]).
     task_set: Option<TaskSet>,
@@ -113,8 +113,6 @@ struct TaskSet {
     /// Per set position, the range of `episodes` holding its episodes (they are stored
     /// grouped by position for stratified draws).
     by_task: Vec<std::ops::Range<usize>>,
-    /// Per-stored-task clipping ranges of multitask clipping.
-    clip: Option<Vec<RewardRange>>,
 }
 
 const TERMINATED: u8 = 1;
@@ -304,7 +302,6 @@ impl Dataset {
             episodes,
             cum,
             by_task,
-            clip: None,
         });
         Ok(self)
     }
@@ -338,24 +335,13 @@ impl Dataset {
             let (lo, hi) = (set.cum[range.start], set.cum[range.end]);
             self.start_at(set, rng.random_range(lo..hi))
         });
-        crate::replay::sample_at(self, starts.collect::<Vec<_>>(), n)
+        crate::replay::sample_at(self, starts, n)
     }
 
     /// The transition that is the `k`-th of the set's episodes.
     fn start_at(&self, set: &TaskSet, k: u64) -> usize {
         let slot = set.cum.partition_point(|&c| c <= k) - 1;
         (self.episode_starts()[set.episodes[slot] as usize] + (k - set.cum[slot])) as usize
-    }
-
-    /// Clips each sampled reward into its own task's range `range_of(stored task)`
-    /// (multitask views); returns and keeps how many lie outside.
-    pub fn clip_rewards_per_task(&mut self, range_of: impl Fn(u32) -> RewardRange) -> u64 {
-        self.clipped_rewards = self.check_rewards(&range_of).outside;
-        let ranges = (0..self.meta.tasks as u32).map(&range_of).collect();
-        if let Some(set) = self.task_set.as_mut() {
-            set.clip = Some(ranges);
-        }
-        self.clipped_rewards
     }
 
     /// The rewards a run samples (the selected task's, or all) against the range of their
@@ -394,12 +380,12 @@ impl Dataset {
         check
     }
 
-    /// Serves the sampled rewards clipped into `range` from now on (the files stay as
-    /// they are: no copy of the reward column); returns and keeps how many of them lie
-    /// outside it.
-    pub fn clip_rewards(&mut self, range: RewardRange) -> u64 {
-        self.clipped_rewards = self.check_rewards(|_| range).outside;
-        self.reward_clip = Some(range);
+    /// Serves the sampled rewards clipped into their episode's task range
+    /// `range_of(task index)` from now on (the files stay as they are: no copy of the
+    /// reward column); returns and keeps how many of them lie outside it.
+    pub fn clip_rewards(&mut self, range_of: impl Fn(u32) -> RewardRange) -> u64 {
+        self.clipped_rewards = self.check_rewards(&range_of).outside;
+        self.reward_clip = Some((0..self.meta.tasks as u32).map(range_of).collect());
         self.clipped_rewards
     }
 
@@ -560,14 +546,13 @@ impl Segments for Dataset {
     }
     fn reward(&self, i: usize) -> f32 {
         let r = self.rewards()[i];
-        if let Some(clip) = self.task_set.as_ref().and_then(|s| s.clip.as_ref()) {
-            let range = clip[self.task_of()[self.episode(i)] as usize];
-            return r.clamp(range.lo, range.hi) as f32;
-        }
-        match self.reward_clip {
-            Some(range) => r.clamp(range.lo, range.hi) as f32,
-            None => r as f32,
-        }
+        let range = match self.reward_clip.as_deref() {
+            None => return r as f32,
+            // Single-task data needs no lookup of the episode's task.
+            Some([one]) => one,
+            Some(slots) => &slots[self.task_of()[self.episode(i)] as usize],
+        };
+        r.clamp(range.lo, range.hi) as f32
     }
     fn next_obs(&self, i: usize) -> &[f32] {
         self.obs_row(i + self.episode(i) + 1)

@@ -307,7 +307,7 @@ fn rewards_are_checked_against_a_range_and_clipped_on_read() {
     // Unclipped, the sampled rewards hold the outside values; clipped, none is outside.
     let sampled = |d: &Dataset| replay::sample(d, 256, 1, &mut ChaCha8Rng::seed_from_u64(0));
     assert!(sampled(&data).rewards.contains(&3.0));
-    assert_eq!(data.clip_rewards(range(-1.0, 1.0)), 3);
+    assert_eq!(data.clip_rewards(|_| range(-1.0, 1.0)), 3);
     assert_eq!(data.clipped_rewards(), 3);
     let b = sampled(&data);
     assert!(b.rewards.iter().all(|r| (-1.0..=1.0).contains(r)), "{b:?}");

@@ -443,20 +443,62 @@ fn run_cell(config: &Config, cell: &Cell, dir: &Path) -> Result<(), String> {
     std::fs::rename(&tmp, &done).map_err(|e| format!("{}: {e}", done.display()))
 }
 
-pub fn load(path: &Path) -> Result<Config, CliError> {
+/// The experiment file with the `--set KEY=VALUE` assignments over it (dotted keys of the
+/// file: `seeds=5`, `run.steps=2000`, `grid.rule=["td","psplus"]`), and the merged TOML.
+pub fn load(path: &Path, sets: &[String]) -> Result<(Config, toml::Table), CliError> {
+    let name = path.display().to_string();
     let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::new(format!("{}: cannot read: {e}", path.display())))?;
-    toml::from_str(&text).map_err(|e| {
-        CliError::new(successrl_deep::config::toml_error(
-            &path.display().to_string(),
-            &text,
-            &e,
-        ))
-    })
+        .map_err(|e| CliError::new(format!("{name}: cannot read: {e}")))?;
+    let file_error =
+        |e: &toml::de::Error| CliError::new(successrl_deep::config::toml_error(&name, &text, e));
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| file_error(&e))?;
+    if sets.is_empty() {
+        let config = toml::from_str(&text).map_err(|e| file_error(&e))?;
+        return Ok((config, table));
+    }
+    let assigned = successrl_deep::config::assignments(sets)
+        .map_err(|e| CliError::new(format!("--set {e}")))?;
+    successrl_deep::config::merge(&mut table, assigned);
+    let config = Config::deserialize(table.clone())
+        .map_err(|e| CliError::new(format!("{name} with --set: {}", one_line(&e.to_string()))))?;
+    Ok((config, table))
 }
 
-pub fn run_ablation(path: &Path, out: Option<PathBuf>, jobs: Option<usize>) -> CliResult {
-    let config = load(path)?;
+fn one_line(message: &str) -> String {
+    message.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// The grid may grow between calls into one folder (its done cells are kept), but a cell's
+/// id does not hold the `run` settings or the families: cells made under others are refused
+/// rather than mixed into one results.csv. The merged file is kept as `OUT/ablation.toml`.
+fn check_same_setup(out: &Path, table: &toml::Table) -> Result<(), CliError> {
+    let path = out.join("ablation.toml");
+    let text = toml::to_string(table).map_err(|e| CliError::new(e.to_string()))?;
+    if let Ok(before) = std::fs::read_to_string(&path) {
+        let before: toml::Table = toml::from_str(&before).map_err(|e| {
+            CliError::new(format!("{}: {}", path.display(), one_line(&e.to_string())))
+        })?;
+        for key in ["run", "families"] {
+            if before.get(key) != table.get(key) {
+                return Err(CliError::new(format!(
+                    "{}: its cells were made with another `{key}` (see {}); choose another \
+                     --out, or remove it to start over",
+                    out.display(),
+                    path.display()
+                )));
+            }
+        }
+    }
+    std::fs::write(&path, text).map_err(|e| CliError::new(format!("{}: {e}", path.display())))
+}
+
+pub fn run_ablation(
+    path: &Path,
+    sets: &[String],
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+) -> CliResult {
+    let (config, table) = load(path, sets)?;
     if jobs == Some(0) {
         return Err(CliError::new("--jobs must be at least 1"));
     }
@@ -464,6 +506,7 @@ pub fn run_ablation(path: &Path, out: Option<PathBuf>, jobs: Option<usize>) -> C
     let out = out.unwrap_or_else(|| PathBuf::from("figures").join(&config.name));
     let dir = out.join("cells");
     std::fs::create_dir_all(&dir).map_err(|e| CliError::new(format!("{}: {e}", dir.display())))?;
+    check_same_setup(&out, &table)?;
     let todo: Vec<&Cell> = cells
         .iter()
         .filter(|c| !dir.join(format!("{}.csv", c.id(&config.families))).exists())

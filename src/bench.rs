@@ -38,6 +38,7 @@ pub struct SolveBench {
     /// Discount of the random MDP.
     #[arg(long, default_value_t = 0.99)]
     gamma: f64,
+    /// Seeds the random MDP and its policy.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Python with numpy (default: .venv/bin/python of the checkout if present, else python3).

@@ -44,6 +44,7 @@ pub struct MatmulBench {
     /// PyTorch's device (cuda, cpu) and, for f32, whether it may use TF32.
     #[arg(long, default_value = "cpu")]
     torch_device: String,
+    /// Let PyTorch use TF32 for f32 products (its `allow_tf32`), as burn-cuda may.
     #[arg(long)]
     tf32: bool,
 }

@@ -22,6 +22,7 @@ pub struct SampleBench {
     /// Task set of the suite (as `train --tasks`).
     #[arg(long, default_value = "all")]
     tasks: String,
+    /// Suite of --tasks.
     #[arg(long, default_value = "mt80")]
     suite: String,
     /// Rows per batch (the mt80 preset's 4096).

@@ -52,6 +52,7 @@ pub struct UpdateBench {
     /// Observation and action widths of the synthetic data (HalfCheetah's by default).
     #[arg(long, default_value_t = 17)]
     obs_dim: usize,
+    /// See --obs-dim.
     #[arg(long, default_value_t = 6)]
     action_dim: usize,
     /// Record the update as a device graph and replay it (agent.capture_update), then

@@ -41,6 +41,7 @@ pub struct SynthArgs {
     /// Transitions per episode (TD-MPC2's rows hold 100).
     #[arg(long, default_value_t = 100)]
     episode: usize,
+    /// Seeds the synthetic transitions.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The dataset directory to write (must not exist).
@@ -54,6 +55,7 @@ pub struct ImportArgs {
     /// `~/.minari/datasets`), a directory of ExORL `.npz` episodes, or a TD-MPC2
     /// `chunk_*.pt` file or directory.
     source: PathBuf,
+    /// What SOURCE is: a Minari dataset, ExORL episodes or TD-MPC2 chunks.
     #[arg(long, value_parser = ["minari", "exorl", "tdmpc2"])]
     format: String,
     /// The dataset directory to write (must not exist).
@@ -74,11 +76,13 @@ pub struct ImportArgs {
 
 #[derive(Args)]
 pub struct InspectArgs {
+    /// A dataset directory (from `data import`, `collect` or `synth`).
     dir: PathBuf,
 }
 
 #[derive(Args)]
 pub struct CollectArgs {
+    /// Suite of --task (`successrl tasks` lists them).
     #[arg(long)]
     suite: String,
     #[arg(long)]
@@ -86,6 +90,7 @@ pub struct CollectArgs {
     /// `random`, or a `successrl train` run directory whose actor acts.
     #[arg(long, default_value = "random")]
     policy: String,
+    /// Episodes to record.
     #[arg(long)]
     episodes: usize,
     /// minari (gymnasium tasks) or exorl (dm_control tasks); default by the task's source.
@@ -99,6 +104,7 @@ pub struct CollectArgs {
     /// `datasets/`.
     #[arg(long)]
     out: PathBuf,
+    /// Seeds the episodes (resets) and the random policy.
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }

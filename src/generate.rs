@@ -13,26 +13,35 @@ use successrl_tabular::io::MdpFile;
 pub enum FamilyArgs {
     /// Garnet(n, m, b) with rewards uniform in [0, 1].
     Garnet {
+        /// Number of states n.
         #[arg(long)]
         states: usize,
+        /// Number of actions m.
         #[arg(long)]
         actions: usize,
+        /// Next states per (state, action), b ≤ n.
         #[arg(long)]
         branching: usize,
+        /// Absorbing states among the n (episodes end there).
         #[arg(long, default_value_t = 0)]
         terminal_states: usize,
     },
     /// A width × height grid (height 1: a chain) with the goal in the far corner.
     Grid {
+        /// Columns.
         #[arg(long)]
         width: usize,
+        /// Rows (1: a chain).
         #[arg(long)]
         height: usize,
         /// Probability of moving in a uniformly random direction instead.
         #[arg(long, default_value_t = 0.0)]
         slip: f64,
+        /// dense: exp(−distance to the goal / ((w+h)/4)); sparse: the probability of
+        /// stepping onto the goal.
         #[arg(long, value_enum, default_value_t = Reward::Dense)]
         reward: Reward,
+        /// The goal is absorbing (episodes end there).
         #[arg(long)]
         goal_terminal: bool,
     },
@@ -54,15 +63,20 @@ pub enum Range {
 pub struct GenerateArgs {
     #[command(subcommand)]
     family: FamilyArgs,
+    /// Discount γ.
     #[arg(long, default_value_t = 0.9, global = true)]
     gamma: f64,
+    /// Seeds the family's random draw.
     #[arg(long, default_value_t = 0, global = true)]
     seed: u64,
     /// Non-terminal rewards become scale · r + offset.
     #[arg(long, default_value_t = 1.0, global = true)]
     reward_scale: f64,
+    /// See --reward-scale.
     #[arg(long, default_value_t = 0.0, global = true, allow_hyphen_values = true)]
     reward_offset: f64,
+    /// Reward bounds: tight ([min(0, min r), max(0, max r)], Section 4.3) or symmetric
+    /// ([−R, R], R = max |r|, Definition 4.1).
     #[arg(long, value_enum, default_value_t = Range::Tight, global = true)]
     range: Range,
     /// Output file (default: standard output).

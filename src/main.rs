@@ -75,6 +75,10 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
+        /// A key of the experiment file, dotted (`--set seeds=5 --set run.steps=2000
+        /// --set grid.rule=["td","psplus"]`); repeatable; values are TOML.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Train a deep SAC-style agent with one value-learning rule (resumable).
     Train(train::TrainArgs),
@@ -116,7 +120,12 @@ fn main() -> ExitCode {
         Command::Solve { mdp, json } => solve::run(&mdp, json),
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),
         Command::Targets(args) => targets::run(&args),
-        Command::Ablate { config, out, jobs } => ablate::run_ablation(&config, out, jobs),
+        Command::Ablate {
+            config,
+            out,
+            jobs,
+            set,
+        } => ablate::run_ablation(&config, &set, out, jobs),
         Command::Train(args) => train::run_train(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Data(cmd) => data::run(&cmd),

@@ -268,8 +268,9 @@ impl Spec {
                         std::iter::once("train".to_string()).chain(args.iter().cloned()),
                     )
                     .map_err(|e| format!("{here}: {}", first_line(&e.to_string())))?;
-                    let (config, _, _) =
-                        compose(&parsed).map_err(|e| format!("{here}: {}", e.0))?;
+                    let config = compose(&parsed)
+                        .map_err(|e| format!("{here}: {}", e.0))?
+                        .config;
                     let total_steps = config.train.total_steps;
                     let command = std::iter::once("successrl train".to_string())
                         .chain(args.iter().map(|s| shell_quote(s)))

@@ -18,12 +18,13 @@ use successrl_deep::train::{Progress, RunSpec, run};
 #[derive(Parser)]
 #[command(name = "train", group(ArgGroup::new("which").args(["task", "tasks"])))]
 pub struct TrainArgs {
-    /// Value-learning rule.
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(successrl_deep::agent::RULES))]
-    rule: String,
-    /// Native environment (pendulum), when no --suite is given.
-    #[arg(long, default_value = "pendulum", conflicts_with = "suite")]
-    env: String,
+    /// Value-learning rule (with --resume: the run's, from its config.toml).
+    #[arg(long, required_unless_present = "resume",
+          value_parser = clap::builder::PossibleValuesParser::new(successrl_deep::agent::RULES))]
+    rule: Option<String>,
+    /// Native environment (pendulum), when no --suite is given [default: pendulum].
+    #[arg(long, conflicts_with = "suite")]
+    env: Option<String>,
     /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
     /// real simulator through the bridge (needs `make setup`).
     #[arg(long, requires = "which")]
@@ -35,45 +36,87 @@ pub struct TrainArgs {
     /// DeepMind-Control tasks) or `NAME,NAME,…` (at least two).
     #[arg(long, requires = "suite")]
     tasks: Option<String>,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Seeds the networks, the replay sampling and the episodes [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Base preset (configs/deep/): pendulum (small networks, online; the CPU default for
-    /// every environment), or d4rl, exorl, mt80 (the paper's Tables 1–3).
-    #[arg(long, default_value = "pendulum")]
-    preset: String,
+    /// every environment), or d4rl, exorl, mt80 (the paper's Tables 1–3) [default:
+    /// pendulum]. With --resume the run's config.toml is the base; a preset given then
+    /// must agree with its agent.
+    #[arg(long)]
+    preset: Option<String>,
     /// TOML file whose keys override the preset's (any subset; see configs/deep/).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Override train.total_steps.
+    /// Override train.total_steps (with --resume: run on to this step).
     #[arg(long)]
     steps: Option<usize>,
     /// Override train.offline_data (a dataset directory from `successrl data import`).
     #[arg(long)]
     offline_data: Option<PathBuf>,
-    /// Compute backend: flex (CPU, default), ndarray, cuda, tch, tch-cuda (builds with the
-    /// ndarray, cuda and tch features).
-    #[arg(long, default_value = "flex")]
+    #[arg(long, default_value = "flex", help = backend_help(), value_parser = backend_name)]
     backend: String,
-    /// Run directory (default runs/ENV/RULE/seedSEED).
+    /// Run directory [default: runs/ENV/RULE/seedSEED].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the run in --out from its latest checkpoint.
+    /// Continue the run in --out from its latest checkpoint, with the config, environment
+    /// and seed stored there (flags may change [train] keys, e.g. --steps; a flag that
+    /// contradicts the run is refused).
     #[arg(long)]
     resume: bool,
-    /// Config keys set on the command line, over the preset and --config:
-    /// `agent.batch_size=64 train.eval_every=500` (values are TOML; bare words are strings).
+    /// A config key, dotted (`--set agent.batch_size=64 --set train.eval_every=500`), over
+    /// the preset and --config; repeatable. Values are TOML (`agent.actor={width=64,depth=2}`);
+    /// bare words are strings. Checked like the file's keys.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// The same as --set, without the flag.
     #[arg(value_name = "KEY=VALUE")]
     overrides: Vec<String>,
 }
 
+/// `--backend`'s help: the backends of this build only.
+fn backend_help() -> String {
+    format!(
+        "Compute backend: {} (flex is the CPU; others are the cargo features ndarray, \
+         cuda, tch)",
+        successrl_deep::backend::COMPILED.join(", ")
+    )
+}
+
+/// A backend of this build, or the one-line reason why not (e.g. which feature it needs).
+fn backend_name(name: &str) -> Result<String, String> {
+    match successrl_deep::backend::COMPILED.contains(&name) {
+        true => Ok(name.to_string()),
+        false => successrl_deep::backend::device(name).map(|_| name.to_string()),
+    }
+}
+
+/// A composed run: what `train` starts or resumes.
+pub struct Composed {
+    pub config: Config,
+    /// The run's environment name (`pendulum`, `suite/task`, `suite/set`).
+    pub env: String,
+    /// The task set of a multitask run.
+    pub tasks: Option<TaskSet>,
+    pub seed: u64,
+    pub out: PathBuf,
+}
+
 pub fn run_train(args: &TrainArgs) -> CliResult {
-    let (config, env, set) = compose(args)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/{env}/{}/seed{}", args.rule, args.seed)));
+    let Composed {
+        config,
+        env,
+        tasks,
+        seed,
+        out,
+    } = compose(args)?;
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let total = config.train.total_steps;
+    let t = &config.train;
+    let warmup_only =
+        matches!(t.protocol.as_str(), "online" | "rlpd") && t.total_steps <= t.random_steps;
+    let warmup = t.random_steps;
+    let missing = first_missing(&out);
     // Off a terminal (nohup, a scheduler, CI) a bar draws nothing and would hide the
     // evaluation lines: print one plain line per evaluation to stdout instead.
     let plain = !std::io::stderr().is_terminal();
@@ -111,8 +154,8 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             }
         }
     };
-    let (seed, stop_after) = (args.seed, None);
-    let summary = match set {
+    let stop_after = None;
+    let summary = match tasks {
         Some(set) => {
             let spec = MultitaskSpec {
                 config,
@@ -136,7 +179,14 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             run(&spec, args.resume, &mut show)
         }
     }
-    .map_err(CliError)?;
+    .map_err(|e| {
+        // A start that failed (unknown task, no simulator, bad data) leaves no empty run
+        // directory behind; a run that wrote anything keeps it (failure.txt says why).
+        if let Some(top) = &missing {
+            remove_if_empty(&out, top);
+        }
+        CliError(e)
+    })?;
     bar.finish_and_clear();
     match summary.last_eval {
         Some(e) => println!(
@@ -148,7 +198,44 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         ),
         None => println!("{} steps; run in {}", summary.steps, out.display()),
     }
+    if warmup_only {
+        eprintln!(
+            "warning: train.total_steps = {total} is within the random warm-up \
+             (train.random_steps = {warmup}): no update was made, and the final return is a \
+             uniform-random policy's"
+        );
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The outermost folder of `path` (itself included) that does not exist yet.
+fn first_missing(path: &std::path::Path) -> Option<PathBuf> {
+    let mut top = None;
+    for p in path.ancestors() {
+        if p.as_os_str().is_empty() || p.exists() {
+            break;
+        }
+        top = Some(p.to_path_buf());
+    }
+    top
+}
+
+/// Removes `out` and its parents up to `top` where they hold nothing (but the run's lock
+/// file): only ever empty folders, never a sibling run's (a sweep starts runs side by side).
+fn remove_if_empty(out: &std::path::Path, top: &std::path::Path) {
+    let lock = out.join(successrl_deep::lock::LOCK_FILE);
+    let only_lock = std::fs::read_dir(out)
+        .map(|entries| entries.flatten().all(|e| e.path() == lock))
+        .unwrap_or(false);
+    if !only_lock {
+        return;
+    }
+    let _ = std::fs::remove_file(&lock);
+    for dir in out.ancestors() {
+        if std::fs::remove_dir(dir).is_err() || dir == top {
+            break;
+        }
+    }
 }
 
 /// Updates per second and the time left, measured from the end of the random warm-up
@@ -186,14 +273,177 @@ impl Speed {
     }
 }
 
-/// The run's config and environment name from the flags: the preset, then one layer of the
-/// --config file's keys, --offline-data and the KEY=VALUE overrides (checked together, so
-/// an offline protocol in the file may take its data from the flag), then --rule, the
-/// task's discount, --steps and the backend's matmul precision.
-pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), CliError> {
-    let mut config = Config::preset(&args.preset).map_err(CliError)?;
-    // The file's keys and --offline-data go over the preset in one layer, so the checks
-    // see them together (an offline protocol in the file needs the data of the flag).
+/// The run from the flags. A fresh run: the preset, then one layer of the --config file's
+/// keys, --offline-data and the --set/KEY=VALUE overrides (checked together, so an offline
+/// protocol in the file may take its data from the flag), then --rule, the task's discount,
+/// --steps and the backend's matmul precision. A resumed run: the same layer over the
+/// run's stored config.toml (its identity), with env and seed from its run.json; a flag
+/// that names another rule, environment, seed or preset agent is refused.
+pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
+    let stored = match args.resume {
+        true => Some(Stored::read(args)?),
+        false => None,
+    };
+    let base = match (&stored, &args.preset) {
+        (Some(run), _) => run.config.clone(),
+        (None, preset) => {
+            Config::preset(preset.as_deref().unwrap_or("pendulum")).map_err(CliError)?
+        }
+    };
+    let mut config = with_layer(base, args)?;
+    let rule = match (&args.rule, &stored) {
+        (Some(rule), _) => rule.clone(),
+        (None, Some(run)) => run.config.agent.rule.clone(),
+        (None, None) => unreachable!("clap requires --rule without --resume"),
+    };
+    config.agent.rule = rule.clone();
+    let seed = match (args.seed, &stored) {
+        (Some(seed), Some(run)) if seed != run.seed => {
+            return Err(CliError::new(format!(
+                "--seed {seed}: {} is seed {} (a new seed is a new run: choose another --out)",
+                run.json_path.display(),
+                run.seed
+            )));
+        }
+        (seed, run) => seed.or(run.as_ref().map(|r| r.seed)).unwrap_or(0),
+    };
+    let named = args.env.is_some() || args.suite.is_some();
+    let mut tasks = None;
+    let env = match (&stored, named) {
+        // The stored run's environment; with --resume alone the task set is rebuilt from
+        // its name.
+        (Some(run), false) => {
+            if run.multitask {
+                let (suite, label) = run.env.split_once('/').unwrap_or((&run.env, ""));
+                tasks = Some(TaskSet::parse(suite, label).map_err(CliError)?);
+            }
+            run.env.clone()
+        }
+        _ => {
+            let (env, set) = environment(args, &mut config)?;
+            if let Some(run) = stored.as_ref().filter(|run| run.env != env) {
+                return Err(CliError::new(format!(
+                    "the flags name env {env}, but {} is env {} (drop --env/--suite/--task \
+                     to resume it)",
+                    run.json_path.display(),
+                    run.env
+                )));
+            }
+            tasks = set;
+            env
+        }
+    };
+    if stored.is_none() {
+        expand_data_path(&mut config, args)?;
+    }
+    if let Some(steps) = args.steps {
+        config.train.total_steps = steps;
+    }
+    config.agent.matmul_precision = config.agent.matmul_precision.resolved(&args.backend);
+    config
+        .validate()
+        .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
+    if let (Some(run), Some(preset)) = (&stored, &args.preset) {
+        // The preset is not the base of a resumed run; it only has to agree with it.
+        let mut fresh = with_layer(Config::preset(preset).map_err(CliError)?, args)?;
+        fresh.agent.rule = rule.clone();
+        fresh.agent.gamma = config.agent.gamma;
+        fresh.agent.matmul_precision = fresh.agent.matmul_precision.resolved(&args.backend);
+        let table =
+            |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| CliError::new(e.to_string()));
+        let (theirs, ours) = (table(&fresh)?, table(&config)?);
+        if let Some((key, v)) = theirs.iter().find(|(k, v)| ours.get(*k) != Some(*v)) {
+            return Err(CliError::new(format!(
+                "--preset {preset}: its agent.{key} = {v}, but {} has {}",
+                run.config_path.display(),
+                ours.get(key).map_or("nothing".into(), |x| x.to_string())
+            )));
+        }
+    }
+    let out = match (&args.out, &stored) {
+        (Some(out), _) => out.clone(),
+        (None, Some(run)) => run.out.clone(),
+        (None, None) => PathBuf::from(format!("runs/{env}/{rule}/seed{seed}")),
+    };
+    Ok(Composed {
+        config,
+        env,
+        tasks,
+        seed,
+        out,
+    })
+}
+
+/// The identity of the run a --resume continues: its config.toml and run.json.
+struct Stored {
+    out: PathBuf,
+    config: Config,
+    config_path: PathBuf,
+    env: String,
+    seed: u64,
+    multitask: bool,
+    json_path: PathBuf,
+}
+
+impl Stored {
+    fn read(args: &TrainArgs) -> Result<Self, CliError> {
+        let out = match (&args.out, &args.rule) {
+            (Some(out), _) => out.clone(),
+            // The default directory of the flags' rule, environment and seed.
+            (None, Some(rule)) => {
+                let env = match (&args.suite, &args.task, &args.tasks) {
+                    (Some(suite), Some(task), _) => format!("{suite}/{task}"),
+                    (Some(suite), None, tasks) => {
+                        format!("{suite}/{}", tasks.as_deref().unwrap_or("all"))
+                    }
+                    _ => args.env.clone().unwrap_or_else(|| "pendulum".into()),
+                };
+                PathBuf::from(format!("runs/{env}/{rule}/seed{}", args.seed.unwrap_or(0)))
+            }
+            (None, None) => {
+                return Err(CliError::new(
+                    "--resume: name the run with --out DIR (its config.toml and run.json \
+                     say the rest)",
+                ));
+            }
+        };
+        let config_path = out.join("config.toml");
+        let text = std::fs::read_to_string(&config_path).map_err(|e| {
+            CliError::new(format!(
+                "{}: {} (is {} a run directory?)",
+                config_path.display(),
+                e.kind(),
+                out.display()
+            ))
+        })?;
+        let config = Config::parse(&text, &config_path.display().to_string()).map_err(CliError)?;
+        let json_path = out.join("run.json");
+        let json: serde_json::Value = std::fs::read_to_string(&json_path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+            .map_err(|e| CliError::new(format!("{}: {e}", json_path.display())))?;
+        let (Some(env), Some(seed)) = (json["env"].as_str(), json["seed"].as_u64()) else {
+            return Err(CliError::new(format!(
+                "{}: needs the run's `env` (a string) and `seed` (an integer)",
+                json_path.display()
+            )));
+        };
+        Ok(Self {
+            out,
+            config,
+            config_path,
+            env: env.to_string(),
+            seed,
+            multitask: json.get("tasks").is_some(),
+            json_path,
+        })
+    }
+}
+
+/// `base` with one layer of the --config file's keys, --offline-data and the --set /
+/// KEY=VALUE overrides (one layer, so the checks see them together: an offline protocol in
+/// the file may take its data from the flag).
+fn with_layer(base: Config, args: &TrainArgs) -> Result<Config, CliError> {
     let mut layer = toml::Table::new();
     let mut origin = "--offline-data".to_string();
     let mut file_text = None;
@@ -206,11 +456,12 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), Cl
         origin = name;
         file_text = Some(text);
     }
-    let assigned = config::assignments(&args.overrides).map_err(CliError)?;
+    let items: Vec<String> = args.set.iter().chain(&args.overrides).cloned().collect();
+    let assigned = config::assignments(&items).map_err(|e| CliError::new(format!("--set {e}")))?;
     if !assigned.is_empty() {
         origin = match &args.config {
-            Some(path) => format!("{} and the command line", path.display()),
-            None => "the command line".into(),
+            Some(path) => format!("{} and --set", path.display()),
+            None => "--set".into(),
         };
     }
     config::merge(&mut layer, assigned);
@@ -222,21 +473,28 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), Cl
             t.insert("offline_data".into(), path.display().to_string().into());
         }
     }
-    if !layer.is_empty() {
-        let text = toml::to_string(&layer).map_err(|e| CliError::new(e.to_string()))?;
-        config = config.with_overrides(&text, &origin).map_err(|e| {
-            // A key of the user's file: say on which of its lines.
-            let line = file_text.as_deref().and_then(|file| {
-                let rest = e.strip_prefix(&format!("{origin}: "))?;
-                let line = config::line_of(file, config::key_in(rest)?)?;
-                Some(format!("{origin}: line {line}: {rest}"))
-            });
-            CliError(line.unwrap_or(e))
-        })?;
+    if layer.is_empty() {
+        return Ok(base);
     }
-    config.agent.rule = args.rule.clone();
-    let mut set = None;
-    let env = match (&args.suite, &args.task) {
+    let text = toml::to_string(&layer).map_err(|e| CliError::new(e.to_string()))?;
+    base.with_overrides(&text, &origin).map_err(|e| {
+        // A key of the user's file: say on which of its lines.
+        let line = file_text.as_deref().and_then(|file| {
+            let rest = e.strip_prefix(&format!("{origin}: "))?;
+            let line = config::line_of(file, config::key_in(rest)?)?;
+            Some(format!("{origin}: line {line}: {rest}"))
+        });
+        CliError(line.unwrap_or(e))
+    })
+}
+
+/// The environment of the flags (and its task set, for --tasks); a task's own discount
+/// goes into `config` where agent.task_discount asks for it.
+fn environment(
+    args: &TrainArgs,
+    config: &mut Config,
+) -> Result<(String, Option<TaskSet>), CliError> {
+    match (&args.suite, &args.task) {
         (Some(suite), None) => {
             let names = args.tasks.as_deref().unwrap_or("all");
             let tasks = TaskSet::parse(suite, names).map_err(CliError)?;
@@ -245,9 +503,7 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), Cl
                     "agent.task_discount: a multitask run has one γ (agent.gamma) for its tasks",
                 ));
             }
-            let name = tasks.env_name();
-            set = Some(tasks);
-            name
+            Ok((tasks.env_name(), Some(tasks)))
         }
         (Some(suite), Some(task)) => {
             let task = suites::find(suite, task).map_err(CliError)?;
@@ -260,16 +516,33 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), Cl
                 );
                 config.agent.gamma = gamma;
             }
-            task.env_name()
+            Ok((task.env_name(), None))
         }
-        _ => args.env.clone(),
-    };
-    if let Some(steps) = args.steps {
-        config.train.total_steps = steps;
+        _ => Ok((args.env.clone().unwrap_or_else(|| "pendulum".into()), None)),
     }
-    config.agent.matmul_precision = config.agent.matmul_precision.resolved(&args.backend);
-    config
-        .validate()
-        .map_err(|e| CliError::new(format!("--rule/--steps: {e}")))?;
-    Ok((config, env, set))
+}
+
+/// A preset's data path may name the run's suite and task (`data/{suite}/{task}`, as the
+/// d4rl and exorl presets do), so one preset serves every task of its suite.
+fn expand_data_path(config: &mut Config, args: &TrainArgs) -> Result<(), CliError> {
+    let Some(path) = &config.train.offline_data else {
+        return Ok(());
+    };
+    if !path.contains('{') || config.train.protocol == "online" {
+        return Ok(());
+    }
+    let mut expanded = path.clone();
+    for (key, value) in [("{suite}", &args.suite), ("{task}", &args.task)] {
+        if expanded.contains(key) {
+            let value = value.as_deref().ok_or_else(|| {
+                CliError::new(format!(
+                    "train.offline_data = \"{path}\" names {key}: give --suite and --task, \
+                     or --offline-data DIR"
+                ))
+            })?;
+            expanded = expanded.replace(key, value);
+        }
+    }
+    config.train.offline_data = Some(expanded);
+    Ok(())
 }

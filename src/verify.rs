@@ -48,15 +48,16 @@ pub fn run(mdps: usize, seed: u64, json: bool) -> CliResult {
     } else {
         println!("{mdps} random MDPs, seed {seed}");
         println!(
-            "{:<34} {:>12} {:>10} {:>6}",
-            "check", "max error", "tolerance", "pass"
+            "{:<34} {:>12} {:>10} {:<15} {:>4}",
+            "check", "max error", "tolerance", "unit", "pass"
         );
         for r in &results {
             println!(
-                "{:<34} {:>12.3e} {:>10.0e} {:>6}",
+                "{:<34} {:>12.3e} {:>10.0e} {:<15} {:>4}",
                 r.name,
                 r.max_error,
                 r.tolerance,
+                r.unit,
                 if r.passed { "yes" } else { "NO" }
             );
             if !r.passed {

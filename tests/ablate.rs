@@ -107,6 +107,34 @@ fn a_small_grid_runs_writes_results_and_figures_and_resumes() {
         without_wall(&std::fs::read_to_string(out.join("results.csv")).unwrap()),
         without_wall(&csv)
     );
+
+    // --set grows the grid over the file (only the new seed's cells run) …
+    let more = successrl(&[
+        "ablate",
+        &config,
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "seeds=3",
+    ]);
+    let stderr = String::from_utf8_lossy(&more.stderr);
+    assert!(more.status.success(), "{stderr}");
+    assert!(stderr.contains("36 cells (24 already done)"), "{stderr}");
+    // … but cells made with other run settings are never mixed into one results.csv.
+    let other = successrl(&[
+        "ablate",
+        &config,
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "run.steps=1000",
+    ]);
+    let stderr = String::from_utf8_lossy(&other.stderr);
+    assert_eq!(other.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("another `run`") && stderr.contains("ablation.toml"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -289,3 +289,112 @@ fn a_closed_pipe_ends_a_listing_without_a_panic() {
     let e = stderr(&out);
     assert!(!e.contains("panicked") && !e.contains("Broken pipe"), "{e}");
 }
+
+/// `--set` overrides any config key; the stored config.toml is the run's identity, so
+/// `--resume --out DIR` needs nothing else, keeps the run's length unless `--steps` says
+/// otherwise, and refuses only flags that contradict the run.
+#[test]
+fn a_run_resumes_from_its_stored_config_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let run = out.to_str().unwrap();
+    let o = train(
+        dir.path(),
+        "psplus",
+        "200",
+        &["--set", "agent.learning_rate=0.0005", "--seed", "3"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("learning_rate = 0.0005"), "{config}");
+    assert_eq!(metric_rows(dir.path()), 2);
+
+    // Nothing but the directory: the run is at its end (the preset's 10k steps are not
+    // taken), so nothing is trained.
+    let o = successrl(&["train", "--resume", "--out", run]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        common::stdout(&o).contains("200 steps"),
+        "{}",
+        common::stdout(&o)
+    );
+    assert_eq!(metric_rows(dir.path()), 2);
+    // --steps runs it on, with the stored rule, seed and --set value.
+    let o = successrl(&["train", "--resume", "--out", run, "--steps", "300"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(metric_rows(dir.path()), 3);
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("learning_rate = 0.0005") && config.contains("total_steps = 300"));
+
+    // Flags that contradict the run are refused, each naming what differs.
+    let cases: [(&[&str], &str); 5] = [
+        (&["--rule", "td"], "agent.rule"),
+        (&["--seed", "4"], "seed 3"),
+        (&["--suite", "d4rl", "--task", "pen"], "is env pendulum"),
+        (&["--preset", "d4rl"], "--preset d4rl: its agent."),
+        (
+            &["--set", "agent.learning_rate=0.001"],
+            "agent.learning_rate = 0.0005",
+        ),
+    ];
+    for (extra, want) in cases {
+        let mut args = vec!["train", "--resume", "--out", run];
+        args.extend_from_slice(extra);
+        let o = successrl(&args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {e}");
+        assert!(e.contains(want) && e.lines().count() == 1, "{extra:?}: {e}");
+    }
+    let o = successrl(&["train", "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--out DIR"), "{}", stderr(&o));
+    let o = successrl(&["train", "--resume", "--out", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("a run directory?"), "{}", stderr(&o));
+}
+
+/// A bad --set is one line naming the flag; a start that fails leaves no empty run
+/// directory; a run inside the random warm-up says that it learns nothing.
+#[test]
+fn set_errors_failed_starts_and_warmup_only_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    for (set, want) in [
+        ("agent.batch_sise=3", "batch_sise"),
+        ("agent", "expected KEY=VALUE"),
+        ("agent.batch_size=-3", "agent.batch_size"),
+    ] {
+        let o = train(dir.path(), "td", "10", &["--set", set]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{set}: {e}");
+        assert!(
+            e.contains("--set") && e.contains(want) && e.lines().count() == 1,
+            "{set}: {e}"
+        );
+    }
+    let out = dir.path().join("new/deeper/run");
+    let o = successrl(&[
+        "train",
+        "--rule",
+        "td",
+        "--set",
+        "train.protocol=rlpd",
+        "--offline-data",
+        "no/such/data",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no/such/data"), "{}", stderr(&o));
+    assert!(
+        !dir.path().join("new").exists(),
+        "a failed start left its directory"
+    );
+
+    let o = train(dir.path(), "td", "60", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("warning: train.total_steps = 60 is within the random warm-up"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -2,6 +2,20 @@
 
 pub use burn::tensor::Device;
 
+/// The backends this build has, for `--backend`'s possible values (the others are
+/// features: `ndarray`, `cuda`, `tch`).
+pub const COMPILED: &[&str] = &[
+    "flex",
+    #[cfg(feature = "ndarray")]
+    "ndarray",
+    #[cfg(feature = "cuda")]
+    "cuda",
+    #[cfg(feature = "tch")]
+    "tch",
+    #[cfg(feature = "tch")]
+    "tch-cuda",
+];
+
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
 /// feature), `cuda` (with the `cuda` feature; GPU 0), or burn's LibTorch backend `tch`
 /// (CPU) / `tch-cuda` (GPU 0) with the `tch` feature.

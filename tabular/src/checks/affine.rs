@@ -12,12 +12,14 @@ use crate::success_mdp::SuccessMdp;
 pub const THEOREM_4_2: Check = Check {
     name: "theorem_4_2",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: theorem_4_2,
 };
 
 pub const THEOREM_4_4: Check = Check {
     name: "theorem_4_4",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: theorem_4_4,
 };
 

@@ -11,18 +11,21 @@ use rand::Rng;
 pub const POSTERIOR: Check = Check {
     name: "theorem_4_5_posterior",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: posterior_is_maximal,
 };
 
 pub const NUMERICAL_OPTIMISER: Check = Check {
     name: "theorem_4_5_numerical_optimiser",
     tolerance: 1e-6,
+    unit: "absolute",
     measure: numerical_optimiser,
 };
 
 pub const TEMPERATURE: Check = Check {
     name: "theorem_4_5_temperature",
     tolerance: 1e-6,
+    unit: "absolute",
     measure: temperature,
 };
 

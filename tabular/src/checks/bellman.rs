@@ -12,12 +12,14 @@ use crate::targets::{psplus_n_step, psplus_target, td_n_step};
 pub const RECURSION_5: Check = Check {
     name: "bellman_recursion_5",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: recursion_5,
 };
 
 pub const N_STEP_TARGETS: Check = Check {
     name: "n_step_targets",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: n_step_targets,
 };
 

@@ -86,6 +86,10 @@ fn within(error: f64, tolerance: f64) -> bool {
 pub struct Check {
     pub name: &'static str,
     pub tolerance: f64,
+    /// What the error counts: `absolute` (in the quantity's own unit) or `CI
+    /// half-widths` (Monte Carlo: distance to the exact value over the interval's
+    /// half-width, so at most 1 inside it).
+    pub unit: &'static str,
     pub measure: fn(&Case) -> Measured,
 }
 
@@ -95,6 +99,8 @@ pub struct CheckResult {
     pub name: String,
     pub max_error: f64,
     pub tolerance: f64,
+    /// The unit of `max_error` and `tolerance` ([`Check::unit`]).
+    pub unit: String,
     pub passed: bool,
     /// Where the error was largest, or the first violation.
     pub worst: String,
@@ -153,6 +159,7 @@ pub fn run(check: &Check, cases: &[Case]) -> CheckResult {
         name: check.name.to_string(),
         max_error: total.error,
         tolerance: check.tolerance,
+        unit: check.unit.to_string(),
         passed,
         worst: total.violation.unwrap_or(total.at),
     }

@@ -31,6 +31,7 @@ pub const GAMMA_CAP: f64 = 0.9;
 pub const CHECK: Check = Check {
     name: "monte_carlo_within_ci",
     tolerance: 1.0,
+    unit: "CI half-widths",
     measure,
 };
 

@@ -11,12 +11,14 @@ use crate::success_mdp::SuccessMdp;
 pub const OPTIMAL_POLICIES: Check = Check {
     name: "optimal_policies_coincide",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: optimal_policies,
 };
 
 pub const FULL_RANGE: Check = Check {
     name: "full_range_section_4_3",
     tolerance: 1e-9,
+    unit: "absolute",
     measure: full_range,
 };
 

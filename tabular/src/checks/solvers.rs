@@ -9,6 +9,7 @@ use crate::success_mdp::SuccessMdp;
 pub const CHECK: Check = Check {
     name: "faer_vs_nalgebra",
     tolerance: 1e-9,
+    unit: "absolute",
     measure,
 };
 

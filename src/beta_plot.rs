@@ -16,6 +16,9 @@ use std::process::ExitCode;
 use successrl_tabular::RewardRange;
 use successrl_tabular::targets::{BetaMoments, beta_target};
 
+/// The default next-state concentration, in floors.
+const NEXT_NU_PER_FLOOR: f64 = 4.0;
+
 #[derive(Args)]
 pub struct BetaTargetsArgs {
     #[arg(long, default_value_t = 0.99)]
@@ -25,8 +28,9 @@ pub struct BetaTargetsArgs {
     reward_range: String,
     #[arg(long, default_value_t = 4.0)]
     nu_floor: f64,
-    /// Concentration ν' = α' + β' of the next-state Beta (default: the floor, as for a
-    /// critic whose targets sit at the floor).
+    /// Concentration ν' = α' + β' of the next-state Beta (default: 4 × the floor, where
+    /// the targets are mostly above the floor and the region where it binds shows; at
+    /// ν' = floor every target is at the floor, since ν* < ν').
     #[arg(long)]
     next_nu: Option<f64>,
     /// Grid cells per axis.
@@ -44,7 +48,7 @@ pub fn run(args: &BetaTargetsArgs) -> CliResult {
     }
     let (lo, hi) = crate::targets::pair("--reward-range", &args.reward_range)?;
     let range = RewardRange::new(lo, hi).map_err(|e| bad(format!("--reward-range: {e}")))?;
-    let next_nu = args.next_nu.unwrap_or(args.nu_floor);
+    let next_nu = args.next_nu.unwrap_or(NEXT_NU_PER_FLOOR * args.nu_floor);
     if !(args.nu_floor.is_finite() && args.nu_floor >= 0.0 && next_nu.is_finite() && next_nu > 0.0)
     {
         return Err(bad("--nu-floor must be ≥ 0 and --next-nu > 0".into()));

@@ -17,7 +17,9 @@ mod error;
 mod generate;
 mod plot;
 mod plot_bars;
+mod plot_runs;
 mod report;
+mod run_groups;
 mod solve;
 mod sweep;
 mod targets;
@@ -89,7 +91,7 @@ enum Command {
     Report(report::ReportArgs),
     /// Write a Garnet or grid-world MDP as MDP JSON.
     Generate(generate::GenerateArgs),
-    /// Figures that need no run.
+    /// Figures: learning curves of any runs, and the β-KL targets (no run needed).
     #[command(subcommand)]
     Plot(PlotCommand),
     /// Benchmarks.
@@ -101,6 +103,9 @@ enum Command {
 enum PlotCommand {
     /// The β-KL target's mean, variance and ν* over reward × next-state mean.
     BetaTargets(beta_plot::BetaTargetsArgs),
+    /// Learning curves of any runs, one line per config (mean ± sd over seeds), named
+    /// by the config keys that differ between them.
+    Runs(plot_runs::RunsArgs),
 }
 
 fn main() -> ExitCode {
@@ -124,6 +129,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
+        Command::Plot(PlotCommand::Runs(args)) => plot_runs::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

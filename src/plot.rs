@@ -36,6 +36,8 @@ const MASK_LEGEND_H: u32 = 56;
 /// Colour bar with its tick labels, its rotated label and the gap to the next panel.
 const COLOUR_BAR_W: u32 = 230;
 const COLOUR_LABEL_W: u32 = 70;
+/// Pixels between the hatch lines of a masked region.
+const HATCH_GAP: f64 = 16.0;
 const NAN_CELL: RGBColor = RGBColor(0xDD, 0xDD, 0xDD);
 
 /// One line of a line plot: points (x, mean) with an optional band (lo, hi) drawn shaded.
@@ -536,6 +538,13 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
     chart.draw_series(cells)?;
     if let Some(mask) = map.mask {
         let masked = |i: usize, j: usize| mask.get(i).and_then(|r| r.get(j)) == Some(&true);
+        // Cell diagonals on every `every`-th diagonal of the grid join into hatch lines
+        // about HATCH_GAP pixels apart: a hatch in every small cell would paint the
+        // region solid and hide the values under it.
+        let (cols_px, rows_px) = chart.plotting_area().get_pixel_range();
+        let cell_px = ((cols_px.end - cols_px.start) as f64 / map.xs.len() as f64)
+            .min((rows_px.end - rows_px.start) as f64 / map.ys.len() as f64);
+        let every = (HATCH_GAP / cell_px.max(1.0)).ceil().max(1.0) as usize;
         let mut hatches = Vec::new();
         let mut outline = Vec::new();
         for (i, j) in (0..map.ys.len()).flat_map(|i| (0..map.xs.len()).map(move |j| (i, j))) {
@@ -543,7 +552,9 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
                 continue;
             }
             let (x0, x1, y0, y1) = (xe[j], xe[j + 1], ye[i], ye[i + 1]);
-            hatches.push([(x0, y0), (x1, y1)]);
+            if (j + map.ys.len() - i) % every == 0 {
+                hatches.push([(x0, y0), (x1, y1)]);
+            }
             // Edges towards unmasked cells (or the border) trace the region's contour.
             let sides = [
                 (j == 0 || !masked(i, j - 1), [(x0, y0), (x0, y1)]),

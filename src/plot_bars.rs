@@ -4,6 +4,7 @@
 use crate::plot::{DrawResult, Figure, LABEL, PALETTE, TICK, TITLE, font, linear_ticks, save};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 /// One bar: label, value and its interval.
@@ -25,8 +26,10 @@ pub struct BarPanel {
 const PANEL_W: u32 = 900;
 const BAR_H: u32 = 70;
 const PANEL_EXTRA_H: u32 = 260;
-/// Room for the bar labels left of each panel.
-const LABEL_AREA: u32 = 360;
+const MARGIN: u32 = 20;
+/// Pixels between a whisker's end and the value printed after it, and between a bar's
+/// label and the axis.
+const GAP: u32 = 14;
 
 /// Writes `<stem>.png` and `<stem>.svg` with `panels` side by side.
 pub fn bar_panels(stem: &Path, panels: &[BarPanel]) -> Result<(), String> {
@@ -67,18 +70,40 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &BarPanel) -
         .chain(p.references.iter().map(|r| r.1))
         .filter(|v| v.is_finite());
     let (lo, hi) = values.fold((0.0f64, 1.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
-    // Room on the right for the value printed after each whisker.
-    let x = (lo - 0.02 * (hi - lo), hi + 0.14 * (hi - lo));
     let n = p.bars.len();
+    let value_text = |b: &Bar| format!("{:.2}", b.value);
+    let width = |text: &str| area.estimate_text_size(text, &font(TICK)).map(|(w, _)| w);
+    // The label area is as wide as the longest label, not a fixed share of the panel.
+    let mut label_w = 0;
+    for b in &p.bars {
+        label_w = label_w.max(width(&b.label)?);
+    }
+    let label_area = label_w + 2 * GAP;
+    // The x range ends where the widest value printed after its whisker fits: a whisker
+    // at fraction f of the plot needs f·P + room ≤ P pixels of a plot P pixels wide.
+    let plot_px = f64::from(
+        area.dim_in_pixel()
+            .0
+            .saturating_sub(label_area + 2 * MARGIN),
+    );
+    let x0 = lo - 0.02 * (hi - lo);
+    let mut x1 = hi + 0.02 * (hi - lo);
+    for b in p.bars.iter().filter(|b| b.hi.is_finite()) {
+        let room = f64::from(width(&value_text(b))? + 2 * GAP);
+        if room < plot_px {
+            x1 = x1.max(x0 + (b.hi - x0) * plot_px / (plot_px - room));
+        }
+    }
+    let x = (x0, x1);
     // Room above the top bar for the reference lines' labels.
     let top = n as f64 - 0.4 + 0.45 * p.references.len() as f64;
     // Bar k (top to bottom) sits at y = n − 1 − k.
     let labels: Vec<String> = p.bars.iter().rev().map(|b| b.label.clone()).collect();
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, font(TITLE))
-        .margin(20)
+        .margin(MARGIN)
         .x_label_area_size(90)
-        .y_label_area_size(LABEL_AREA)
+        .y_label_area_size(label_area)
         .build_cartesian_2d(x.0..x.1, -0.6..top)?;
     let fx = linear_ticks(x, 8);
     let fy = |v: &f64| {
@@ -103,6 +128,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &BarPanel) -
         .x_label_formatter(&fx)
         .y_label_style(font(TICK))
         .draw()?;
+    let px_to_x = (x.1 - x.0) / plot_px.max(1.0);
     for (k, (b, colour)) in p.bars.iter().zip(PALETTE.iter().cycle()).enumerate() {
         let y = (n - 1 - k) as f64;
         chart.draw_series([Rectangle::new(
@@ -115,10 +141,18 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &BarPanel) -
             PathElement::new([(b.lo, y - 0.15), (b.lo, y + 0.15)], whisker),
             PathElement::new([(b.hi, y - 0.15), (b.hi, y + 0.15)], whisker),
         ])?;
+        // After the upper whisker's cap, centred on the bar, so it never touches the
+        // interval (nor a bar's end, which the whisker is at or beyond).
+        let end = if b.hi.is_finite() {
+            b.hi.max(b.value)
+        } else {
+            b.value
+        };
+        let style = font(TICK).pos(Pos::new(HPos::Left, VPos::Center));
         chart.draw_series([Text::new(
-            format!("{:.2}", b.value),
-            (b.hi + 0.01 * (x.1 - x.0), y + 0.1),
-            font(TICK),
+            value_text(b),
+            (end + f64::from(GAP) * px_to_x, y),
+            style,
         )])?;
     }
     for (i, (label, v)) in p.references.iter().enumerate() {

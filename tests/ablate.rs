@@ -159,6 +159,8 @@ fn beta_targets_plot_reports_the_floor_region() {
         "beta-targets",
         "--resolution",
         "20",
+        "--next-nu",
+        "4",
         "--out",
         stem.to_str().unwrap(),
     ]);
@@ -186,6 +188,19 @@ fn beta_targets_plot_reports_the_floor_region() {
     ]);
     let text = String::from_utf8_lossy(&sharp.stdout);
     assert!(!text.contains("in 100.0%"), "{text}");
+    // The defaults show targets above the floor and a region where it binds.
+    let default = successrl(
+        &["plot", "beta-targets", "--resolution", "20", "--out"]
+            .into_iter()
+            .chain([stem.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    let text = String::from_utf8_lossy(&default.stdout);
+    assert!(default.status.success(), "{text}");
+    assert!(
+        text.contains("next ν' = 16") && !text.contains("in 100.0%") && !text.contains("in 0.0%"),
+        "{text}"
+    );
     let bad = successrl(&[
         "plot",
         "beta-targets",

@@ -245,3 +245,31 @@ fn mt80_multitask_runs_give_table_6_and_a_per_task_table() {
     assert!(index.contains("Paper, Table 6"), "{index}");
     assert!(dir.path().join("report/figure3-mt80.png").is_file());
 }
+
+/// Runs outside a sweep that differ in a hyper-parameter other than rule, bins and ν
+/// (here only the learning rate) are two columns named by it, never one.
+#[test]
+fn runs_differing_in_any_config_key_are_separate_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    for seed in 0..2 {
+        let run = |name: &str| dir.path().join(format!("runs/pendulum/{name}/seed{seed}"));
+        common::synthetic_run(&run("td-a"), "td", "3e-4", seed, &[-900.0, -200.0]);
+        common::synthetic_run(&run("td-b"), "td", "1e-3", seed, &[-900.0, -600.0]);
+        common::synthetic_run(&run("psplus"), "psplus", "3e-4", seed, &[-900.0, -300.0]);
+    }
+    let o = report(dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(dir.path().join("report/table-pendulum.md")).unwrap();
+    assert!(
+        md.contains("| | TD (learning_rate=0.0003) | TD (learning_rate=0.001) | Ps⁺ |"),
+        "{md}"
+    );
+    assert!(md.contains("2 seed(s) per task"), "{md}");
+    // TD at 3e-4 ends at −200 on both seeds, the best run: 100 on the task.
+    let csv = std::fs::read_to_string(dir.path().join("report/table-pendulum.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .any(|l| l.starts_with("pendulum,TD (learning_rate=0.0003),100")),
+        "{csv}"
+    );
+}

@@ -2,8 +2,10 @@
 //! task (from `run.json`), the agent (from `config.toml`: rule, bins, ν floor) and the
 //! evaluation curve (`metrics.csv`).
 
+use crate::run_groups::{self, Flat};
 use crate::sweep::{SPEC_FILE, Spec};
 use serde::Deserialize;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 use successrl_deep::config::Config;
@@ -27,6 +29,8 @@ pub struct Run {
     pub task: String,
     pub agent: Agent,
     pub seed: u64,
+    /// The run's config flattened ([`run_groups::flatten`]): its identity.
+    pub identity: Flat,
     pub total_steps: usize,
     pub curve: Vec<Point>,
     /// A multitask run's per-task TD-MPC2 scores at its last evaluation (`tasks.csv`).
@@ -45,6 +49,9 @@ pub struct Agent {
     bins: usize,
     /// ν floor × 1000 (β-KL only), so agents compare exactly.
     nu_milli: u64,
+    /// The values of the config keys that tell this agent from others of its label
+    /// ([`split_columns`]); empty where the label alone does.
+    variant: String,
     pub label: String,
     rule: String,
 }
@@ -84,8 +91,18 @@ impl Agent {
             } else {
                 0
             },
+            variant: String::new(),
             label,
             rule: a.rule.clone(),
+        }
+    }
+
+    /// This agent with the config values `variant` (`learning_rate=0.001`) in its label.
+    fn with_variant(&self, variant: String) -> Self {
+        Self {
+            label: format!("{} ({variant})", self.label),
+            variant,
+            ..self.clone()
         }
     }
 
@@ -113,7 +130,7 @@ struct RunFile {
 pub fn find(root: &Path) -> Result<Vec<Run>, String> {
     let (mut dirs, mut sweeps) = (Vec::new(), Vec::new());
     walk(root, &mut dirs, &mut sweeps)?;
-    let mut named = std::collections::BTreeMap::new();
+    let mut named = BTreeMap::new();
     for dir in &sweeps {
         let path = dir.join(SPEC_FILE);
         let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -132,10 +149,39 @@ pub fn find(root: &Path) -> Result<Vec<Run>, String> {
             root.display()
         ));
     }
+    split_columns(&mut runs);
     runs.sort_by(|a, b| {
         (&a.suite, &a.task, &a.agent, a.seed).cmp(&(&b.suite, &b.task, &b.agent, b.seed))
     });
     Ok(runs)
+}
+
+/// A column's runs on one task must share their config (seeds aside): where they do
+/// not (say, TD at two learning rates outside a sweep), the agent is split by the keys
+/// that differ, each part labelled by its values (`TD (learning_rate=0.001)`), so no two
+/// configs ever share a column silently. The keys are gathered per suite over its tasks
+/// (runs on different tasks may differ, e.g. in their dataset, and stay one column).
+fn split_columns(runs: &mut [Run]) {
+    type Cell = (String, String, Agent);
+    let mut cells: BTreeMap<Cell, Vec<&Flat>> = BTreeMap::new();
+    for r in runs.iter() {
+        let cell = (r.suite.clone(), r.task.clone(), r.agent.clone());
+        cells.entry(cell).or_default().push(&r.identity);
+    }
+    let mut keys: BTreeMap<(String, Agent), BTreeSet<String>> = BTreeMap::new();
+    for ((suite, _, agent), identities) in cells {
+        let differ = run_groups::differing_keys(identities);
+        keys.entry((suite, agent)).or_default().extend(differ);
+    }
+    for r in runs.iter_mut() {
+        let Some(k) = keys.get(&(r.suite.clone(), r.agent.clone())) else {
+            continue;
+        };
+        if !k.is_empty() {
+            let k: Vec<String> = k.iter().cloned().collect();
+            r.agent = r.agent.with_variant(run_groups::describe(&r.identity, &k));
+        }
+    }
 }
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>, sweeps: &mut Vec<PathBuf>) -> Result<(), String> {
@@ -209,6 +255,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         task,
         agent,
         seed: run.seed,
+        identity: run_groups::flatten(&config),
         total_steps: config.train.total_steps,
     })
 }

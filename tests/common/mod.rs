@@ -34,3 +34,28 @@ pub fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+/// A Pendulum run directory as `successrl train` leaves it, written by hand (the
+/// `pendulum` preset with `rule` and `agent.learning_rate = lr`; `returns` are the
+/// `eval_return` of evaluations at steps 1000, 2000, …): what `report` and `plot runs`
+/// read (`config.toml`, `run.json`, `metrics.csv`), in milliseconds instead of a training.
+pub fn synthetic_run(dir: &Path, rule: &str, lr: &str, seed: u64, returns: &[f64]) {
+    std::fs::create_dir_all(dir).unwrap();
+    let steps = 1000 * returns.len();
+    let config = include_str!("../../configs/deep/pendulum.toml")
+        .replace("rule = \"psplus\"", &format!("rule = \"{rule}\""))
+        .replace("learning_rate = 3e-4", &format!("learning_rate = {lr}"))
+        .replace("total_steps = 10_000", &format!("total_steps = {steps}"));
+    assert!(config.contains(&format!("learning_rate = {lr}")));
+    std::fs::write(dir.join("config.toml"), config).unwrap();
+    let run = format!("{{\"env\":\"pendulum\",\"seed\":{seed}}}\n");
+    std::fs::write(dir.join("run.json"), run).unwrap();
+    let mut metrics = String::from(
+        "step,phase,eval_return,eval_return_std,eval_success,train_return,critic_loss\n",
+    );
+    for (k, r) in returns.iter().enumerate() {
+        let loss = 1.0 / (k + 1) as f64;
+        metrics += &format!("{},online,{r},10,0,{r},{loss}\n", 1000 * (k + 1));
+    }
+    std::fs::write(dir.join("metrics.csv"), metrics).unwrap();
+}

@@ -617,7 +617,9 @@ fn draw_mask_legend<DB: DrawingBackend>(
     let (x, y) = (130, 10);
     let swatch = [(x, y), (x + 40, y + 30)];
     area.draw(&Rectangle::new(swatch, ViridisRGB.get_color(0.5).filled()))?;
-    area.draw(&PathElement::new(swatch, BLACK.stroke_width(2)))?;
+    // Rising left to right, as the hatches in the panels (their y axis points up).
+    let hatch = [(x, y + 30), (x + 40, y)];
+    area.draw(&PathElement::new(hatch, BLACK.stroke_width(2)))?;
     area.draw(&Rectangle::new(swatch, BLACK.stroke_width(3)))?;
     let style = font(TICK).pos(Pos::new(HPos::Left, VPos::Center));
     area.draw_text(label, &style, (x + 54, y + 15))

@@ -186,12 +186,12 @@ mod tests {
         let keys = differing_keys([&a, &b]);
         assert_eq!(
             keys,
-            ["agent.actor.width", "agent.critic.width", "env"],
+            ["env", "agent.actor.width", "agent.critic.width"],
             "a key one side lacks differs"
         );
         assert_eq!(
             describe(&b, &keys),
-            "actor.width=32 critic.width=none env=pendulum"
+            "env=pendulum actor.width=32 critic.width=none"
         );
         let c = flat(&[("agent.width", "1"), ("train.width", "2")]);
         let keys = ["agent.width".to_string(), "train.width".to_string()];

@@ -1,6 +1,7 @@
 //! Finding the training runs under a directory and reading what the report needs: the
-//! task (from `run.json`), the agent (from `config.toml`: rule, bins, ν floor) and the
-//! evaluation curve (`metrics.csv`).
+//! task (from `run.json`), the agent (from `config.toml`: rule, bins, ν floor, and any
+//! other key in which the runs of one column differ) and the evaluation curve
+//! (`metrics.csv`).
 
 use crate::run_groups::{self, Flat};
 use crate::sweep::{SPEC_FILE, Spec};

@@ -552,7 +552,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
                 continue;
             }
             let (x0, x1, y0, y1) = (xe[j], xe[j + 1], ye[i], ye[i + 1]);
-            if (j + map.ys.len() - i) % every == 0 {
+            if (j + map.ys.len() - i).is_multiple_of(every) {
                 hatches.push([(x0, y0), (x1, y1)]);
             }
             // Edges towards unmasked cells (or the border) trace the region's contour.

@@ -34,6 +34,9 @@ const RUN_FILES: [&str; 3] = ["config.toml", "run.json", "metrics.csv"];
 /// The one text column of `metrics.csv`.
 const PHASE: &str = "phase";
 
+/// (step, value) pairs.
+type Points = Vec<(f64, f64)>;
+
 /// One run's curve of the chosen metric.
 #[derive(Debug)]
 struct Curve {
@@ -41,7 +44,7 @@ struct Curve {
     /// The config's keys and `env` (and `tasks` of a multitask run): the run's identity.
     identity: Flat,
     /// (step, value) per evaluation, in file order.
-    points: Vec<(f64, f64)>,
+    points: Points,
     /// The last step of the offline phase, if the run had one.
     offline_until: Option<f64>,
 }
@@ -212,7 +215,7 @@ fn read(dir: &Path, metric: &str) -> Result<Curve, String> {
 }
 
 /// (step, value of `metric`) of every row of a `metrics.csv`, and the last offline step.
-fn metric_rows(path: &Path, metric: &str) -> Result<(Vec<(f64, f64)>, Option<f64>), String> {
+fn metric_rows(path: &Path, metric: &str) -> Result<(Points, Option<f64>), String> {
     let at = path.display();
     let mut reader = csv::Reader::from_path(path).map_err(|e| format!("{at}: {e}"))?;
     let headers = reader
@@ -264,7 +267,7 @@ fn metric_rows(path: &Path, metric: &str) -> Result<(Vec<(f64, f64)>, Option<f64
 /// The mean over curves at every step any of them logged, and the band mean ± the sample
 /// standard deviation (n − 1) over the curves with a finite value there (a single value
 /// has no spread: its band is the mean). Non-finite values (a diverged run) are left out.
-fn mean_sd(curves: &[&[(f64, f64)]]) -> (Vec<(f64, f64)>, Vec<(f64, f64, f64)>) {
+fn mean_sd(curves: &[&[(f64, f64)]]) -> (Points, Vec<(f64, f64, f64)>) {
     // Steps are whole numbers in metrics.csv: key them exactly.
     let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for c in curves {

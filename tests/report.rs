@@ -134,7 +134,7 @@ fn d4rl_run(dir: &Path, task: &str, rule: &str, seed: u64, ret: f64, data: &Path
         .replace("total_steps = 2_000_000", "total_steps = 100")
         .replace("matmul_precision = \"auto\"", "matmul_precision = \"f32\"")
         .replace(
-            "offline_data = \"data/d4rl/halfcheetah\"",
+            "offline_data = \"data/{suite}/{task}\"",
             &format!("offline_data = {:?}", data.display().to_string()),
         );
     std::fs::write(out.join("config.toml"), preset).unwrap();

@@ -9,7 +9,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
-use successrl_deep::env::suites;
+use successrl_deep::env::{EnvOptions, suites};
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
 use successrl_deep::train::{Progress, RunSpec, run};
 
@@ -21,9 +21,22 @@ pub struct TrainArgs {
     /// Value-learning rule.
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(successrl_deep::agent::RULES))]
     rule: String,
-    /// Native environment (pendulum), when no --suite is given.
+    /// Environment when no --suite is given: pendulum (native), gymnasium:ID (any
+    /// registered gymnasium id) or python:MODULE:CLASS (a gymnasium.Env class), the last
+    /// two through the simulator bridge with --reward-range.
     #[arg(long, default_value = "pendulum", conflicts_with = "suite")]
     env: String,
+    /// Module imported before an own --env is built (a name on PYTHONPATH or a .py path),
+    /// e.g. the package that registers its gymnasium ids.
+    #[arg(long, conflicts_with = "suite")]
+    env_module: Option<String>,
+    /// Bounds LO,HI on every step's reward of an own --env (Ps⁺ maps rewards to success
+    /// probabilities through them, Definition 4.3).
+    #[arg(long, value_name = "LO,HI", allow_hyphen_values = true, conflicts_with = "suite")]
+    reward_range: Option<String>,
+    /// Agent steps per episode of an own --env (default: its gymnasium max_episode_steps).
+    #[arg(long, conflicts_with = "suite")]
+    episode_steps: Option<usize>,
     /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
     /// real simulator through the bridge (needs `make setup`).
     #[arg(long, requires = "which")]
@@ -68,6 +81,7 @@ pub struct TrainArgs {
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
     let (config, env, set) = compose(args)?;
+    let env_options = env_options(args)?;
     let out = args
         .out
         .clone()
@@ -128,6 +142,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             let spec = RunSpec {
                 config,
                 env,
+                env_options,
                 seed,
                 out: out.clone(),
                 device,
@@ -149,6 +164,18 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         None => println!("{} steps; run in {}", summary.steps, out.display()),
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// An own environment's options from --env-module, --reward-range and --episode-steps.
+pub fn env_options(args: &TrainArgs) -> Result<EnvOptions, CliError> {
+    Ok(EnvOptions {
+        env_module: args.env_module.clone(),
+        reward_range: match &args.reward_range {
+            Some(text) => Some(EnvOptions::parse_reward_range(text).map_err(CliError)?),
+            None => None,
+        },
+        episode_steps: args.episode_steps,
+    })
 }
 
 /// Updates per second and the time left, measured from the end of the random warm-up

@@ -34,6 +34,9 @@ use successrl_tabular::reward_range::RewardRange;
 pub struct RunSpec {
     pub config: Config,
     pub env: String,
+    /// What an own environment needs to be built (none for the others); stored in
+    /// `run.json` ([`env::EnvOptions::from_run_json`] reads it back).
+    pub env_options: env::EnvOptions,
     pub seed: u64,
     pub out: PathBuf,
     pub device: Device,
@@ -167,9 +170,9 @@ pub fn run(
     fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let _lock = RunLock::acquire(out)?;
     let t = &cfg.train;
-    let mut env = env::make(&spec.env)?;
+    let mut env = env::make_with(&spec.env, &spec.env_options)?;
     let mut eval_envs = (0..t.eval_envs.min(t.eval_episodes).max(1))
-        .map(|_| env::make(&spec.env))
+        .map(|_| env::make_with(&spec.env, &spec.env_options))
         .collect::<Result<Vec<_>, _>>()?;
     let env_spec = env.spec().clone();
     let offline = match &cfg.train.offline_data {
@@ -195,6 +198,15 @@ pub fn run(
     // Fresh start or resume.
     let mut state = if resume {
         let (dir, mut state) = resume_from(out, &spec.env, spec.seed, cfg)?;
+        let started_with = run_env_options(out)?;
+        if started_with != spec.env_options {
+            return Err(format!(
+                "{}: the run was started with env options {}, asked for {}",
+                out.join("run.json").display(),
+                serde_json::json!(started_with),
+                serde_json::json!(spec.env_options)
+            ));
+        }
         let named = |file: &str, e: String| format!("{}: {e}", dir.join(file).display());
         agent
             .restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)
@@ -236,6 +248,7 @@ pub fn run(
         state
     } else {
         let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
+        spec.env_options.write_run_json(&mut run);
         if let Some(data) = &offline {
             // The offline rewards clipped at load (the metrics' `clipped_rewards` counts
             // the online ones).
@@ -550,11 +563,21 @@ pub fn load_agent(run_dir: &Path, device: &Device) -> Result<(Agent, String), St
         .ok_or_else(|| format!("{}: no checkpoint (not a training run?)", run_dir.display()))?;
     let state = read_state(&dir)?;
     let (cfg, _) = read_config(run_dir)?;
-    let spec = env::describe(&state.env)?;
+    let spec = env::describe_with(&state.env, &run_env_options(run_dir)?)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = Agent::new(&cfg.agent, &spec, &[spec.action_dim], device, &mut rng)?;
     agent.restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)?;
     Ok((agent, state.env))
+}
+
+/// The environment options of the run in `run_dir`, from its `run.json`
+/// ([`env::EnvOptions::from_run_json`]).
+pub fn run_env_options(run_dir: &Path) -> Result<env::EnvOptions, String> {
+    let path = run_dir.join("run.json");
+    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let run: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    env::EnvOptions::from_run_json(&run).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// The offline data of a run on `spec.name`: the whole dataset, or for multitask data

@@ -34,6 +34,7 @@ fn spec(rule: &str, steps: usize, out: &Path) -> RunSpec {
     RunSpec {
         config,
         env: "pendulum".into(),
+        env_options: Default::default(),
         seed: 3,
         out: out.to_path_buf(),
         device: Device::flex(),
@@ -280,6 +281,7 @@ fn td_and_psplus_learn_pendulum() {
         let s = RunSpec {
             config,
             env: "pendulum".into(),
+            env_options: Default::default(),
             seed: 0,
             out: dir.path().to_path_buf(),
             device: Device::flex(),

@@ -30,6 +30,7 @@ fn spec(env: &str, steps: usize, out: &Path) -> RunSpec {
     RunSpec {
         config,
         env: env.into(),
+        env_options: Default::default(),
         seed: 1,
         out: out.to_path_buf(),
         device: Device::flex(),

@@ -7,10 +7,16 @@ Started by the Rust runner (`deep/src/env/bridge.rs`), one process per environme
 of crashes (``crash``), hangs (``hang``), non-finite outputs (``nan``) and broken
 frames (``garbage``) can be tested against a real child. ``--collect-minari`` /
 ``--collect-exorl`` also record what is served as a dataset (see `collect.py`).
+
+A user's own environment (`own.py`) is ``--source own-gymnasium --name ID`` or ``--source
+own-python --name MODULE:CLASS``, with ``--env-module`` imported first and
+``--episode-steps 0`` for the env's own length; ``--describe`` prints its facts as one JSON
+line (or ``{"error": ...}`` with a one-line reason) instead of serving it.
 """
 
 import argparse
 import io
+import json
 import os
 import select
 import sys
@@ -22,6 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 import numpy as np  # noqa: E402
 
 from . import collect  # noqa: E402
+from . import own  # noqa: E402
 from . import protocol as p  # noqa: E402
 from .sources import make  # noqa: E402
 
@@ -33,6 +40,8 @@ def parse():
     ap.add_argument("--episode-steps", type=int, required=True)
     ap.add_argument("--action-repeat", type=int, default=1)
     ap.add_argument("--fault", default=None, help="crash|hang|nan|garbage:STEP")
+    ap.add_argument("--env-module", default=None, help="imported before an own env is built")
+    ap.add_argument("--describe", action="store_true", help="print the env's facts as JSON")
     collect.add_args(ap)
     return ap.parse_args()
 
@@ -101,8 +110,38 @@ def inject(kind, out):
         time.sleep(3600)
 
 
+OWN = {"own-gymnasium": "gymnasium", "own-python": "python"}
+
+
+def build(args):
+    if args.source in OWN:
+        return own.Own(OWN[args.source], args.name, args.episode_steps, args.env_module)
+    return make(args.source, args.name, args.episode_steps, args.action_repeat)
+
+
+def describe(args, out):
+    """One JSON line: the env's facts, or the one-line reason it cannot be served."""
+    try:
+        env = build(args)
+        facts = env.describe() if hasattr(env, "describe") else {
+            "obs_dim": env.obs_dim, "action_dim": env.action_dim,
+            "max_episode_steps": args.episode_steps}
+    except own.Refused as e:
+        facts = {"error": str(e)}
+    except Exception as e:  # the user's code: its error and where it happened
+        frame = traceback.extract_tb(e.__traceback__)[-1]
+        facts = {"error": f"{own.one_line(e)} (at {frame.filename}:{frame.lineno})"}
+    out.write((json.dumps(facts) + "\n").encode())
+    out.flush()
+
+
 def main():
     args = parse()
+    if args.describe:
+        out = sys.stdout.buffer
+        sys.stdout = sys.stderr
+        describe(args, out)
+        return
     fault_kind, fault_step = None, -1
     if args.fault:
         fault_kind, step = args.fault.split(":")
@@ -111,7 +150,7 @@ def main():
     # Simulators may print to stdout; the frames own it, so route prints to stderr.
     sys.stdout = sys.stderr
     try:
-        env = make(args.source, args.name, args.episode_steps, args.action_repeat)
+        env = build(args)
         hook = collect.make_hook(args, env)
     except Exception:
         fail(out, f"constructing {args.source}:{args.name} failed:\n{traceback.format_exc()}")

@@ -439,6 +439,7 @@ fn a_run_checks_offline_rewards_against_the_task_range() {
         RunSpec {
             config,
             env: "pendulum".into(),
+            env_options: Default::default(),
             seed: 0,
             out: tmp.path().join(name),
             device: burn::tensor::Device::flex(),

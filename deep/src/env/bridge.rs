@@ -14,7 +14,7 @@ use super::suites::Task;
 use super::{EnvSpec, Environment, Step};
 use std::collections::VecDeque;
 use std::io::{BufReader, Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread;
@@ -44,23 +44,28 @@ pub struct BridgeOptions {
 }
 
 impl BridgeOptions {
-    /// The interpreter from `SUCCESSRL_PYTHON`, else the repository's `.venv-sim` (made
-    /// by `make setup`); the step timeout from `SUCCESSRL_SIM_TIMEOUT` (seconds, default
-    /// 60).
+    /// Finds the interpreter and the `successrl_sim` package, first match wins:
+    ///
+    /// 1. `SUCCESSRL_PYTHON`: the interpreter (any Python with the packages of
+    ///    `deep/python/requirements.txt`); the package still comes from below.
+    /// 2. `SUCCESSRL_HOME`: a folder laid out as an install, `python/successrl_sim/` and
+    ///    `venv/bin/python` (the venv is not needed with `SUCCESSRL_PYTHON`).
+    /// 3. `<exe>/../share/successrl/`, the same layout next to the executable (what
+    ///    `make install PREFIX=…` writes beside `PREFIX/bin/successrl`).
+    /// 4. The source tree this binary was built from: `deep/python/` and the
+    ///    repository's `.venv-sim` (made by `make setup`), for developers.
+    ///
+    /// A home of 2 or 3 that exists but is incomplete is an error, not a fall-through:
+    /// an install that half works would otherwise pick up a stale tree. The step timeout
+    /// comes from `SUCCESSRL_SIM_TIMEOUT` (seconds, default 60).
     pub fn from_env() -> Result<Self, String> {
-        let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let python = match std::env::var_os("SUCCESSRL_PYTHON") {
-            Some(p) => PathBuf::from(p),
-            None => repo.join("../.venv-sim/bin/python"),
-        };
-        if !python.exists() {
-            return Err(format!(
-                "the simulator interpreter {} does not exist: run `make setup` (it makes \
-                 .venv-sim from deep/python/requirements.txt) or set SUCCESSRL_PYTHON to a \
-                 Python with those packages",
-                python.display()
-            ));
-        }
+        let var = |name: &str| std::env::var_os(name).map(PathBuf::from);
+        let (python, package_dir) = locate(
+            var("SUCCESSRL_PYTHON"),
+            var("SUCCESSRL_HOME"),
+            std::env::current_exe().ok(),
+            &PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        )?;
         let step = match std::env::var("SUCCESSRL_SIM_TIMEOUT") {
             Ok(v) => v
                 .parse::<f64>()
@@ -71,12 +76,88 @@ impl BridgeOptions {
         };
         Ok(Self {
             python,
-            package_dir: repo.join("python"),
+            package_dir,
             start_timeout: Duration::from_secs_f64(step.max(120.0)),
             step_timeout: Duration::from_secs_f64(step),
             extra_args: Vec::new(),
         })
     }
+
+    /// `PYTHONPATH` for the child: the package first, then the caller's own entries (so a
+    /// user's environment module is found as in their shell).
+    pub fn python_path(&self) -> std::ffi::OsString {
+        let mut paths = vec![self.package_dir.clone()];
+        if let Some(own) = std::env::var_os("PYTHONPATH") {
+            paths.extend(std::env::split_paths(&own));
+        }
+        std::env::join_paths(paths).unwrap_or_else(|_| self.package_dir.clone().into())
+    }
+}
+
+/// The install layout's interpreter, relative to a home.
+pub const HOME_PYTHON: &str = "venv/bin/python";
+/// The install layout's package folder (put on `PYTHONPATH`), relative to a home.
+pub const HOME_PACKAGE: &str = "python";
+
+/// The search of [`BridgeOptions::from_env`] on explicit inputs: the interpreter and the
+/// folder holding `successrl_sim`. `tree` is the `deep/` crate folder of the build.
+pub fn locate(
+    python_var: Option<PathBuf>,
+    home_var: Option<PathBuf>,
+    exe: Option<PathBuf>,
+    tree: &Path,
+) -> Result<(PathBuf, PathBuf), String> {
+    let has_package = |dir: &Path| dir.join("successrl_sim/__main__.py").is_file();
+    let home = |home: &Path, what: &str| -> Result<(PathBuf, PathBuf), String> {
+        let package = home.join(HOME_PACKAGE);
+        if !has_package(&package) {
+            return Err(format!(
+                "{what} {} has no {HOME_PACKAGE}/successrl_sim (an install holds \
+                 {HOME_PACKAGE}/successrl_sim and {HOME_PYTHON}: `make install` writes one)",
+                home.display()
+            ));
+        }
+        let python = python_var.clone().unwrap_or_else(|| home.join(HOME_PYTHON));
+        if !python.exists() {
+            return Err(format!(
+                "{what} {} has no interpreter {} (an install holds {HOME_PACKAGE}/successrl_sim \
+                 and {HOME_PYTHON}: `make install` writes one; or set SUCCESSRL_PYTHON)",
+                home.display(),
+                python.display()
+            ));
+        }
+        Ok((python, package))
+    };
+    if let Some(dir) = home_var {
+        return home(&dir, "SUCCESSRL_HOME");
+    }
+    let beside = exe
+        .as_deref()
+        .and_then(Path::parent)
+        .map(|bin| bin.join("../share/successrl"));
+    if let Some(dir) = beside.as_deref().filter(|d| d.is_dir()) {
+        return home(dir, "the install beside the executable,");
+    }
+    let package = tree.join("python");
+    if has_package(&package) {
+        let python = python_var.unwrap_or_else(|| tree.join("../.venv-sim/bin/python"));
+        if !python.exists() {
+            return Err(format!(
+                "the simulator interpreter {} does not exist: run `make setup` (it makes \
+                 .venv-sim from deep/python/requirements.txt) or set SUCCESSRL_PYTHON to a \
+                 Python with those packages",
+                python.display()
+            ));
+        }
+        return Ok((python, package));
+    }
+    Err(format!(
+        "cannot find the simulator bridge: SUCCESSRL_HOME is unset, there is no {} beside \
+         the executable and the source tree {} is gone; run `make install` or set \
+         SUCCESSRL_HOME to a folder holding {HOME_PACKAGE}/successrl_sim and {HOME_PYTHON}",
+        beside.map_or("share/successrl".into(), |d| d.display().to_string()),
+        tree.display()
+    ))
 }
 
 /// What the parent waits for after a request.
@@ -103,7 +184,8 @@ enum Frame {
 
 /// One simulator task in a child process.
 pub struct Bridge {
-    task: Task,
+    /// The environment's name, for error messages.
+    name: String,
     spec: EnvSpec,
     child: Child,
     stdin: Option<ChildStdin>,
@@ -119,29 +201,44 @@ pub struct Bridge {
 impl Bridge {
     /// Starts the child for `task` and checks its dimensions against the registry.
     pub fn start(task: &Task, options: &BridgeOptions) -> Result<Self, String> {
+        let mut args: Vec<String> = ["--source", &task.source, "--name", &task.id]
+            .map(String::from)
+            .into();
+        args.extend([
+            "--episode-steps".into(),
+            task.episode_steps.to_string(),
+            "--action-repeat".into(),
+            task.action_repeat.to_string(),
+        ]);
+        if let Some(fault) = &task.fault {
+            args.extend(["--fault".into(), fault.clone()]);
+        }
+        Self::spawn(task.spec(), &args, "the registry (deep/src/env/tasks.toml)", options)
+    }
+
+    /// Starts a child with the server flags `args` for an environment whose facts are
+    /// `spec` (`from` says where they come from, for the dimension check's message).
+    pub fn spawn(
+        spec: EnvSpec,
+        args: &[String],
+        from: &str,
+        options: &BridgeOptions,
+    ) -> Result<Self, String> {
+        let name = spec.name.clone();
         let mut cmd = Command::new(&options.python);
         cmd.arg("-m")
             .arg("successrl_sim")
-            .args(["--source", &task.source, "--name", &task.id])
-            .args(["--episode-steps", &task.episode_steps.to_string()])
-            .args(["--action-repeat", &task.action_repeat.to_string()])
+            .args(args)
             .args(&options.extra_args)
-            .env("PYTHONPATH", &options.package_dir)
+            .env("PYTHONPATH", options.python_path())
             .env("MUJOCO_GL", "disable")
             .env("PYTHONUNBUFFERED", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
-        if let Some(fault) = &task.fault {
-            cmd.args(["--fault", fault]);
-        }
-        let mut child = cmd.spawn().map_err(|e| {
-            format!(
-                "{}: cannot start {}: {e}",
-                task.env_name(),
-                options.python.display()
-            )
-        })?;
+        let mut child = cmd
+            .spawn()
+            .map_err(|e| format!("{name}: cannot start {}: {e}", options.python.display()))?;
         let stdin = child.stdin.take();
         let stdout = child.stdout.take().expect("piped stdout");
         let stderr_pipe = child.stderr.take().expect("piped stderr");
@@ -151,12 +248,12 @@ impl Bridge {
         thread::spawn(move || keep_tail(stderr_pipe, &tail));
 
         let stdout = PipeReader::new(stdout)
-            .map_err(|e| format!("{}: cannot set up the child's pipe: {e}", task.env_name()))?;
-        let dims = (task.obs_dim, task.action_dim);
+            .map_err(|e| format!("{name}: cannot set up the child's pipe: {e}"))?;
+        let dims = (spec.obs_dim, spec.action_dim);
 
         let mut bridge = Self {
-            task: task.clone(),
-            spec: task.spec(),
+            name,
+            spec,
             child,
             stdin,
             stdout: BufReader::new(stdout),
@@ -176,7 +273,7 @@ impl Bridge {
             } => {
                 return Err(bridge.fail(&format!(
                     "the simulator has {obs_dim}-d observations and {action_dim}-d actions, \
-                     the registry (deep/src/env/tasks.toml) says {} and {}",
+                     {from} says {} and {}",
                     dims.0, dims.1
                 )));
             }
@@ -270,7 +367,7 @@ impl Bridge {
         let msg = format!(
             "{} (episode step {}): the simulator child {what}; it ended with {status}; its \
              stderr ends with:\n{}",
-            self.task.env_name(),
+            self.name,
             self.t,
             if tail.trim().is_empty() {
                 "(nothing)"
@@ -354,7 +451,7 @@ impl Environment for Bridge {
     fn restore(&mut self, _state: &[f64]) -> Result<(), String> {
         Err(format!(
             "{}: the bridge cannot restore a mid-episode state",
-            self.task.env_name()
+            self.name
         ))
     }
 }

@@ -2,13 +2,16 @@
 //! (each environment scales them), the reward range the success construction needs
 //! (Definition 4.3), and terminated vs truncated endings (only a termination stops
 //! bootstrapping). [`bridge`] serves the benchmark suites' Python simulators (tasks in
-//! [`suites`]); [`pendulum`] is a native implementation for tests and CPU demos.
+//! [`suites`]) and a user's own gymnasium environments ([`own`]); [`pendulum`] is a
+//! native implementation for tests and CPU demos.
 
 pub mod bridge;
+pub mod own;
 pub mod pendulum;
 pub mod pipe;
 pub mod suites;
 
+pub use own::EnvOptions;
 use successrl_tabular::reward_range::RewardRange;
 
 /// Static facts about an environment.
@@ -62,6 +65,15 @@ pub trait Environment {
 
 /// The static facts of an environment by name, without starting it.
 pub fn describe(name: &str) -> Result<EnvSpec, String> {
+    describe_with(name, &EnvOptions::default())
+}
+
+/// [`describe`] with an own environment's options ([`own`]; the others take none).
+pub fn describe_with(name: &str, options: &EnvOptions) -> Result<EnvSpec, String> {
+    if let Some(own) = own::Own::parse(name) {
+        return own::describe(name, &own?, options);
+    }
+    no_options(name, options)?;
     match name.split_once('/') {
         Some((suite, task)) => Ok(suites::find(suite, task)?.spec()),
         None => Ok(make(name)?.spec().clone()),
@@ -71,16 +83,38 @@ pub fn describe(name: &str) -> Result<EnvSpec, String> {
 /// Builds an environment by name: `pendulum` (native) or `suite/task` of the registry
 /// ([`suites`]), served through the [`bridge`].
 pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {
+    make_with(name, &EnvOptions::default())
+}
+
+/// [`make`], also for own environments: `gymnasium:ID` and `python:MODULE:CLASS` with
+/// their `options` ([`own`]).
+pub fn make_with(name: &str, options: &EnvOptions) -> Result<Box<dyn Environment>, String> {
+    if let Some(own) = own::Own::parse(name) {
+        return own::make(name, &own?, options);
+    }
+    no_options(name, options)?;
     match name.split_once('/') {
         None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
         None => Err(format!(
-            "unknown environment `{name}` (available: pendulum, or suite/task such as \
-             d4rl/halfcheetah; `successrl tasks` lists them)"
+            "unknown environment `{name}` (available: pendulum, suite/task such as \
+             d4rl/halfcheetah (`successrl tasks` lists them), gymnasium:ID or \
+             python:MODULE:CLASS)"
         )),
         Some((suite, task)) => {
             let task = suites::find(suite, task)?;
             let options = bridge::BridgeOptions::from_env()?;
             Ok(Box::new(bridge::Bridge::start(&task, &options)?))
         }
+    }
+}
+
+/// The native and registry environments state their own facts.
+fn no_options(name: &str, options: &EnvOptions) -> Result<(), String> {
+    match options.is_empty() {
+        true => Ok(()),
+        false => Err(format!(
+            "{name}: --env-module, --reward-range and --episode-steps are for own \
+             environments (gymnasium:ID, python:MODULE:CLASS); {name} states its own"
+        )),
     }
 }

@@ -27,6 +27,7 @@ pub fn tiny_spec(out: &Path, total: usize, random: usize, every: usize, seed: u6
     RunSpec {
         config,
         env: "pendulum".into(),
+        env_options: Default::default(),
         seed,
         out: out.to_path_buf(),
         device: Device::flex(),

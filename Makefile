@@ -7,7 +7,7 @@ PY    := $(VENV)/bin/python
 SIM_VENV := .venv-sim
 SIM_PY := $(SIM_VENV)/bin/python
 
-.PHONY: build build-tch setup test lint doc verify bench-setup bench bench-update bench-bridge clean
+.PHONY: build build-tch setup install test lint doc verify bench-setup bench bench-update bench-bridge clean
 
 build:
 	$(CARGO) build --release
@@ -20,6 +20,22 @@ $(SIM_PY): deep/python/requirements.txt
 	touch $(SIM_PY)
 
 setup: $(SIM_PY)
+
+## `make install PREFIX=…` (default ~/.local): the binary in PREFIX/bin and, beside it in
+## PREFIX/share/successrl, the bridge package (python/successrl_sim) and a venv with the
+## simulator stack (venv/bin/python), where the installed binary looks for them (README,
+## "Install"). Re-running updates the binary and package; the venv is reused.
+PREFIX ?= $(HOME)/.local
+SHARE := $(PREFIX)/share/successrl
+install:
+	$(CARGO) build --release
+	install -d $(PREFIX)/bin $(SHARE)/python
+	install -m 755 target/release/successrl $(PREFIX)/bin/successrl
+	rm -rf $(SHARE)/python/successrl_sim
+	cp -r deep/python/successrl_sim $(SHARE)/python/successrl_sim
+	find $(SHARE)/python -name __pycache__ -prune -exec rm -rf {} +
+	test -x $(SHARE)/venv/bin/python || python3 -m venv $(SHARE)/venv
+	$(SHARE)/venv/bin/python -m pip install --quiet -r deep/python/requirements.txt
 
 ## The test command: unit tests, the theorem tests of proofs-tests/, the CLI and
 ## bad-input tests (including `successrl verify --mdps 200`), the notebook doctests, and

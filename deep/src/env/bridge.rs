@@ -551,3 +551,72 @@ fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Fram
         _ => Frame::Obs(obs),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A folder in the install layout; `venv` says whether it has the interpreter.
+    fn home(root: &Path, venv: bool) -> PathBuf {
+        std::fs::create_dir_all(root.join("python/successrl_sim")).unwrap();
+        std::fs::write(root.join("python/successrl_sim/__main__.py"), "").unwrap();
+        if venv {
+            std::fs::create_dir_all(root.join("venv/bin")).unwrap();
+            std::fs::write(root.join(HOME_PYTHON), "").unwrap();
+        }
+        root.to_path_buf()
+    }
+
+    /// SUCCESSRL_HOME, then beside the executable, then the tree; SUCCESSRL_PYTHON only
+    /// replaces the interpreter.
+    #[test]
+    fn the_search_order_is_home_then_beside_the_exe_then_the_tree() {
+        let tmp = tempfile::tempdir().unwrap();
+        let t = tmp.path();
+        let tree = t.join("repo/deep");
+        home(&tree, false);
+        std::fs::create_dir_all(t.join("repo/.venv-sim/bin")).unwrap();
+        std::fs::write(t.join("repo/.venv-sim/bin/python"), "").unwrap();
+        let user = home(&t.join("home"), true);
+        let prefix = home(&t.join("prefix/share/successrl"), true);
+        let exe = Some(t.join("prefix/bin/successrl"));
+        let elsewhere = Some(t.join("elsewhere/bin/successrl"));
+
+        let (py, pkg) = locate(None, Some(user.clone()), exe.clone(), &tree).unwrap();
+        assert_eq!((py, pkg), (user.join(HOME_PYTHON), user.join("python")));
+        let (py, pkg) = locate(None, None, exe.clone(), &tree).unwrap();
+        assert_eq!((py, pkg), (prefix.join(HOME_PYTHON), prefix.join("python")));
+        let (py, pkg) = locate(None, None, elsewhere.clone(), &tree).unwrap();
+        assert_eq!(pkg, tree.join("python"));
+        assert!(py.ends_with(".venv-sim/bin/python"), "{}", py.display());
+        let mine = t.join("my-python");
+        std::fs::write(&mine, "").unwrap();
+        let (py, pkg) = locate(Some(mine.clone()), None, exe, &tree).unwrap();
+        assert_eq!((py, pkg), (mine, prefix.join("python")));
+        // No tree, no install: one line naming what was looked for.
+        let e = locate(None, None, elsewhere, &t.join("gone/deep")).unwrap_err();
+        assert!(e.contains("SUCCESSRL_HOME") && e.contains("make install"), "{e}");
+        assert!(e.contains("gone/deep") && !e.contains('\n'), "{e}");
+    }
+
+    /// An incomplete home is an error naming what it lacks, not a fall-through to the tree.
+    #[test]
+    fn an_incomplete_home_is_an_error() {
+        let tmp = tempfile::tempdir().unwrap();
+        let t = tmp.path();
+        let tree = home(&t.join("repo/deep"), false);
+        let empty = t.join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        let e = locate(None, Some(empty), None, &tree).unwrap_err();
+        assert!(e.starts_with("SUCCESSRL_HOME ") && e.contains("python/successrl_sim"));
+        let no_venv = home(&t.join("novenv"), false);
+        let e = locate(None, Some(no_venv.clone()), None, &tree).unwrap_err();
+        assert!(e.contains(HOME_PYTHON) && e.contains("SUCCESSRL_PYTHON"), "{e}");
+        let exe = Some(no_venv.join("../bin/successrl"));
+        std::fs::create_dir_all(t.join("share")).unwrap();
+        let beside = home(&t.join("share/successrl"), false);
+        let e = locate(None, None, exe, &tree).unwrap_err();
+        assert!(e.contains("beside the executable") && e.contains(HOME_PYTHON), "{e}");
+        assert!(e.contains(&beside.display().to_string()) || e.contains("share/successrl"));
+    }
+}

@@ -32,7 +32,12 @@ pub struct TrainArgs {
     env_module: Option<String>,
     /// Bounds LO,HI on every step's reward of an own --env (Ps⁺ maps rewards to success
     /// probabilities through them, Definition 4.3).
-    #[arg(long, value_name = "LO,HI", allow_hyphen_values = true, conflicts_with = "suite")]
+    #[arg(
+        long,
+        value_name = "LO,HI",
+        allow_hyphen_values = true,
+        conflicts_with = "suite"
+    )]
     reward_range: Option<String>,
     /// Agent steps per episode of an own --env (default: its gymnasium max_episode_steps).
     #[arg(long, conflicts_with = "suite")]

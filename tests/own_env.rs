@@ -137,7 +137,11 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     );
     let o = run(&bin, &dir, &args, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("300 steps; final eval return"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("300 steps; final eval return"),
+        "{}",
+        stdout(&o)
+    );
     let rows = metrics(&dir.join("run"));
     assert_eq!(rows.len(), 4, "{rows:?}");
     // 20 steps of rewards in [−1, 0]; none needed clipping.
@@ -147,8 +151,7 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     assert!(column(&rows, "clipped_rewards").iter().all(|c| *c == 0.0));
     assert!(column(&rows, "critic_loss").iter().all(|c| c.is_finite()));
     let run_json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("run/run.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/run.json")).unwrap()).unwrap();
     assert_eq!(run_json["env"], "gymnasium:PointMass-v0");
     assert_eq!(run_json["env_module"], "point_env");
     assert_eq!(run_json["reward_range"], serde_json::json!([-1.0, 0.0]));
@@ -157,7 +160,12 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     let more = train_args(
         "gymnasium:PointMass-v0",
         "400",
-        &["--env-module", "point_env", "--reward-range=-1,0", "--resume"],
+        &[
+            "--env-module",
+            "point_env",
+            "--reward-range=-1,0",
+            "--resume",
+        ],
     );
     let o = run(&bin, &dir, &more, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -165,7 +173,12 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     let other = train_args(
         "gymnasium:PointMass-v0",
         "500",
-        &["--env-module", "point_env", "--reward-range=-2,0", "--resume"],
+        &[
+            "--env-module",
+            "point_env",
+            "--reward-range=-2,0",
+            "--resume",
+        ],
     );
     let e = one_error_line(&run(&bin, &dir, &other, &[]));
     assert!(e.contains("run.json") && e.contains("env options"), "{e}");
@@ -186,9 +199,16 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     let rows = metrics(&elsewhere.join("run"));
     assert_eq!(rows.len(), 3, "{rows:?}");
     let returns = column(&rows, "eval_return");
-    assert!(returns.iter().all(|r| (-20.0..=0.0).contains(r)), "{returns:?}");
+    assert!(
+        returns.iter().all(|r| (-20.0..=0.0).contains(r)),
+        "{returns:?}"
+    );
     // Without --episode-steps the class states no length: refused, naming the flag.
-    let args = train_args("python:point_env:PointMass", "150", &["--reward-range=-1,0"]);
+    let args = train_args(
+        "python:point_env:PointMass",
+        "150",
+        &["--reward-range=-1,0"],
+    );
     let e = one_error_line(&run(&bin, &elsewhere, &args, &[("PYTHONPATH", &path)]));
     assert!(e.contains("--episode-steps"), "{e}");
 }
@@ -208,7 +228,10 @@ fn a_reward_outside_the_declared_range_stops_or_is_clipped() {
         &[],
     );
     let e = one_error_line(&o);
-    assert!(e.contains("outside the task's range") && e.contains("clip_rewards"), "{e}");
+    assert!(
+        e.contains("outside the task's range") && e.contains("clip_rewards"),
+        "{e}"
+    );
     let mut args = train_args("gymnasium:PointMass-v0", "120", &module);
     args.push("train.clip_rewards=true");
     std::fs::remove_dir_all(dir.join("run")).unwrap();
@@ -232,7 +255,10 @@ fn a_missing_or_incomplete_install_is_one_line_naming_it() {
         &["--env-module", "point_env", "--reward-range=-1,0"],
     );
     let e = one_error_line(&run(&bin, &dir, &args, &[]));
-    assert!(e.contains("beside the executable") && e.contains("venv/bin/python"), "{e}");
+    assert!(
+        e.contains("beside the executable") && e.contains("venv/bin/python"),
+        "{e}"
+    );
     let empty = tmp.path().join("empty-home");
     std::fs::create_dir_all(&empty).unwrap();
     let home = empty.display().to_string();

@@ -213,7 +213,12 @@ impl Bridge {
         if let Some(fault) = &task.fault {
             args.extend(["--fault".into(), fault.clone()]);
         }
-        Self::spawn(task.spec(), &args, "the registry (deep/src/env/tasks.toml)", options)
+        Self::spawn(
+            task.spec(),
+            &args,
+            "the registry (deep/src/env/tasks.toml)",
+            options,
+        )
     }
 
     /// Starts a child with the server flags `args` for an environment whose facts are
@@ -595,7 +600,10 @@ mod tests {
         assert_eq!((py, pkg), (mine, prefix.join("python")));
         // No tree, no install: one line naming what was looked for.
         let e = locate(None, None, elsewhere, &t.join("gone/deep")).unwrap_err();
-        assert!(e.contains("SUCCESSRL_HOME") && e.contains("make install"), "{e}");
+        assert!(
+            e.contains("SUCCESSRL_HOME") && e.contains("make install"),
+            "{e}"
+        );
         assert!(e.contains("gone/deep") && !e.contains('\n'), "{e}");
     }
 
@@ -611,12 +619,18 @@ mod tests {
         assert!(e.starts_with("SUCCESSRL_HOME ") && e.contains("python/successrl_sim"));
         let no_venv = home(&t.join("novenv"), false);
         let e = locate(None, Some(no_venv.clone()), None, &tree).unwrap_err();
-        assert!(e.contains(HOME_PYTHON) && e.contains("SUCCESSRL_PYTHON"), "{e}");
+        assert!(
+            e.contains(HOME_PYTHON) && e.contains("SUCCESSRL_PYTHON"),
+            "{e}"
+        );
         let exe = Some(no_venv.join("../bin/successrl"));
         std::fs::create_dir_all(t.join("share")).unwrap();
         let beside = home(&t.join("share/successrl"), false);
         let e = locate(None, None, exe, &tree).unwrap_err();
-        assert!(e.contains("beside the executable") && e.contains(HOME_PYTHON), "{e}");
+        assert!(
+            e.contains("beside the executable") && e.contains(HOME_PYTHON),
+            "{e}"
+        );
         assert!(e.contains(&beside.display().to_string()) || e.contains("share/successrl"));
     }
 }

@@ -226,7 +226,9 @@ pub fn describe(name: &str, own: &Own, options: &EnvOptions) -> Result<EnvSpec, 
     let (Some(obs_dim), Some(action_dim), Some(max_episode_steps)) =
         (facts.obs_dim, facts.action_dim, facts.max_episode_steps)
     else {
-        return Err(format!("{name}: the simulator child's description is incomplete"));
+        return Err(format!(
+            "{name}: the simulator child's description is incomplete"
+        ));
     };
     let spec = EnvSpec {
         name: name.into(),
@@ -311,9 +313,17 @@ mod tests {
         assert!(none["reward_range"].is_null() && none["env_module"].is_null());
         assert_eq!(EnvOptions::from_run_json(&none), Ok(EnvOptions::default()));
         let bad = serde_json::json!({ "reward_range": [1.0, 0.0] });
-        assert!(EnvOptions::from_run_json(&bad).unwrap_err().contains("reward_range"));
+        assert!(
+            EnvOptions::from_run_json(&bad)
+                .unwrap_err()
+                .contains("reward_range")
+        );
         let bad = serde_json::json!({ "env_module": 3 });
-        assert!(EnvOptions::from_run_json(&bad).unwrap_err().contains("env_module"));
+        assert!(
+            EnvOptions::from_run_json(&bad)
+                .unwrap_err()
+                .contains("env_module")
+        );
     }
 
     /// Ps⁺ needs the bounds: refused before any Python starts.
@@ -321,7 +331,10 @@ mod tests {
     fn no_reward_range_is_refused_with_the_reason() {
         let own = Own::parse("gymnasium:Point-v0").unwrap().unwrap();
         let e = describe("gymnasium:Point-v0", &own, &EnvOptions::default()).unwrap_err();
-        assert!(e.contains("--reward-range") && e.contains("Definition 4.3"), "{e}");
+        assert!(
+            e.contains("--reward-range") && e.contains("Definition 4.3"),
+            "{e}"
+        );
         assert!(!e.contains('\n'));
     }
 }

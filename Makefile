@@ -44,6 +44,7 @@ test: setup
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
+	$(SIM_PY) deep/python/tests/test_own.py
 	$(CARGO) test --workspace
 
 lint:

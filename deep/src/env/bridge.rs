@@ -134,7 +134,8 @@ pub fn locate(
     let beside = exe
         .as_deref()
         .and_then(Path::parent)
-        .map(|bin| bin.join("../share/successrl"));
+        .and_then(Path::parent)
+        .map(|prefix| prefix.join("share/successrl"));
     if let Some(dir) = beside.as_deref().filter(|d| d.is_dir()) {
         return home(dir, "the install beside the executable,");
     }
@@ -584,6 +585,7 @@ mod tests {
         std::fs::write(t.join("repo/.venv-sim/bin/python"), "").unwrap();
         let user = home(&t.join("home"), true);
         let prefix = home(&t.join("prefix/share/successrl"), true);
+        std::fs::create_dir_all(t.join("prefix/bin")).unwrap();
         let exe = Some(t.join("prefix/bin/successrl"));
         let elsewhere = Some(t.join("elsewhere/bin/successrl"));
 
@@ -623,14 +625,11 @@ mod tests {
             e.contains(HOME_PYTHON) && e.contains("SUCCESSRL_PYTHON"),
             "{e}"
         );
-        let exe = Some(no_venv.join("../bin/successrl"));
-        std::fs::create_dir_all(t.join("share")).unwrap();
-        let beside = home(&t.join("share/successrl"), false);
-        let e = locate(None, None, exe, &tree).unwrap_err();
-        assert!(
-            e.contains("beside the executable") && e.contains(HOME_PYTHON),
-            "{e}"
-        );
-        assert!(e.contains(&beside.display().to_string()) || e.contains("share/successrl"));
+        std::fs::create_dir_all(t.join("bin")).unwrap();
+        home(&t.join("share/successrl"), false);
+        let e = locate(None, None, Some(t.join("bin/successrl")), &tree).unwrap_err();
+        assert!(e.contains("beside the executable"), "{e}");
+        let beside = t.join("share/successrl").display().to_string();
+        assert!(e.contains(HOME_PYTHON) && e.contains(&beside), "{e}");
     }
 }

@@ -50,8 +50,8 @@ impl BridgeOptions {
     ///    `deep/python/requirements.txt`); the package still comes from below.
     /// 2. `SUCCESSRL_HOME`: a folder laid out as an install, `python/successrl_sim/` and
     ///    `venv/bin/python` (the venv is not needed with `SUCCESSRL_PYTHON`).
-    /// 3. `<exe>/../share/successrl/`, the same layout next to the executable (what
-    ///    `make install PREFIX=…` writes beside `PREFIX/bin/successrl`).
+    /// 3. `PREFIX/share/successrl/` for an executable `PREFIX/bin/successrl`: the same
+    ///    layout beside it (what `make install PREFIX=…` writes).
     /// 4. The source tree this binary was built from: `deep/python/` and the
     ///    repository's `.venv-sim` (made by `make setup`), for developers.
     ///

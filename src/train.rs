@@ -9,7 +9,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
-use successrl_deep::env::suites;
+use successrl_deep::env::{EnvOptions, suites};
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
 use successrl_deep::train::{Progress, RunSpec, run};
 
@@ -22,9 +22,27 @@ pub struct TrainArgs {
     #[arg(long, required_unless_present = "resume",
           value_parser = clap::builder::PossibleValuesParser::new(successrl_deep::agent::RULES))]
     rule: Option<String>,
-    /// Native environment (pendulum), when no --suite is given [default: pendulum].
+    /// Environment when no --suite is given: pendulum (native), gymnasium:ID (any
+    /// registered gymnasium id) or python:MODULE:CLASS (a gymnasium.Env class), the last
+    /// two through the simulator bridge with --reward-range [default: pendulum].
     #[arg(long, conflicts_with = "suite")]
     env: Option<String>,
+    /// Module imported before an own --env is built (a name on PYTHONPATH or a .py path),
+    /// e.g. the package that registers its gymnasium ids.
+    #[arg(long, conflicts_with = "suite")]
+    env_module: Option<String>,
+    /// Bounds LO,HI on every step's reward of an own --env (Ps⁺ maps rewards to success
+    /// probabilities through them, Definition 4.3).
+    #[arg(
+        long,
+        value_name = "LO,HI",
+        allow_hyphen_values = true,
+        conflicts_with = "suite"
+    )]
+    reward_range: Option<String>,
+    /// Agent steps per episode of an own --env (default: its gymnasium max_episode_steps).
+    #[arg(long, conflicts_with = "suite")]
+    episode_steps: Option<usize>,
     /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
     /// real simulator through the bridge (needs `make setup`).
     #[arg(long, requires = "which")]
@@ -100,6 +118,8 @@ pub struct Composed {
     pub tasks: Option<TaskSet>,
     pub seed: u64,
     pub out: PathBuf,
+    /// What an own environment needs (module, reward range, episode length).
+    pub env_options: EnvOptions,
 }
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
@@ -109,6 +129,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         tasks,
         seed,
         out,
+        env_options,
     } = compose(args)?;
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let total = config.train.total_steps;
@@ -171,6 +192,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             let spec = RunSpec {
                 config,
                 env,
+                env_options,
                 seed,
                 out: out.clone(),
                 device,
@@ -236,6 +258,18 @@ fn remove_if_empty(out: &std::path::Path, top: &std::path::Path) {
             break;
         }
     }
+}
+
+/// An own environment's options from --env-module, --reward-range and --episode-steps.
+pub fn env_options(args: &TrainArgs) -> Result<EnvOptions, CliError> {
+    Ok(EnvOptions {
+        env_module: args.env_module.clone(),
+        reward_range: match &args.reward_range {
+            Some(text) => Some(EnvOptions::parse_reward_range(text).map_err(CliError)?),
+            None => None,
+        },
+        episode_steps: args.episode_steps,
+    })
 }
 
 /// Updates per second and the time left, measured from the end of the random warm-up
@@ -360,6 +394,16 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
             )));
         }
     }
+    // Each own-environment flag given on resume must agree with run.json (the run checks).
+    let flags = env_options(args)?;
+    let env_options = match &stored {
+        Some(run) => EnvOptions {
+            env_module: flags.env_module.or(run.env_options.env_module.clone()),
+            reward_range: flags.reward_range.or(run.env_options.reward_range),
+            episode_steps: flags.episode_steps.or(run.env_options.episode_steps),
+        },
+        None => flags,
+    };
     let out = match (&args.out, &stored) {
         (Some(out), _) => out.clone(),
         (None, Some(run)) => run.out.clone(),
@@ -371,6 +415,7 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
         tasks,
         seed,
         out,
+        env_options,
     })
 }
 
@@ -382,6 +427,7 @@ struct Stored {
     env: String,
     seed: u64,
     multitask: bool,
+    env_options: EnvOptions,
     json_path: PathBuf,
 }
 
@@ -428,6 +474,8 @@ impl Stored {
                 json_path.display()
             )));
         };
+        let env_options = EnvOptions::from_run_json(&json)
+            .map_err(|e| CliError::new(format!("{}: {e}", json_path.display())))?;
         Ok(Self {
             out,
             config,
@@ -435,6 +483,7 @@ impl Stored {
             env: env.to_string(),
             seed,
             multitask: json.get("tasks").is_some(),
+            env_options,
             json_path,
         })
     }

@@ -217,7 +217,10 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
             let suite = run.env.split_once('/').map_or(run.env.as_str(), |(s, _)| s);
             successrl_deep::multitask::TaskSet::parse(suite, &tasks.join(",")).map(|_| ())
         }
-        None => successrl_deep::env::describe(&run.env).map(|_| ()),
+        // An own environment (`gymnasium:ID`) is described with run.json's options.
+        None => successrl_deep::train::run_env_options(dir)
+            .and_then(|o| successrl_deep::env::describe_with(&run.env, &o))
+            .map(|_| ()),
     }
     .map_err(|e| format!("{}: {e}", at("run.json").display()))?;
     let config = Config::parse(
@@ -366,7 +369,8 @@ impl Run {
 
     /// The lowest return the task's reward bounds allow (for [`super::stats::normalise`]).
     pub fn floor(&self) -> Result<f64, String> {
-        let spec = successrl_deep::env::describe(&self.env)?;
+        let options = successrl_deep::train::run_env_options(&self.dir)?;
+        let spec = successrl_deep::env::describe_with(&self.env, &options)?;
         Ok(spec.reward_range.lo.min(0.0) * spec.max_episode_steps as f64)
     }
 

@@ -60,6 +60,13 @@ pub struct TrainArgs {
     /// Continue the run in --out from its latest checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Write no TensorBoard event files in RUN/tb (log.tensorboard = false).
+    #[arg(long)]
+    no_tensorboard: bool,
+    /// Also log every metrics row to Weights & Biases (log.wandb = true; needs `wandb` in
+    /// the simulator venv; WANDB_PROJECT, WANDB_NAME, WANDB_MODE=offline as usual).
+    #[arg(long)]
+    wandb: bool,
     /// Config keys set on the command line, over the preset and --config:
     /// `agent.batch_size=64 train.eval_every=500` (values are TOML; bare words are strings).
     #[arg(value_name = "KEY=VALUE")]
@@ -267,6 +274,8 @@ pub fn compose(args: &TrainArgs) -> Result<(Config, String, Option<TaskSet>), Cl
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
     }
+    config.log.tensorboard &= !args.no_tensorboard;
+    config.log.wandb |= args.wandb;
     config.agent.matmul_precision = config.agent.matmul_precision.resolved(&args.backend);
     config
         .validate()

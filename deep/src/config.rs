@@ -145,6 +145,37 @@ pub struct TrainConfig {
 pub struct Config {
     pub agent: AgentConfig,
     pub train: TrainConfig,
+    /// Absent from a config file: the defaults (TensorBoard on, W&B off).
+    #[serde(default)]
+    pub log: LogConfig,
+}
+
+/// Where the metrics rows go besides `metrics.csv`/`metrics.jsonl` ([`crate::sinks`]).
+/// These keys may change on resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogConfig {
+    /// TensorBoard event files in `RUN/tb/`. On by default: a few hundred bytes per
+    /// evaluation, written in microseconds.
+    #[serde(default = "yes")]
+    pub tensorboard: bool,
+    /// Weights & Biases through a Python sidecar (`wandb` in the simulator venv; project,
+    /// name and mode from `WANDB_PROJECT`, `WANDB_NAME`, `WANDB_MODE`).
+    #[serde(default)]
+    pub wandb: bool,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self {
+            tensorboard: true,
+            wandb: false,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn uniform() -> String {

@@ -12,7 +12,8 @@
 //! timing the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
 //! offline datasets and their importers; [`env`](mod@env) the environment interface;
 //! [`config`] the hyper-parameters; [`checkpoint`] save and resume, over [`durable`]
-//! (atomic replacement, checksums, fault injection); `run_dir` a run directory's files;
+//! (atomic replacement, checksums, fault injection), [`export`] the actor as safetensors;
+//! `run_dir` a run directory's files, [`sinks`] the metrics' TensorBoard and W&B copies;
 //! [`lock`] one writer per run directory; [`platform`] what a CPU run's bytes depend on.
 
 pub mod actor;
@@ -26,6 +27,7 @@ pub mod critic;
 pub mod dataset;
 pub mod durable;
 pub mod env;
+pub mod export;
 pub mod heads;
 pub mod lock;
 pub mod losses;
@@ -37,6 +39,7 @@ pub mod params;
 pub mod platform;
 pub mod replay;
 mod run_dir;
+pub mod sinks;
 pub mod special;
 pub mod targets;
 pub mod train;

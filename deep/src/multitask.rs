@@ -17,6 +17,7 @@ use crate::env::suites::{self, Task};
 use crate::env::{self, EnvSpec, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay};
+use crate::sinks::Sinks;
 use crate::run_dir::{
     append_metrics, append_rows, resume_from, save_checkpoint, start_fresh, stop, truncate_metrics,
 };
@@ -209,6 +210,8 @@ pub fn run(
         LoopState::new(&name, spec.seed, Vec::new(), &rng)
     };
 
+    let run_name = format!("{name}-{}-seed{}", cfg.agent.rule, spec.seed);
+    let mut sinks = Sinks::open(out, cfg, resume.then_some(state.step), &run_name)?;
     let started = Instant::now();
     let first_step = state.step;
     let last_step = spec
@@ -243,6 +246,7 @@ pub fn run(
             append_task_metrics(out, state.step, &per_task)
                 .and_then(|()| append_metrics(out, &row))
                 .map_err(|e| stop(out, &format!("stopped at step {}: {e}", state.step)))?;
+            sinks.log(&row);
             eval = Some(row.clone());
             last_eval = Some(row);
         }
@@ -269,6 +273,7 @@ pub fn run(
             });
         }
     }
+    sinks.finish();
     Ok(Summary {
         steps: state.step,
         last_eval,

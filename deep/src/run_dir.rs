@@ -8,6 +8,7 @@ use crate::agent::Agent;
 use crate::checkpoint::{self, write_tensors};
 use crate::config::Config;
 use crate::durable::{self, Site};
+use crate::export::{self, ACTOR_FILE};
 use crate::replay::Replay;
 use crate::train::{EvalRow, LoopState};
 use std::fs;
@@ -186,8 +187,14 @@ pub(crate) fn save_checkpoint(
     agent: &Agent,
     replay: &Replay,
 ) -> Result<(), String> {
+    // The actor for PyTorch/JAX readers, in the checkpoint so it always matches it.
+    let actor = export::actor_safetensors(agent, &state.env, state.step).map_err(|e| {
+        let what = format!("stopped at step {}: {}: {e}", state.step, ACTOR_FILE);
+        stop(out, &what)
+    })?;
     checkpoint::save(out, |files| {
         files.write("tensors.bin", |w| write_tensors(w, &agent.snapshot()))?;
+        files.write(ACTOR_FILE, |w| io::Write::write_all(w, &actor))?;
         files.write("replay.bin", |w| replay.write_to(w))?;
         let json = serde_json::to_vec_pretty(state).map_err(io::Error::other)?;
         files.write("state.json", |w| io::Write::write_all(w, &json))
@@ -222,7 +229,7 @@ pub(crate) fn read_state(dir: &Path) -> Result<LoopState, String> {
     Ok(state)
 }
 
-const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,eval_success,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,clipped_rewards,wall_seconds";
+pub(crate) const CSV_HEADER: &str = "step,phase,eval_return,eval_return_std,eval_success,train_return,critic_loss,actor_loss,temperature,entropy,value,critic_grad_norm,floor_fraction,clipped_rewards,wall_seconds";
 
 pub(crate) fn append_metrics(out: &Path, row: &EvalRow) -> Result<(), String> {
     let r = row;

@@ -4,7 +4,9 @@
 //!
 //! Outputs in the run directory: `config.toml` (the resolved config), `run.json` (env and
 //! seed, for `successrl report`), `metrics.csv` and
-//! `metrics.jsonl` (one row per evaluation), `checkpoint/` (the latest checkpoint) and,
+//! `metrics.jsonl` (one row per evaluation; also as TensorBoard events in `tb/`, and to
+//! W&B with `log.wandb`: [`crate::sinks`]), `checkpoint/` (the latest checkpoint, with
+//! the actor as `actor.safetensors`: [`crate::export`]) and,
 //! when a run stops on an error, `failure.txt` (module `run_dir`: each is replaced whole,
 //! so a kill never leaves one torn); `.lock` keeps a second process off the directory
 //! ([`RunLock`]).
@@ -16,6 +18,7 @@ use crate::dataset::Dataset;
 use crate::env::{self, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay, Transition};
+use crate::sinks::Sinks;
 use crate::run_dir::{
     append_metrics, read_config, read_state, resume_from, save_checkpoint, start_fresh, stop,
     truncate_metrics,
@@ -246,6 +249,8 @@ pub fn run(
         LoopState::new(&spec.env, spec.seed, obs, &rng)
     };
 
+    let name = format!("{}-{}-seed{}", spec.env, cfg.agent.rule, spec.seed);
+    let mut sinks = Sinks::open(out, cfg, resume.then_some(state.step), &name)?;
     let started = Instant::now();
     let first_step = state.step;
     let last_step = spec
@@ -353,6 +358,7 @@ pub fn run(
             state.window = Window::default();
             append_metrics(out, &row)
                 .map_err(|e| stop(out, &format!("stopped at step {}: {e}", state.step)))?;
+            sinks.log(&row);
             eval = Some(row.clone());
             last_eval = Some(row);
         }
@@ -383,6 +389,7 @@ pub fn run(
             });
         }
     }
+    sinks.finish();
     Ok(Summary {
         steps: state.step,
         last_eval,

@@ -32,19 +32,7 @@ const FORWARD: &str = "h = relu(LN_0(x W_0^T + b_0)); for each block K: \
 /// `actor.safetensors` of a one-seed `agent` trained on `env` to `step`.
 pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8>, String> {
     let params = snapshot(&agent.actor);
-    let get = |path: &str| -> Result<&NamedTensor, String> {
-        let t = params
-            .iter()
-            .find(|t| t.path == path)
-            .ok_or_else(|| format!("the actor has no parameter {path}"))?;
-        match t.shape.first() {
-            Some(1) => Ok(t),
-            _ => Err(format!(
-                "{path} has shape {:?}: only a one-seed actor is exported",
-                t.shape
-            )),
-        }
-    };
+    let get = |path: &str| member(&params, path);
     let mut out: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
     // A dense layer `[1, in, out]` (columns `cols` of it) in torch's `[out, in]`.
     let mut dense = |name: &str, path: &str, cols: Option<(usize, usize)>| {
@@ -161,5 +149,82 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
                 .map_err(|e| format!("{name}: {e}"))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    safetensors::serialize(views, Some(metadata)).map_err(|e| e.to_string())
+    let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| e.to_string())?;
+    canonical_header(bytes)
+}
+
+/// The one-member parameter `path` of `params`.
+fn member<'a>(params: &'a [NamedTensor], path: &str) -> Result<&'a NamedTensor, String> {
+    let t = params
+        .iter()
+        .find(|t| t.path == path)
+        .ok_or_else(|| format!("the actor has no parameter {path}"))?;
+    match t.shape.first() {
+        Some(1) => Ok(t),
+        _ => Err(format!(
+            "{path} has shape {:?}: only a one-seed actor is exported",
+            t.shape
+        )),
+    }
+}
+
+/// The file with its JSON header's keys in sorted order. safetensors writes the metadata
+/// from a `HashMap`, whose order changes from one map to the next, and a checkpoint's
+/// bytes must not (a resumed run ends bit-identical to an uninterrupted one). The same
+/// keys and values in another order take the same bytes, so the data offsets stand.
+fn canonical_header(mut bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    use std::collections::BTreeMap;
+    let bad = || "safetensors wrote a header it cannot read back".to_string();
+    let n = u64::from_le_bytes(bytes.get(..8).ok_or_else(bad)?.try_into().map_err(|_| bad())?)
+        as usize;
+    let header = bytes.get(8..8 + n).ok_or_else(bad)?;
+    let parsed: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(header).map_err(|e| format!("{}: {e}", bad()))?;
+    let sorted: BTreeMap<&String, serde_json::Value> = parsed
+        .iter()
+        .map(|(k, v)| {
+            // `__metadata__` (strings) and each tensor's entry, keys sorted too.
+            let inner: Option<BTreeMap<String, serde_json::Value>> =
+                serde_json::from_value(v.clone()).ok();
+            (k, inner.map_or(v.clone(), |m| serde_json::json!(m)))
+        })
+        .collect();
+    let mut text = serde_json::to_string(&sorted).map_err(|e| e.to_string())?;
+    if text.len() > n {
+        return Err(bad());
+    }
+    // safetensors pads the header with spaces (8-byte alignment of the data).
+    text.extend(std::iter::repeat_n(' ', n - text.len()));
+    bytes[8..8 + n].copy_from_slice(text.as_bytes());
+    Ok(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file() -> Vec<u8> {
+        let data: Vec<u8> = [1.0f32, 2.0, 3.0].iter().flat_map(|x| x.to_le_bytes()).collect();
+        let view = TensorView::new(Dtype::F32, vec![3], &data).unwrap();
+        let meta: HashMap<String, String> = (0..20)
+            .map(|i| (format!("key{i}"), format!("value {i}")))
+            .collect();
+        let bytes = safetensors::serialize([("b", view.clone()), ("a", view)], Some(meta));
+        canonical_header(bytes.unwrap()).unwrap()
+    }
+
+    /// The bytes are the same however the metadata map iterates, and still read back.
+    #[test]
+    fn the_header_is_canonical_and_readable() {
+        let first = file();
+        for _ in 0..5 {
+            assert_eq!(file(), first);
+        }
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&first).unwrap();
+        assert_eq!(meta.metadata().as_ref().unwrap()["key7"], "value 7");
+        let st = safetensors::SafeTensors::deserialize(&first).unwrap();
+        let a = st.tensor("a").unwrap();
+        assert_eq!(a.shape(), [3]);
+        assert_eq!(&a.data()[4..8], 2.0f32.to_le_bytes());
+    }
 }

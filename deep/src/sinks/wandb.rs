@@ -113,7 +113,21 @@ impl Sidecar {
         }
         while Instant::now() < until {
             match self.child.try_wait() {
-                Ok(Some(_)) | Err(_) => return,
+                Ok(Some(status)) => {
+                    // A sidecar that failed after its last read (or before its first).
+                    if !status.success() {
+                        warn(
+                            &self.warnings,
+                            format!(
+                                "the W&B sidecar stopped ({status}); the run went on without \
+                                 W&B (its output: {})",
+                                self.log
+                            ),
+                        );
+                    }
+                    return;
+                }
+                Err(_) => return,
                 Ok(None) => std::thread::sleep(Duration::from_millis(20)),
             }
         }
@@ -198,14 +212,11 @@ mod tests {
         s.finish(Duration::from_millis(50));
     }
 
-    /// A sidecar that died: one warning, and the writes after it are no-ops (with
-    /// SIGPIPE's default action, as in the CLI, the process lives on).
+    /// A sidecar that died: one warning, and the writes after it are no-ops. (With
+    /// SIGPIPE's default action, as in the CLI, the process lives on: `tests/logsinks.rs`
+    /// at the top level; this test binary ignores SIGPIPE, as Rust programs do.)
     #[test]
     fn a_dead_sidecar_costs_one_warning() {
-        // SAFETY: sets one signal's disposition; no handler is involved.
-        unsafe {
-            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-        }
         let dir = tempfile::tempdir().unwrap();
         let mut s = sidecar("exit 0", &dir.path().join("log"));
         let _ = s.child.wait();

@@ -56,7 +56,11 @@ fn wandb_sidecar_gets_the_run_rows() {
         .collect();
     assert_eq!(steps, [20, 40, 60]);
     assert!(lines[3]["log"]["eval/return"].is_f64(), "{}", lines[3]);
-    assert!(lines[3]["log"]["train/critic_loss"].is_f64(), "{}", lines[3]);
+    assert!(
+        lines[3]["log"]["train/critic_loss"].is_f64(),
+        "{}",
+        lines[3]
+    );
     // TensorBoard is on by default.
     assert!(dir.path().join("run/tb").read_dir().unwrap().count() == 1);
 }

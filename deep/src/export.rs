@@ -36,7 +36,10 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
     let mut out: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
     // A dense layer `[1, in, out]` (columns `cols` of it) in torch's `[out, in]`.
     let mut dense = |name: &str, path: &str, cols: Option<(usize, usize)>| {
-        let (w, b) = (get(&format!("{path}.weight"))?, get(&format!("{path}.bias"))?);
+        let (w, b) = (
+            get(&format!("{path}.weight"))?,
+            get(&format!("{path}.bias"))?,
+        );
         let (inputs, outputs) = (w.shape[1], w.shape[2]);
         let (from, n) = cols.unwrap_or((0, outputs));
         let weight = (from..from + n)
@@ -119,7 +122,10 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
         ("log_std_min", LOG_STD_MIN.to_string()),
         ("log_std_max", LOG_STD_MAX.to_string()),
         ("observation_normalisation", "none".into()),
-        ("weight_layout", "[out, in] (torch.nn.Linear: y = x W^T + b)".into()),
+        (
+            "weight_layout",
+            "[out, in] (torch.nn.Linear: y = x W^T + b)".into(),
+        ),
         (
             "matmul_precision",
             format!("{:?}", agent.config.matmul_precision).to_lowercase(),
@@ -175,8 +181,13 @@ fn member<'a>(params: &'a [NamedTensor], path: &str) -> Result<&'a NamedTensor, 
 fn canonical_header(mut bytes: Vec<u8>) -> Result<Vec<u8>, String> {
     use std::collections::BTreeMap;
     let bad = || "safetensors wrote a header it cannot read back".to_string();
-    let n = u64::from_le_bytes(bytes.get(..8).ok_or_else(bad)?.try_into().map_err(|_| bad())?)
-        as usize;
+    let n = u64::from_le_bytes(
+        bytes
+            .get(..8)
+            .ok_or_else(bad)?
+            .try_into()
+            .map_err(|_| bad())?,
+    ) as usize;
     let header = bytes.get(8..8 + n).ok_or_else(bad)?;
     let parsed: BTreeMap<String, serde_json::Value> =
         serde_json::from_slice(header).map_err(|e| format!("{}: {e}", bad()))?;
@@ -204,7 +215,10 @@ mod tests {
     use super::*;
 
     fn file() -> Vec<u8> {
-        let data: Vec<u8> = [1.0f32, 2.0, 3.0].iter().flat_map(|x| x.to_le_bytes()).collect();
+        let data: Vec<u8> = [1.0f32, 2.0, 3.0]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
         let view = TensorView::new(Dtype::F32, vec![3], &data).unwrap();
         let meta: HashMap<String, String> = (0..20)
             .map(|i| (format!("key{i}"), format!("value {i}")))

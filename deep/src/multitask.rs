@@ -17,10 +17,10 @@ use crate::env::suites::{self, Task};
 use crate::env::{self, EnvSpec, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay};
-use crate::sinks::Sinks;
 use crate::run_dir::{
     append_metrics, append_rows, resume_from, save_checkpoint, start_fresh, stop, truncate_metrics,
 };
+use crate::sinks::Sinks;
 use crate::train::{
     EvalRow, LoopState, Progress, Summary, Window, eval_seed, lockstep_episodes, offline_rewards,
 };

@@ -18,11 +18,11 @@ use crate::dataset::Dataset;
 use crate::env::{self, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay, Transition};
-use crate::sinks::Sinks;
 use crate::run_dir::{
     append_metrics, read_config, read_state, resume_from, save_checkpoint, start_fresh, stop,
     truncate_metrics,
 };
+use crate::sinks::Sinks;
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

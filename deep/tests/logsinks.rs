@@ -18,7 +18,9 @@ fn python() -> PathBuf {
 }
 
 fn script(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tests").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("python/tests")
+        .join(name)
 }
 
 /// Runs a check script; its output is shown on failure.
@@ -64,12 +66,20 @@ fn tensorboard_sees_each_step_once_after_a_kill_and_resume() {
     assert_eq!(event_files(&out.join("tb")).unwrap().len(), 3);
 
     let csv = fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let steps: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    let steps: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
     assert_eq!(steps, ["20", "40", "60", "80", "100"]);
     let (ok, text) = check(&[&script("check_tensorboard.py"), &out]);
     assert!(ok, "{text}");
     // Not vacuous: without the reader's purge the orphaned steps are there.
-    let (dup, text) = check(&[&script("check_tensorboard.py"), &out, &"--expect-duplicates"]);
+    let (dup, text) = check(&[
+        &script("check_tensorboard.py"),
+        &out,
+        &"--expect-duplicates",
+    ]);
     assert!(dup, "{text}");
 }
 
@@ -170,7 +180,13 @@ fn wandb_offline_run_holds_the_metrics() {
     let runs: Vec<PathBuf> = fs::read_dir(out.join("wandb"))
         .unwrap_or_else(|e| panic!("no wandb dir ({e}); sidecar log:\n{log}"))
         .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().unwrap().to_str().unwrap().starts_with("offline-run-"))
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("offline-run-")
+        })
         .collect();
     assert_eq!(runs.len(), 1, "{runs:?}\n{log}");
     let data = runs[0].join(format!("run-{}.wandb", id.trim()));

@@ -173,4 +173,31 @@ mod tests {
         assert_eq!(tag("critic_loss"), "train/critic_loss");
         assert_eq!(tag("wall_seconds"), "time/wall_seconds");
     }
+
+    /// The scalars are the `metrics.csv` columns after `step`, in order.
+    #[test]
+    fn every_csv_column_but_the_step_is_a_scalar() {
+        let row = EvalRow {
+            step: 3,
+            phase: "offline".into(),
+            eval_return: 1.0,
+            eval_return_std: 2.0,
+            eval_success: f64::NAN,
+            train_return: 4.0,
+            critic_loss: 5.0,
+            actor_loss: 6.0,
+            temperature: 7.0,
+            entropy: 8.0,
+            value: 9.0,
+            critic_grad_norm: 10.0,
+            floor_fraction: 11.0,
+            clipped_rewards: 12,
+            wall_seconds: 13.0,
+        };
+        let names: Vec<&str> = columns(&row).iter().map(|(c, _)| *c).collect();
+        let header: Vec<&str> = crate::run_dir::CSV_HEADER.split(',').skip(1).collect();
+        assert_eq!(names, header);
+        assert_eq!(columns(&row)[0].1, 0.0, "offline");
+        assert_eq!(columns(&row)[12].1, 12.0);
+    }
 }

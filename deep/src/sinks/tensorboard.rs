@@ -100,7 +100,10 @@ impl EventWriter {
         };
         let secs = last.map_or(now, |l| now.max(l + 1));
         let path = dir.join(format!("{PREFIX}{secs:010}.{}", hostname()));
-        let file = OpenOptions::new().create_new(true).append(true).open(&path)?;
+        let file = OpenOptions::new()
+            .create_new(true)
+            .append(true)
+            .open(&path)?;
         let mut w = Self { file, path };
         w.write(&Event {
             wall_time: wall_time(),
@@ -235,7 +238,10 @@ mod tests {
         let first = EventWriter::create(dir.path(), None).unwrap().path;
         let second = EventWriter::create(dir.path(), Some(10)).unwrap().path;
         assert!(second > first, "{second:?} sorts after {first:?}");
-        assert_eq!(event_files(dir.path()).unwrap(), vec![first.clone(), second]);
+        assert_eq!(
+            event_files(dir.path()).unwrap(),
+            vec![first.clone(), second]
+        );
         // A fresh start drops both.
         let third = EventWriter::create(dir.path(), None).unwrap().path;
         assert_eq!(event_files(dir.path()).unwrap(), vec![third]);

@@ -161,12 +161,13 @@ fn write_lines(stdin: ChildStdin, rx: Receiver<String>, warnings: &Mutex<Vec<Str
     block_sigpipe();
     let mut stdin = BufWriter::new(stdin);
     for line in rx {
-        if writeln!(stdin, "{line}").and_then(|()| stdin.flush()).is_err() {
+        if writeln!(stdin, "{line}")
+            .and_then(|()| stdin.flush())
+            .is_err()
+        {
             warn(
                 warnings,
-                format!(
-                    "the W&B sidecar stopped; the run goes on without W&B (its output: {log})"
-                ),
+                format!("the W&B sidecar stopped; the run goes on without W&B (its output: {log})"),
             );
             return;
         }

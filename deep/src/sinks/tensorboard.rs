@@ -210,16 +210,12 @@ fn hostname() -> String {
 mod tests {
     use super::*;
 
-    /// TensorFlow's masked CRC of known inputs (the CRC-32C check value of
-    /// `123456789` is 0xe3069283, RFC 3720 B.4; masked by hand).
+    /// The CRC-32C check value of `123456789` (0xe3069283, RFC 3720 B.4) and its mask
+    /// (rotated right by 15, plus 0xa282ead8), worked out by hand.
     #[test]
-    fn masked_crc_of_known_inputs() {
+    fn masked_crc_of_a_known_input() {
         assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
-        let c: u32 = 0xe306_9283;
-        assert_eq!(
-            masked_crc(b"123456789"),
-            ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
-        );
+        assert_eq!(masked_crc(b"123456789"), 0xc78a_b0e5);
     }
 
     #[test]

@@ -87,6 +87,13 @@ pub struct TrainArgs {
     /// bare words are strings. Checked like the file's keys.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Write no TensorBoard event files in RUN/tb (log.tensorboard = false).
+    #[arg(long)]
+    no_tensorboard: bool,
+    /// Also log every metrics row to Weights & Biases (log.wandb = true; needs `wandb` in
+    /// the simulator venv; WANDB_PROJECT, WANDB_NAME, WANDB_MODE=offline as usual).
+    #[arg(long)]
+    wandb: bool,
     /// The same as --set, without the flag.
     #[arg(value_name = "KEY=VALUE")]
     overrides: Vec<String>,
@@ -373,6 +380,8 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
     }
+    config.log.tensorboard &= !args.no_tensorboard;
+    config.log.wandb |= args.wandb;
     config.agent.matmul_precision = config.agent.matmul_precision.resolved(&args.backend);
     config
         .validate()

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::suites;
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
-use successrl_deep::train::{Progress, RunSpec, run};
+use successrl_deep::train::{Progress, RunOptions, RunSpec, Video, run_with};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
 /// parsing them.
@@ -60,6 +60,10 @@ pub struct TrainArgs {
     /// Continue the run in --out from its latest checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Record the first episode of every N-th evaluation (the first included) to
+    /// RUN/videos/step_STEP.mp4 (simulator tasks; needs EGL or OSMesa, see README).
+    #[arg(long, value_name = "N")]
+    video: Option<String>,
     /// Config keys set on the command line, over the preset and --config:
     /// `agent.batch_size=64 train.eval_every=500` (values are TOML; bare words are strings).
     #[arg(value_name = "KEY=VALUE")]
@@ -68,6 +72,17 @@ pub struct TrainArgs {
 
 pub fn run_train(args: &TrainArgs) -> CliResult {
     let (config, env, set) = compose(args)?;
+    let video = match &args.video {
+        Some(n) => Some(Video::every(n.parse().map_err(|_| {
+            CliError::new(format!("--video {n}: expected a whole number of evaluations ≥ 1"))
+        })?)),
+        None => None,
+    };
+    if video.is_some() && set.is_some() {
+        return Err(CliError::new(
+            "--video: multitask runs (--tasks) record no videos; train one --task to record",
+        ));
+    }
     let out = args
         .out
         .clone()
@@ -133,7 +148,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
                 device,
                 stop_after,
             };
-            run(&spec, args.resume, &mut show)
+            run_with(&spec, args.resume, &RunOptions { video }, &mut show)
         }
     }
     .map_err(CliError)?;

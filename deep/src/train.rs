@@ -7,12 +7,14 @@
 //! `metrics.jsonl` (one row per evaluation), `checkpoint/` (the latest checkpoint) and,
 //! when a run stops on an error, `failure.txt` (module `run_dir`: each is replaced whole,
 //! so a kill never leaves one torn); `.lock` keeps a second process off the directory
-//! ([`RunLock`]).
+//! ([`RunLock`]). With [`RunOptions::video`], `videos/step_N.mp4`: the first episode of
+//! every n-th evaluation (written through a `.partial` file and renamed when complete).
 
 use crate::agent::{Agent, UpdateStats};
 use crate::checkpoint::{self, RngState, read_tensors};
 use crate::config::Config;
 use crate::dataset::Dataset;
+use crate::env::bridge::{self, BridgeOptions, Render};
 use crate::env::{self, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay, Transition};
@@ -25,6 +27,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::fs;
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use successrl_tabular::reward_range::RewardRange;
@@ -40,6 +43,41 @@ pub struct RunSpec {
     /// Stop after this many gradient steps in this process (for tests of kill-and-resume);
     /// the run's own length is `train.total_steps`.
     pub stop_after: Option<usize>,
+}
+
+/// Options of this process that are not part of the run's identity: a resumed run may
+/// set them differently.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    pub video: Option<Video>,
+}
+
+/// Evaluation videos: the first episode of evaluations 0, n, 2n, … (counted over the
+/// whole run, resumes included) as `videos/step_N.mp4`, N the training step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Video {
+    pub every: NonZeroUsize,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Video {
+    /// Frame size of [`Video::every`] (even sides, as H.264's 4:2:0 needs).
+    pub const SIZE: (u32, u32) = (256, 256);
+
+    /// Every `n`-th evaluation at [`Video::SIZE`].
+    pub fn every(n: NonZeroUsize) -> Self {
+        Self {
+            every: n,
+            width: Self::SIZE.0,
+            height: Self::SIZE.1,
+        }
+    }
+
+    /// Whether evaluation `index` (0 for the first) is recorded.
+    pub fn records(&self, index: usize) -> bool {
+        index.is_multiple_of(self.every.get())
+    }
 }
 
 /// Shown by the caller's progress display.
@@ -162,14 +200,35 @@ pub fn run(
     resume: bool,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Summary, String> {
+    run_with(spec, resume, &RunOptions::default(), progress)
+}
+
+/// [`run`] with this process's [`RunOptions`].
+pub fn run_with(
+    spec: &RunSpec,
+    resume: bool,
+    options: &RunOptions,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Summary, String> {
     let cfg = &spec.config;
     let out = &spec.out;
+    // Checked before anything is written: a run that cannot record fails at its start.
+    let render = match &options.video {
+        Some(v) => Some(video_render(&spec.env, v)?),
+        None => None,
+    };
     fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let _lock = RunLock::acquire(out)?;
+    let videos = out.join("videos");
+    if render.is_some() {
+        remove_partial_videos(&videos)?;
+    }
     let t = &cfg.train;
     let mut env = env::make(&spec.env)?;
+    // Only the first evaluation environment renders: it runs each evaluation's first
+    // episode (`lockstep_episodes` hands slot 0 to it).
     let mut eval_envs = (0..t.eval_envs.min(t.eval_episodes).max(1))
-        .map(|_| env::make(&spec.env))
+        .map(|k| env::make_rendering(&spec.env, render.as_ref().filter(|_| k == 0)))
         .collect::<Result<Vec<_>, _>>()?;
     let env_spec = env.spec().clone();
     let offline = match &cfg.train.offline_data {
@@ -318,6 +377,15 @@ pub fn run(
         // 3. Evaluate with the deterministic actor; 4. checkpoint.
         let mut eval = None;
         if state.step.is_multiple_of(t.eval_every) || state.step == t.total_steps {
+            if let Some(v) = &options.video
+                && v.records(state.evals)
+            {
+                let path = videos.join(format!("step_{}.mp4", state.step));
+                fs::create_dir_all(&videos)
+                    .map_err(|e| format!("{}: {e}", videos.display()))
+                    .and_then(|()| eval_envs[0].record_next_episode(&path))
+                    .map_err(|e| stop(out, &format!("stopped at step {}: {e}", state.step)))?;
+            }
             let (mean, std, success) = evaluate(
                 &agent,
                 &mut eval_envs,
@@ -387,6 +455,38 @@ pub fn run(
         steps: state.step,
         last_eval,
     })
+}
+
+/// The frames of `video` for `env`: a simulator task, and a GL backend that renders here
+/// (a one-line error naming `MUJOCO_GL` otherwise).
+fn video_render(env_name: &str, video: &Video) -> Result<Render, String> {
+    env::describe(env_name)?;
+    if !env_name.contains('/') {
+        return Err(format!(
+            "--video: the native {env_name} has no renderer; record a simulator task (e.g. \
+             --suite mt80 --task pendulum-swingup)"
+        ));
+    }
+    let gl = bridge::gl_backend(&BridgeOptions::from_env()?).map_err(|e| format!("--video: {e}"))?;
+    Ok(Render {
+        width: video.width,
+        height: video.height,
+        gl,
+    })
+}
+
+/// Removes the unfinished videos of a process that was killed mid-episode.
+fn remove_partial_videos(videos: &Path) -> Result<(), String> {
+    let Ok(entries) = fs::read_dir(videos) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.extension().is_some_and(|e| e == "partial") {
+            fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// The seed of episode `episode` of a run or collection seeded `seed` (distinct per seed).

@@ -3,6 +3,8 @@
     python -m successrl_sim --source dmc --name walker/run --episode-steps 1000
 
 Started by the Rust runner (`deep/src/env/bridge.rs`), one process per environment.
+``--render WIDTHxHEIGHT`` sets up offscreen rendering (``MUJOCO_GL`` must name a working
+backend) so that a ``record`` reset can save its episode as a video (`render.py`).
 ``--fault KIND:STEP`` makes the child misbehave at a given step so the runner's handling
 of crashes (``crash``), hangs (``hang``), non-finite outputs (``nan``) and broken
 frames (``garbage``) can be tested against a real child. ``--collect-minari`` /
@@ -33,6 +35,7 @@ def parse():
     ap.add_argument("--episode-steps", type=int, required=True)
     ap.add_argument("--action-repeat", type=int, default=1)
     ap.add_argument("--fault", default=None, help="crash|hang|nan|garbage:STEP")
+    ap.add_argument("--render", default=None, help="WIDTHxHEIGHT of recorded frames")
     collect.add_args(ap)
     return ap.parse_args()
 
@@ -113,6 +116,10 @@ def main():
     try:
         env = make(args.source, args.name, args.episode_steps, args.action_repeat)
         hook = collect.make_hook(args, env)
+        recorder = None
+        if args.render:
+            width, height = (int(v) for v in args.render.split("x"))
+            recorder = env.recorder(width, height)
     except Exception:
         fail(out, f"constructing {args.source}:{args.name} failed:\n{traceback.format_exc()}")
     out.write(p.HELLO.pack(p.MAGIC, env.obs_dim, env.action_dim))
@@ -121,10 +128,21 @@ def main():
     while True:
         op = inp.read(1)
         try:
-            if op == p.RESET:
+            if op in (p.RESET, p.RECORD):
                 (seed,) = p.SEED.unpack(inp.read(p.SEED.size))
+                path = None
+                if op == p.RECORD:
+                    (length,) = p.LENGTH.unpack(inp.read(p.LENGTH.size))
+                    path = inp.read(length).decode()
+                    if recorder is None:
+                        raise ValueError("asked to record, but started without --render")
+                if recorder is not None:
+                    recorder.discard()
                 obs = checked(env.reset(seed), env.obs_dim)
                 hook.reset(obs)
+                if path is not None:
+                    recorder.start(path)
+                    recorder.frame()
                 out.write(bytes([p.OK]) + obs.tobytes())
             elif op == p.STEP:
                 action = np.frombuffer(inp.read(4 * env.action_dim), "<f4")
@@ -141,9 +159,15 @@ def main():
                 )
                 obs = checked(obs, env.obs_dim)
                 hook.step(action, obs, reward, terminated, truncated)
+                if recorder is not None and recorder.active:
+                    recorder.frame()
+                    if terminated or truncated:
+                        recorder.finish()
                 out.write(p.STEP_HEAD.pack(p.OK, reward, flags) + obs.tobytes())
             elif op == p.QUIT:
                 hook.quit()
+                if recorder is not None:
+                    recorder.close()
                 return
             else:
                 fail(out, f"unknown request byte {op!r}")

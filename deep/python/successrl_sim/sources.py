@@ -1,8 +1,10 @@
 """Environment constructors of the benchmark suites, behind one small interface.
 
-Every source returns an object with ``obs_dim``, ``action_dim``, ``reset(seed) -> obs``
-and ``step(action) -> (obs, reward, terminated, truncated, success)`` where actions are in
-[-1, 1] (scaled here to the simulator's bounds) and observations are flat float32 vectors.
+Every source returns an object with ``obs_dim``, ``action_dim``, ``reset(seed) -> obs``,
+``step(action) -> (obs, reward, terminated, truncated, success)`` where actions are in
+[-1, 1] (scaled here to the simulator's bounds) and observations are flat float32 vectors,
+and ``recorder(width, height)``: a `render.Recorder` of its MuJoCo model and camera, one
+frame per agent step.
 Time limits are truncations (bootstrap through them); only a real terminal state is
 ``terminated``. The registry (`deep/src/env/tasks.toml`) says which source builds a task.
 
@@ -15,6 +17,8 @@ Observation order:
 """
 
 import numpy as np
+
+from . import render
 
 DICT_ORDER = ("observation", "achieved_goal", "desired_goal")
 
@@ -94,6 +98,20 @@ class Gymnasium:
         self.high = self.env.action_space.high.astype(np.float64)
         self.action_dim = int(self.low.size)
 
+    def recorder(self, width, height):
+        # The env's own view: its fixed camera, else its free-camera settings (what
+        # gymnasium's rgb_array rendering shows).
+        u = self.env.unwrapped
+        # PointMaze keeps its MuJoCo env in `point_env`.
+        u = getattr(u, "point_env", u)
+        view = getattr(u, "mujoco_renderer", None)
+        if view is None:
+            raise ValueError(f"{self.env.spec.id} is not a MuJoCo env: it cannot record video")
+        camera = view.camera_id
+        if camera < 0:
+            camera = render.free_camera(u.model, view.default_cam_config)
+        return render.Recorder(u.model, u.data, camera, width, height, u.dt * self.repeat)
+
     def _flat(self, obs):
         if self.keys is None:
             return np.asarray(obs, dtype=np.float32).ravel()
@@ -142,6 +160,15 @@ class DmControl:
         self.obs_dim = sum(int(np.prod(v.shape)) for v in self.env.observation_spec().values())
         self.repeat = action_repeat
         self.limit = episode_steps
+
+    def recorder(self, width, height):
+        # Camera 0 is what dm_control's own rendering shows by default.
+        physics = self.env.physics
+        camera = 0 if physics.model.ncam > 0 else render.free_camera(physics.model.ptr)
+        seconds = self.env.control_timestep() * self.repeat
+        return render.Recorder(
+            physics.model.ptr, physics.data.ptr, camera, width, height, seconds
+        )
 
     @staticmethod
     def _flat(obs):
@@ -193,6 +220,16 @@ class MetaWorld:
         self.action_dim = int(self.low.size)
         self.repeat = action_repeat
         self.limit = episode_steps
+
+    def recorder(self, width, height):
+        # "corner2" is the view of TD-MPC2's Meta-World videos.
+        import mujoco
+
+        model = self.env.model
+        named = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "corner2") >= 0
+        camera = "corner2" if named else render.free_camera(model)
+        seconds = self.env.dt * self.repeat
+        return render.Recorder(model, self.env.data, camera, width, height, seconds)
 
     def reset(self, seed):
         self.t = 0

@@ -4,6 +4,10 @@
 //! reward and reset logic stays in the benchmarks' own packages; the pipe costs a few
 //! microseconds per step (`BENCHMARKS.md`).
 //!
+//! A child started with [`Render`] can record an episode to an MP4 file
+//! ([`Environment::record_next_episode`]): frames are rendered and encoded in the child
+//! and written when the episode ends, so no pixels cross the pipe.
+//!
 //! A child that crashes, hangs past the timeout, sends a malformed frame or non-finite
 //! values ends with an error naming the task, the step and the tail of the child's
 //! stderr; the child is killed and reaped (no zombies), and the bridge refuses further
@@ -14,7 +18,7 @@ use super::suites::Task;
 use super::{EnvSpec, Environment, Step};
 use std::collections::VecDeque;
 use std::io::{BufReader, Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread;
@@ -41,6 +45,54 @@ pub struct BridgeOptions {
     pub step_timeout: Duration,
     /// More server flags (the collectors of `successrl data collect`).
     pub extra_args: Vec<String>,
+    /// Offscreen rendering for recorded episodes (off: the child runs with
+    /// `MUJOCO_GL=disable`).
+    pub render: Option<Render>,
+}
+
+/// The frames of recorded episodes: their size and MuJoCo's GL backend (`MUJOCO_GL`,
+/// from [`gl_backend`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Render {
+    pub width: u32,
+    pub height: u32,
+    pub gl: String,
+}
+
+/// The `MUJOCO_GL` backend offscreen rendering works with here: `MUJOCO_GL` if it names
+/// one (`egl`, `osmesa`, `glfw`), else the first of `egl` and `osmesa` with which the
+/// child renders a test frame. Otherwise a one-line error naming what each one said.
+pub fn gl_backend(options: &BridgeOptions) -> Result<String, String> {
+    let wanted = std::env::var("MUJOCO_GL").ok();
+    let candidates: Vec<&str> = match wanted.as_deref() {
+        Some(b @ ("egl" | "osmesa" | "glfw")) => vec![b],
+        _ => vec!["egl", "osmesa"],
+    };
+    let mut failures = Vec::new();
+    for backend in candidates {
+        let out = Command::new(&options.python)
+            .args(["-m", "successrl_sim.render", "--probe"])
+            .env("PYTHONPATH", &options.package_dir)
+            .env("MUJOCO_GL", backend)
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| format!("cannot start {}: {e}", options.python.display()))?;
+        if out.status.success() {
+            return Ok(backend.to_string());
+        }
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let last = stderr.lines().rev().find(|l| !l.trim().is_empty());
+        failures.push(format!(
+            "MUJOCO_GL={backend}: {}",
+            last.map_or_else(|| out.status.to_string(), |l| l.trim().to_string())
+        ));
+    }
+    Err(format!(
+        "MuJoCo cannot render offscreen here ({}); install EGL (Debian: libegl1 \
+         libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6), or set MUJOCO_GL to a \
+         backend that works",
+        failures.join("; ")
+    ))
 }
 
 impl BridgeOptions {
@@ -75,6 +127,7 @@ impl BridgeOptions {
             start_timeout: Duration::from_secs_f64(step.max(120.0)),
             step_timeout: Duration::from_secs_f64(step),
             extra_args: Vec::new(),
+            render: None,
         })
     }
 }
@@ -114,6 +167,10 @@ pub struct Bridge {
     t: usize,
     /// Set after a failure: the child is gone.
     dead: Option<String>,
+    /// Whether the child was started with rendering ([`BridgeOptions::render`]).
+    renders: bool,
+    /// Where the episode of the next reset is recorded.
+    record: Option<PathBuf>,
 }
 
 impl Bridge {
@@ -127,7 +184,6 @@ impl Bridge {
             .args(["--action-repeat", &task.action_repeat.to_string()])
             .args(&options.extra_args)
             .env("PYTHONPATH", &options.package_dir)
-            .env("MUJOCO_GL", "disable")
             .env("PYTHONUNBUFFERED", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -135,6 +191,12 @@ impl Bridge {
         if let Some(fault) = &task.fault {
             cmd.args(["--fault", fault]);
         }
+        match &options.render {
+            Some(r) => cmd
+                .args(["--render", &format!("{}x{}", r.width, r.height)])
+                .env("MUJOCO_GL", &r.gl),
+            None => cmd.env("MUJOCO_GL", "disable"),
+        };
         let mut child = cmd.spawn().map_err(|e| {
             format!(
                 "{}: cannot start {}: {e}",
@@ -164,6 +226,8 @@ impl Bridge {
             timeout: options.start_timeout,
             t: 0,
             dead: None,
+            renders: options.render.is_some(),
+            record: None,
         };
         match bridge.exchange(None, Expect::Hello, "starting")? {
             Frame::Hello {
@@ -303,8 +367,14 @@ impl Environment for Bridge {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f32>, String> {
-        let mut request = vec![b'R'];
+        let record = self.record.take();
+        let mut request = vec![if record.is_some() { b'V' } else { b'R' }];
         request.extend_from_slice(&seed.to_le_bytes());
+        if let Some(path) = &record {
+            let path = path.to_string_lossy();
+            request.extend_from_slice(&(path.len() as u32).to_le_bytes());
+            request.extend_from_slice(path.as_bytes());
+        }
         self.t = 0;
         match self.exchange(Some(&request), Expect::Reset, "resetting")? {
             Frame::Obs(obs) => {
@@ -343,6 +413,20 @@ impl Environment for Bridge {
             }
             _ => Err(self.fail("answered a step with a wrong frame")),
         }
+    }
+
+    fn record_next_episode(&mut self, path: &Path) -> Result<(), String> {
+        if !self.renders {
+            return Err(format!(
+                "{}: the simulator child was started without rendering",
+                self.task.env_name()
+            ));
+        }
+        if path.to_str().is_none() {
+            return Err(format!("{}: not a UTF-8 path", path.display()));
+        }
+        self.record = Some(path.to_path_buf());
+        Ok(())
     }
 
     /// MuJoCo state export is not wired through the bridge yet: a resumed run starts a

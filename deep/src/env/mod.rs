@@ -9,6 +9,7 @@ pub mod pendulum;
 pub mod pipe;
 pub mod suites;
 
+use std::path::Path;
 use successrl_tabular::reward_range::RewardRange;
 
 /// Static facts about an environment.
@@ -58,6 +59,14 @@ pub trait Environment {
     fn snapshot(&self) -> Option<Vec<f64>>;
     /// Restores a [`Environment::snapshot`].
     fn restore(&mut self, state: &[f64]) -> Result<(), String>;
+    /// Records the episode that the next [`Environment::reset`] starts to an MP4 at `path`:
+    /// the frame after the reset and one after every step (steps + 1 frames), written
+    /// whole when the episode ends (terminated or truncated). Recording only reads the
+    /// simulator state, so the episode is the same as without it.
+    fn record_next_episode(&mut self, path: &Path) -> Result<(), String> {
+        let _ = path;
+        Err(format!("{}: this environment cannot render", self.spec().name))
+    }
 }
 
 /// The static facts of an environment by name, without starting it.
@@ -71,7 +80,20 @@ pub fn describe(name: &str) -> Result<EnvSpec, String> {
 /// Builds an environment by name: `pendulum` (native) or `suite/task` of the registry
 /// ([`suites`]), served through the [`bridge`].
 pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {
+    make_rendering(name, None)
+}
+
+/// [`make`], with the bridge's child set up to record episodes where `render` is given
+/// (only simulator tasks render; the native pendulum has no renderer).
+pub fn make_rendering(
+    name: &str,
+    render: Option<&bridge::Render>,
+) -> Result<Box<dyn Environment>, String> {
     match name.split_once('/') {
+        None if name == "pendulum" && render.is_some() => Err(
+            "the native pendulum has no renderer: record a simulator task (e.g. mt80/pendulum-swingup)"
+                .into(),
+        ),
         None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
         None => Err(format!(
             "unknown environment `{name}` (available: pendulum, or suite/task such as \
@@ -79,7 +101,8 @@ pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {
         )),
         Some((suite, task)) => {
             let task = suites::find(suite, task)?;
-            let options = bridge::BridgeOptions::from_env()?;
+            let mut options = bridge::BridgeOptions::from_env()?;
+            options.render = render.cloned();
             Ok(Box::new(bridge::Bridge::start(&task, &options)?))
         }
     }

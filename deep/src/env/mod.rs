@@ -63,8 +63,7 @@ pub trait Environment {
     /// the frame after the reset and one after every step (steps + 1 frames), written
     /// whole when the episode ends (terminated or truncated). Recording only reads the
     /// simulator state, so the episode is the same as without it.
-    fn record_next_episode(&mut self, path: &Path) -> Result<(), String> {
-        let _ = path;
+    fn record_next_episode(&mut self, _path: &Path) -> Result<(), String> {
         Err(format!("{}: this environment cannot render", self.spec().name))
     }
 }

@@ -74,7 +74,9 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     let (config, env, set) = compose(args)?;
     let video = match &args.video {
         Some(n) => Some(Video::every(n.parse().map_err(|_| {
-            CliError::new(format!("--video {n}: expected a whole number of evaluations ≥ 1"))
+            CliError::new(format!(
+                "--video {n}: expected a whole number of evaluations ≥ 1"
+            ))
         })?)),
         None => None,
     };

@@ -467,7 +467,8 @@ fn video_render(env_name: &str, video: &Video) -> Result<Render, String> {
              --suite mt80 --task pendulum-swingup)"
         ));
     }
-    let gl = bridge::gl_backend(&BridgeOptions::from_env()?).map_err(|e| format!("--video: {e}"))?;
+    let gl =
+        bridge::gl_backend(&BridgeOptions::from_env()?).map_err(|e| format!("--video: {e}"))?;
     Ok(Render {
         width: video.width,
         height: video.height,

@@ -75,9 +75,16 @@ fn decode(path: &Path) -> (usize, u32, u32) {
         .arg(path)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
-    let v: Vec<usize> = text.split_whitespace().map(|x| x.parse().unwrap()).collect();
+    let v: Vec<usize> = text
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
     (v[0], v[1] as u32, v[2] as u32)
 }
 
@@ -112,7 +119,11 @@ fn every_second_evaluation_is_recorded_frame_by_frame_without_changing_returns()
     assert!(!without.path().join("videos").exists());
     for name in ["step_10.mp4", "step_30.mp4"] {
         let (frames, w, h) = decode(&with.path().join("videos").join(name));
-        assert_eq!(frames, EPISODE + 1, "{name}: the reset frame and one per step");
+        assert_eq!(
+            frames,
+            EPISODE + 1,
+            "{name}: the reset frame and one per step"
+        );
         assert_eq!((w, h), SIZE, "{name}");
     }
 }

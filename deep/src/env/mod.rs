@@ -64,7 +64,10 @@ pub trait Environment {
     /// whole when the episode ends (terminated or truncated). Recording only reads the
     /// simulator state, so the episode is the same as without it.
     fn record_next_episode(&mut self, _path: &Path) -> Result<(), String> {
-        Err(format!("{}: this environment cannot render", self.spec().name))
+        Err(format!(
+            "{}: this environment cannot render",
+            self.spec().name
+        ))
     }
 }
 

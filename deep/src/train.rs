@@ -461,6 +461,12 @@ pub fn run_with(
 /// (a one-line error naming `MUJOCO_GL` otherwise).
 fn video_render(env_name: &str, video: &Video) -> Result<Render, String> {
     env::describe(env_name)?;
+    let (w, h) = (video.width, video.height);
+    if w < 2 || h < 2 || !w.is_multiple_of(2) || !h.is_multiple_of(2) {
+        return Err(format!(
+            "--video: frames of {w}×{h}: H.264's 4:2:0 needs even sides ≥ 2"
+        ));
+    }
     if !env_name.contains('/') {
         return Err(format!(
             "--video: the native {env_name} has no renderer; record a simulator task (e.g. \

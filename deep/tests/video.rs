@@ -148,7 +148,7 @@ fn a_resumed_run_keeps_recording_and_clears_unfinished_videos() {
 }
 
 #[test]
-fn the_native_pendulum_refuses_to_record_before_writing_anything() {
+fn the_native_pendulum_and_odd_frame_sizes_are_refused_before_writing_anything() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let spec = tiny_spec(&out, 10, 5, 10, 0);
@@ -158,5 +158,9 @@ fn the_native_pendulum_refuses_to_record_before_writing_anything() {
         "{err}"
     );
     assert!(!err.contains('\n'), "{err}");
+    let mut odd = video(1);
+    odd.video.as_mut().unwrap().width = 63;
+    let err = run_with(&spec(&out, 10), false, &odd, &mut |_| {}).unwrap_err();
+    assert!(err.contains("63×48") && err.contains("even sides"), "{err}");
     assert!(!out.exists(), "nothing written");
 }

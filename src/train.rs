@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::{EnvOptions, suites};
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
-use successrl_deep::train::{Progress, RunSpec, run};
+use successrl_deep::train::{Progress, RunOptions, RunSpec, Video, run_with};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
 /// parsing them.
@@ -94,6 +94,10 @@ pub struct TrainArgs {
     /// the simulator venv; WANDB_PROJECT, WANDB_NAME, WANDB_MODE=offline as usual).
     #[arg(long)]
     wandb: bool,
+    /// Record the first episode of every N-th evaluation (the first included) to
+    /// RUN/videos/step_STEP.mp4 (simulator tasks; needs EGL or OSMesa, see README).
+    #[arg(long, value_name = "N")]
+    video: Option<String>,
     /// The same as --set, without the flag.
     #[arg(value_name = "KEY=VALUE")]
     overrides: Vec<String>,
@@ -138,6 +142,19 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         out,
         env_options,
     } = compose(args)?;
+    let video = match &args.video {
+        Some(n) => Some(Video::every(n.parse().map_err(|_| {
+            CliError::new(format!(
+                "--video {n}: expected a whole number of evaluations ≥ 1"
+            ))
+        })?)),
+        None => None,
+    };
+    if video.is_some() && tasks.is_some() {
+        return Err(CliError::new(
+            "--video: multitask runs (--tasks) record no videos; train one --task to record",
+        ));
+    }
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let total = config.train.total_steps;
     let t = &config.train;
@@ -205,7 +222,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
                 device,
                 stop_after,
             };
-            run(&spec, args.resume, &mut show)
+            run_with(&spec, args.resume, &RunOptions { video }, &mut show)
         }
     }
     .map_err(|e| {

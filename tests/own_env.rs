@@ -183,7 +183,12 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
     let e = one_error_line(&run(&bin, &dir, &other, &[]));
     assert!(e.contains("run.json") && e.contains("env options"), "{e}");
     // The run's files alone name its environment and options.
-    let o = run(&bin, &dir, &["train", "--resume", "--out", "run", "--steps", "500"], &[]);
+    let o = run(
+        &bin,
+        &dir,
+        &["train", "--resume", "--out", "run", "--steps", "500"],
+        &[],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(metrics(&dir.join("run")).len(), 6);
 

@@ -12,6 +12,7 @@ pub mod pipe;
 pub mod suites;
 
 pub use own::EnvOptions;
+use std::path::Path;
 use successrl_tabular::reward_range::RewardRange;
 
 /// Static facts about an environment.
@@ -61,6 +62,16 @@ pub trait Environment {
     fn snapshot(&self) -> Option<Vec<f64>>;
     /// Restores a [`Environment::snapshot`].
     fn restore(&mut self, state: &[f64]) -> Result<(), String>;
+    /// Records the episode that the next [`Environment::reset`] starts to an MP4 at `path`:
+    /// the frame after the reset and one after every step (steps + 1 frames), written
+    /// whole when the episode ends (terminated or truncated). Recording only reads the
+    /// simulator state, so the episode is the same as without it.
+    fn record_next_episode(&mut self, _path: &Path) -> Result<(), String> {
+        Err(format!(
+            "{}: this environment cannot render",
+            self.spec().name
+        ))
+    }
 }
 
 /// The static facts of an environment by name, without starting it.
@@ -89,11 +100,31 @@ pub fn make(name: &str) -> Result<Box<dyn Environment>, String> {
 /// [`make`], also for own environments: `gymnasium:ID` and `python:MODULE:CLASS` with
 /// their `options` ([`own`]).
 pub fn make_with(name: &str, options: &EnvOptions) -> Result<Box<dyn Environment>, String> {
+    make_rendering(name, options, None)
+}
+
+/// [`make_with`], with the bridge's child set up to record episodes where `render` is
+/// given (registry tasks only: the native pendulum has no renderer, and an own
+/// environment's camera is its own business).
+pub fn make_rendering(
+    name: &str,
+    options: &EnvOptions,
+    render: Option<&bridge::Render>,
+) -> Result<Box<dyn Environment>, String> {
     if let Some(own) = own::Own::parse(name) {
+        if render.is_some() {
+            return Err(format!(
+                "{name}: --video records registry tasks only (e.g. mt80/pendulum-swingup)"
+            ));
+        }
         return own::make(name, &own?, options);
     }
     no_options(name, options)?;
     match name.split_once('/') {
+        None if name == "pendulum" && render.is_some() => Err(
+            "the native pendulum has no renderer: record a simulator task (e.g. mt80/pendulum-swingup)"
+                .into(),
+        ),
         None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
         None => Err(format!(
             "unknown environment `{name}` (available: pendulum, suite/task such as \
@@ -102,7 +133,8 @@ pub fn make_with(name: &str, options: &EnvOptions) -> Result<Box<dyn Environment
         )),
         Some((suite, task)) => {
             let task = suites::find(suite, task)?;
-            let options = bridge::BridgeOptions::from_env()?;
+            let mut options = bridge::BridgeOptions::from_env()?;
+            options.render = render.cloned();
             Ok(Box::new(bridge::Bridge::start(&task, &options)?))
         }
     }

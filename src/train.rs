@@ -78,7 +78,7 @@ pub struct TrainArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in --out from its latest checkpoint, with the config, environment
-    /// and seed stored there (flags may change [train] keys, e.g. --steps; a flag that
+    /// and seed stored there (flags may change `[train]` keys, e.g. --steps; a flag that
     /// contradicts the run is refused).
     #[arg(long)]
     resume: bool,

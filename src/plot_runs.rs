@@ -168,14 +168,7 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
         out.push(dir.to_path_buf());
         return Ok(());
     }
-    let entries = fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut subdirs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir())
-        .collect();
-    subdirs.sort();
-    for d in subdirs {
+    for d in run_groups::subdirs(dir)? {
         walk(&d, out)?;
     }
     Ok(())

@@ -4,6 +4,7 @@
 //! draws one curve per group; `report` splits a table column whose runs differ in any key.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
 use successrl_deep::config::Config;
 
 /// Dotted key (`agent.learning_rate`) → its value as TOML writes it (strings bare).
@@ -117,6 +118,19 @@ pub fn group<T>(items: Vec<(Flat, T)>) -> (Vec<Group<T>>, Vec<String>) {
         g.name = describe(&g.identity, &keys);
     }
     (groups, keys)
+}
+
+/// The folders in `dir`, sorted (so runs are found in the same order on every machine),
+/// for the searches of `plot runs` and `report`.
+pub fn subdirs(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut subdirs: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    subdirs.sort();
+    Ok(subdirs)
 }
 
 #[cfg(test)]

@@ -193,14 +193,7 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>, sweeps: &mut Vec<PathBuf>) -> Result
     if dir.join(SPEC_FILE).is_file() {
         sweeps.push(dir.to_path_buf());
     }
-    let entries = fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut subdirs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir())
-        .collect();
-    subdirs.sort();
-    for d in subdirs {
+    for d in crate::run_groups::subdirs(dir)? {
         walk(&d, out, sweeps)?;
     }
     Ok(())

@@ -409,14 +409,15 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
         fresh.agent.rule = rule.clone();
         fresh.agent.gamma = config.agent.gamma;
         fresh.agent.matmul_precision = fresh.agent.matmul_precision.resolved(&args.backend);
-        let table =
-            |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| CliError::new(e.to_string()));
-        let (theirs, ours) = (table(&fresh)?, table(&config)?);
-        if let Some((key, v)) = theirs.iter().find(|(k, v)| ours.get(*k) != Some(*v)) {
+        if let Some((key, v, ours)) = fresh
+            .agent
+            .first_difference(&config.agent)
+            .map_err(CliError)?
+        {
             return Err(CliError::new(format!(
                 "--preset {preset}: its agent.{key} = {v}, but {} has {}",
                 run.config_path.display(),
-                ours.get(key).map_or("nothing".into(), |x| x.to_string())
+                ours.map_or("nothing".into(), |x| x.to_string())
             )));
         }
     }
@@ -433,7 +434,7 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
     let out = match (&args.out, &stored) {
         (Some(out), _) => out.clone(),
         (None, Some(run)) => run.out.clone(),
-        (None, None) => PathBuf::from(format!("runs/{env}/{rule}/seed{seed}")),
+        (None, None) => default_out(&env, &rule, seed),
     };
     Ok(Composed {
         config,
@@ -443,6 +444,11 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
         out,
         env_options,
     })
+}
+
+/// `runs/ENV/RULE/seedSEED`, a run's directory when --out is not given.
+fn default_out(env: &str, rule: &str, seed: u64) -> PathBuf {
+    PathBuf::from(format!("runs/{env}/{rule}/seed{seed}"))
 }
 
 /// The identity of the run a --resume continues: its config.toml and run.json.
@@ -470,7 +476,7 @@ impl Stored {
                     }
                     _ => args.env.clone().unwrap_or_else(|| "pendulum".into()),
                 };
-                PathBuf::from(format!("runs/{env}/{rule}/seed{}", args.seed.unwrap_or(0)))
+                default_out(&env, rule, args.seed.unwrap_or(0))
             }
             (None, None) => {
                 return Err(CliError::new(

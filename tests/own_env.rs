@@ -180,8 +180,14 @@ fn an_installed_copy_trains_on_a_registered_gymnasium_id_and_a_class() {
             "--resume",
         ],
     );
+    let config = std::fs::read_to_string(dir.join("run/config.toml")).unwrap();
     let e = one_error_line(&run(&bin, &dir, &other, &[]));
     assert!(e.contains("run.json") && e.contains("env options"), "{e}");
+    // Refused before anything is rewritten: the run keeps its length of 400 steps.
+    assert_eq!(
+        std::fs::read_to_string(dir.join("run/config.toml")).unwrap(),
+        config
+    );
     // The run's files alone name its environment and options.
     let o = run(
         &bin,

@@ -59,6 +59,24 @@ pub struct AgentConfig {
 }
 
 impl AgentConfig {
+    /// The first key whose value here differs from `other`'s: the key, this value, and
+    /// `other`'s (`None` where it has none). A run keeps its agent for life, so a resume
+    /// and a preset checked against a run both refuse the first difference.
+    pub fn first_difference(
+        &self,
+        other: &AgentConfig,
+    ) -> Result<Option<(String, toml::Value, Option<toml::Value>)>, String> {
+        let table = |c: &AgentConfig| toml::Table::try_from(c).map_err(|e| e.to_string());
+        let (mine, theirs) = (table(self)?, table(other)?);
+        Ok(mine
+            .into_iter()
+            .find(|(k, v)| theirs.get(k) != Some(v))
+            .map(|(k, v)| {
+                let other = theirs.get(&k).cloned();
+                (k, v, other)
+            }))
+    }
+
     /// γ of a run on a task whose suite gives it the discount `task_discount` (MT80's
     /// TD-MPC2 rule): `gamma` (Appendix A.3), unless `agent.task_discount` asks for the
     /// task's own.

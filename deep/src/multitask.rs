@@ -14,7 +14,7 @@ use crate::checkpoint::{RngState, read_tensors};
 use crate::config::Config;
 use crate::dataset::Dataset;
 use crate::env::suites::{self, Task};
-use crate::env::{self, EnvSpec, Environment};
+use crate::env::{self, EnvOptions, EnvSpec, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay};
 use crate::run_dir::{
@@ -188,7 +188,7 @@ pub fn run(
     let name = set.env_name();
 
     let mut state = if resume {
-        let (dir, state) = resume_from(out, &name, spec.seed, cfg)?;
+        let (dir, state) = resume_from(out, &name, &EnvOptions::default(), spec.seed, cfg)?;
         let tensors = dir.join("tensors.bin");
         agent
             .restore(read_tensors(&tensors)?, state.adam_steps)

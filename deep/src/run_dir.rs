@@ -8,6 +8,7 @@ use crate::agent::Agent;
 use crate::checkpoint::{self, write_tensors};
 use crate::config::Config;
 use crate::durable::{self, Site};
+use crate::env::EnvOptions;
 use crate::export::{self, ACTOR_FILE};
 use crate::replay::Replay;
 use crate::train::{EvalRow, LoopState};
@@ -16,12 +17,14 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 /// The latest checkpoint of the run in `out` and its loop state, which must be of `env`
-/// and `seed` with the agent of `cfg`; the run's `config.toml` then records `cfg` (its
-/// `[train]` keys may change on resume, e.g. a longer total_steps, and `report` scores the
-/// run at its new last step).
+/// (with the `env_options` its run.json names) and `seed` with the agent of `cfg`; the
+/// run's `config.toml` then records `cfg` (its `[train]` keys may change on resume, e.g. a
+/// longer total_steps, and `report` scores the run at its new last step). Every check
+/// comes before a file is rewritten, so a refused resume leaves the run as it was.
 pub(crate) fn resume_from(
     out: &Path,
     env: &str,
+    env_options: &EnvOptions,
     seed: u64,
     cfg: &Config,
 ) -> Result<(PathBuf, LoopState), String> {
@@ -54,6 +57,16 @@ pub(crate) fn resume_from(
             run_json.display(),
             named["env"],
             named["seed"]
+        ));
+    }
+    let started_with =
+        EnvOptions::from_run_json(&named).map_err(|e| format!("{}: {e}", run_json.display()))?;
+    if &started_with != env_options {
+        return Err(format!(
+            "{}: the run was started with env options {}, asked for {}",
+            run_json.display(),
+            serde_json::json!(started_with),
+            serde_json::json!(env_options)
         ));
     }
     if state.env != env || state.seed != seed {
@@ -115,14 +128,12 @@ pub(crate) fn start_fresh(
 /// `[train]` keys (e.g. a longer `total_steps`) may change.
 pub(crate) fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     let (saved, path) = read_config(out)?;
-    let table = |c: &Config| toml::Table::try_from(&c.agent).map_err(|e| e.to_string());
-    let (before, now) = (table(&saved)?, table(cfg)?);
-    match before.iter().find(|(k, v)| now.get(*k) != Some(*v)) {
+    match saved.agent.first_difference(&cfg.agent)? {
         None => Ok(()),
-        Some((key, v)) => Err(format!(
+        Some((key, v, now)) => Err(format!(
             "{}: the run was started with agent.{key} = {v}, the resume asks for {}",
             path.display(),
-            now.get(key).map_or("nothing".into(), |x| x.to_string())
+            now.map_or("nothing".into(), |x| x.to_string())
         )),
     }
 }

@@ -265,16 +265,7 @@ pub fn run_with(
 
     // Fresh start or resume.
     let mut state = if resume {
-        let (dir, mut state) = resume_from(out, &spec.env, spec.seed, cfg)?;
-        let started_with = run_env_options(out)?;
-        if started_with != spec.env_options {
-            return Err(format!(
-                "{}: the run was started with env options {}, asked for {}",
-                out.join("run.json").display(),
-                serde_json::json!(started_with),
-                serde_json::json!(spec.env_options)
-            ));
-        }
+        let (dir, mut state) = resume_from(out, &spec.env, &spec.env_options, spec.seed, cfg)?;
         let named = |file: &str, e: String| format!("{}: {e}", dir.join(file).display());
         agent
             .restore(read_tensors(&dir.join("tensors.bin"))?, state.adam_steps)

@@ -104,27 +104,19 @@ pub fn make_with(name: &str, options: &EnvOptions) -> Result<Box<dyn Environment
 }
 
 /// [`make_with`], with the bridge's child set up to record episodes where `render` is
-/// given (registry tasks only: the native pendulum has no renderer, and an own
-/// environment's camera is its own business).
+/// given. Only registry tasks render (which runs may record is decided before a run
+/// starts, by `train`'s video check); the native pendulum and own environments ignore
+/// `render`, and [`Environment::record_next_episode`] refuses on them.
 pub fn make_rendering(
     name: &str,
     options: &EnvOptions,
     render: Option<&bridge::Render>,
 ) -> Result<Box<dyn Environment>, String> {
     if let Some(own) = own::Own::parse(name) {
-        if render.is_some() {
-            return Err(format!(
-                "{name}: --video records registry tasks only (e.g. mt80/pendulum-swingup)"
-            ));
-        }
         return own::make(name, &own?, options);
     }
     no_options(name, options)?;
     match name.split_once('/') {
-        None if name == "pendulum" && render.is_some() => Err(
-            "the native pendulum has no renderer: record a simulator task (e.g. mt80/pendulum-swingup)"
-                .into(),
-        ),
         None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
         None => Err(format!(
             "unknown environment `{name}` (available: pendulum, suite/task such as \

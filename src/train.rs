@@ -11,6 +11,7 @@ use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::{EnvOptions, suites};
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
+use successrl_deep::stop_request;
 use successrl_deep::train::{Progress, RunOptions, RunSpec, Video, run_with};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
@@ -156,6 +157,9 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         ));
     }
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    // SIGTERM (preemption), SIGUSR1 (Slurm's pre-timeout signal) and Ctrl-C checkpoint
+    // the run where it is and end it; a second SIGTERM or Ctrl-C ends it at once.
+    stop_request::install().map_err(CliError)?;
     let total = config.train.total_steps;
     let t = &config.train;
     let warmup_only =
@@ -234,6 +238,17 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
         CliError(e)
     })?;
     bar.finish_and_clear();
+    if let Some(sig) = summary.stopped_by {
+        // Off a terminal this is the last line of the log: where the run stands.
+        println!(
+            "stopped by {} at step {}/{total}: checkpoint saved; `successrl train --resume \
+             --out {}` continues it",
+            stop_request::name(sig),
+            summary.steps,
+            out.display()
+        );
+        return Ok(ExitCode::from(stop_request::exit_code(sig)));
+    }
     match summary.last_eval {
         Some(e) => println!(
             "{} steps; final eval return {:.2} ± {:.2}; metrics in {}",

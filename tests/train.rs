@@ -398,3 +398,89 @@ fn set_errors_failed_starts_and_warmup_only_runs() {
         stderr(&o)
     );
 }
+
+/// SIGTERM (a preemption), SIGUSR1 (Slurm's pre-timeout signal) and SIGINT (Ctrl-C) each
+/// checkpoint the run at the step it is on, mid-episode, and end it with status 128 +
+/// signal; resumed, it ends bit-identical to an uninterrupted run (weights and every
+/// metric but the wall clock).
+#[test]
+fn a_stop_signal_checkpoints_where_the_run_is_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let args = |out: &Path| {
+        vec![
+            "train".to_string(),
+            "--rule".into(),
+            "psplus".into(),
+            "--steps".into(),
+            "2000".into(),
+            "--config".into(),
+            config.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
+    };
+    let reference = dir.path().join("reference");
+    let a = args(&reference);
+    let o = successrl(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The record without the wall clock (the last column).
+    let record = |out: &Path| -> Vec<String> {
+        std::fs::read_to_string(out.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    for (sig, name) in [
+        (libc::SIGTERM, "SIGTERM"),
+        (libc::SIGUSR1, "SIGUSR1"),
+        (libc::SIGINT, "SIGINT"),
+    ] {
+        let out = dir.path().join(name);
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+            .args(args(&out))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3
+        {
+            assert!(start.elapsed().as_secs() < 120, "{name}: no evaluation");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        // SAFETY: a signal to our own child, which has not been waited for.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(128 + sig), "{name}: {}", stderr(&o));
+        let text = String::from_utf8_lossy(&o.stdout);
+        let line = text.lines().last().unwrap_or_default();
+        assert!(
+            line.starts_with(&format!("stopped by {name} at step ")),
+            "{line}"
+        );
+        let step: usize = line
+            .split("at step ")
+            .nth(1)
+            .and_then(|s| s.split('/').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap();
+        let latest = successrl_deep::checkpoint::latest(&out).unwrap();
+        let state: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(latest.join("state.json")).unwrap())
+                .unwrap();
+        assert_eq!(state["step"].as_u64(), Some(step as u64), "{name}");
+        assert!((200..2000).contains(&step), "{name}: stopped at {step}");
+
+        let o = successrl(&["train", "--resume", "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        assert_eq!(record(&out), record(&reference), "{name}");
+        assert_eq!(
+            std::fs::read(out.join("checkpoint/tensors.bin")).unwrap(),
+            std::fs::read(reference.join("checkpoint/tensors.bin")).unwrap(),
+            "{name}"
+        );
+    }
+}

@@ -14,7 +14,8 @@
 //! [`config`] the hyper-parameters; [`checkpoint`] save and resume, over [`durable`]
 //! (atomic replacement, checksums, fault injection), [`export`] the actor as safetensors;
 //! `run_dir` a run directory's files, [`sinks`] the metrics' TensorBoard and W&B copies;
-//! [`lock`] one writer per run directory; [`platform`] what a CPU run's bytes depend on.
+//! [`lock`] one writer per run directory; [`stop_request`] checkpoint-and-exit on SIGTERM,
+//! SIGUSR1 and SIGINT; [`platform`] what a CPU run's bytes depend on.
 
 pub mod actor;
 pub mod agent;
@@ -41,5 +42,6 @@ pub mod replay;
 mod run_dir;
 pub mod sinks;
 pub mod special;
+pub mod stop_request;
 pub mod targets;
 pub mod train;

@@ -218,7 +218,7 @@ pub fn run(
         .stop_after
         .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
     let (rows, n) = (cfg.agent.batch_size, cfg.agent.n_step);
-    let mut last_eval = None;
+    let (mut last_eval, mut stopped_by) = (None, None);
     while state.step < last_step {
         // 1. A batch of the set's transitions, and an update.
         let batch = match t.task_sampling.as_str() {
@@ -250,7 +250,13 @@ pub fn run(
             eval = Some(row.clone());
             last_eval = Some(row);
         }
-        if state.step.is_multiple_of(t.checkpoint_every) || state.step == last_step {
+        // A stop request (SIGTERM, SIGUSR1, SIGINT: `stop_request`) checkpoints here and
+        // ends the loop; `--resume` continues from this step.
+        stopped_by = crate::stop_request::requested();
+        if state.step.is_multiple_of(t.checkpoint_every)
+            || state.step == last_step
+            || stopped_by.is_some()
+        {
             if let Some(path) = agent.first_non_finite_parameter() {
                 let msg = format!(
                     "stopped at step {}: non-finite parameter {path}",
@@ -272,11 +278,15 @@ pub fn run(
                 eval,
             });
         }
+        if stopped_by.is_some() {
+            break;
+        }
     }
     sinks.finish();
     Ok(Summary {
         steps: state.step,
         last_eval,
+        stopped_by,
     })
 }
 

@@ -198,6 +198,8 @@ impl Window {
 pub struct Summary {
     pub steps: usize,
     pub last_eval: Option<EvalRow>,
+    /// The stop signal that ended the run early, after a checkpoint at `steps`.
+    pub stopped_by: Option<i32>,
 }
 
 /// Runs (or, with `resume`, continues) a training run.
@@ -325,7 +327,7 @@ pub fn run_with(
     let last_step = spec
         .stop_after
         .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
-    let mut last_eval = None;
+    let (mut last_eval, mut stopped_by) = (None, None);
     while state.step < last_step {
         let step = state.step;
         let online = match t.protocol.as_str() {
@@ -440,7 +442,13 @@ pub fn run_with(
             eval = Some(row.clone());
             last_eval = Some(row);
         }
-        if state.step.is_multiple_of(t.checkpoint_every) || state.step == last_step {
+        // A stop request (SIGTERM, SIGUSR1, SIGINT: `stop_request`) checkpoints here and
+        // ends the loop; `--resume` continues from this step.
+        stopped_by = crate::stop_request::requested();
+        if state.step.is_multiple_of(t.checkpoint_every)
+            || state.step == last_step
+            || stopped_by.is_some()
+        {
             // A non-finite parameter (overflow through finite steps) must not replace the
             // last good checkpoint.
             if let Some(path) = agent.first_non_finite_parameter() {
@@ -466,11 +474,15 @@ pub fn run_with(
                 eval,
             });
         }
+        if stopped_by.is_some() {
+            break;
+        }
     }
     sinks.finish();
     Ok(Summary {
         steps: state.step,
         last_eval,
+        stopped_by,
     })
 }
 

@@ -289,7 +289,8 @@ impl Bridge {
     ) -> Result<Self, String> {
         let name = spec.name.clone();
         let mut cmd = Command::new(&options.python);
-        cmd.arg("-m")
+        crate::stop_request::shield(&mut cmd)
+            .arg("-m")
             .arg("successrl_sim")
             .args(args)
             .args(&options.extra_args)

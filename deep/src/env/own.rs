@@ -171,7 +171,7 @@ pub fn describe(name: &str, own: &Own, options: &EnvOptions) -> Result<EnvSpec, 
         return Ok(spec.clone());
     }
     let bridge = BridgeOptions::from_env()?;
-    let mut child = Command::new(&bridge.python)
+    let mut child = crate::stop_request::shield(&mut Command::new(&bridge.python))
         .args(["-m", "successrl_sim", "--describe"])
         .args(own.server_args(options))
         .env("PYTHONPATH", bridge.python_path())

@@ -148,7 +148,7 @@ fn open_wandb(
     };
     let options = BridgeOptions::from_env()?;
     let mut command = Command::new(&options.python);
-    command
+    crate::stop_request::shield(&mut command)
         .args(["-m", "successrl_sim.wandb_sink"])
         .env("PYTHONPATH", &options.package_dir);
     let config = serde_json::to_value(cfg).map_err(|e| e.to_string())?;

@@ -1,21 +1,14 @@
-//! `successrl sweep SPEC`: the runs that make one of the paper's tables, from a sweep spec
-//! (`configs/sweeps/*.toml`: suite, tasks, agents with their labels and seeds, preset,
-//! steps, data). `--list` prints them (a pure function of the spec, so a cluster launcher
-//! can read the same list), `--run` trains the missing and unfinished ones here.
-//!
-//! Each run lives in `OUT/SUITE/TASK/AGENT/seedK`; `--run` leaves the spec beside them as
-//! `OUT/sweep.toml`, from which `successrl report` takes the agents' labels and column order.
+//! A sweep spec (`configs/sweeps/*.toml`: suite, tasks, agents with their labels and
+//! seeds, preset, steps, data) and its runs. The list is a pure function of the spec, so
+//! every launcher (here, Slurm) and `--list` read the same runs in the same order; where
+//! a run stands is read from its directory ([`state`]).
 
-use crate::error::{CliError, CliResult};
 use crate::train::{TrainArgs, compose};
-use clap::{Args, Parser};
+use clap::Parser;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, Stdio};
-use std::sync::Mutex;
-use std::time::Instant;
 use successrl_deep::agent::RULES;
 use successrl_deep::config::toml_error;
 use successrl_deep::env::suites;
@@ -24,46 +17,26 @@ use successrl_deep::multitask::TaskSet;
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
 /// directory).
 pub const SHIPPED: [(&str, &str); 4] = [
-    ("embedded", include_str!("../configs/sweeps/embedded.toml")),
+    (
+        "embedded",
+        include_str!("../../configs/sweeps/embedded.toml"),
+    ),
     (
         "paper-d4rl",
-        include_str!("../configs/sweeps/paper-d4rl.toml"),
+        include_str!("../../configs/sweeps/paper-d4rl.toml"),
     ),
     (
         "paper-exorl",
-        include_str!("../configs/sweeps/paper-exorl.toml"),
+        include_str!("../../configs/sweeps/paper-exorl.toml"),
     ),
     (
         "paper-mt80",
-        include_str!("../configs/sweeps/paper-mt80.toml"),
+        include_str!("../../configs/sweeps/paper-mt80.toml"),
     ),
 ];
 
 /// The file a running sweep leaves in its output directory.
 pub const SPEC_FILE: &str = "sweep.toml";
-
-#[derive(Args)]
-pub struct SweepArgs {
-    /// Sweep spec: a TOML file, or a shipped one (embedded, paper-d4rl, paper-exorl,
-    /// paper-mt80; see configs/sweeps/).
-    spec: String,
-    /// Print one line per run: suite, task, agent label, seed, run directory and its
-    /// `successrl train` command, tab-separated.
-    #[arg(long, conflicts_with = "run")]
-    list: bool,
-    /// With --list: a JSON array of {suite, task, agent, seed, out, command}.
-    #[arg(long, requires = "list")]
-    json: bool,
-    /// Train the runs that are missing or unfinished (resuming those), here.
-    #[arg(long)]
-    run: bool,
-    /// Runs trained at once by --run.
-    #[arg(long, default_value_t = 1)]
-    jobs: usize,
-    /// Root of the run directories (default: the spec's `out`).
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
 
 /// A sweep spec as written.
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -123,6 +96,9 @@ pub struct AgentSpec {
 /// One run of a sweep.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Run {
+    /// Position in the list (`--index`, the Slurm array index).
+    #[serde(skip)]
+    pub index: usize,
     pub suite: String,
     pub task: String,
     /// The agent's label.
@@ -157,6 +133,11 @@ impl Spec {
             format!("{name_or_path}: {e} (shipped sweeps: {})", names.join(", "))
         })?;
         Ok((Self::parse(&text, name_or_path)?, text))
+    }
+
+    /// Where the spec came from: `sweep NAME` for a shipped one, else its path.
+    pub fn origin(&self) -> &str {
+        &self.origin
     }
 
     /// Parses and checks a spec; `origin` names it in errors.
@@ -277,6 +258,7 @@ impl Spec {
                         .collect::<Vec<_>>()
                         .join(" ");
                     runs.push(Run {
+                        index: runs.len(),
                         suite: self.suite.clone(),
                         task: task.clone(),
                         agent: a.label.clone(),
@@ -335,12 +317,12 @@ impl Spec {
     }
 }
 
-fn first_line(s: &str) -> &str {
+pub(crate) fn first_line(s: &str) -> &str {
     s.lines().next().unwrap_or("").trim_start_matches("error: ")
 }
 
 /// `s` as one word of a POSIX shell.
-fn shell_quote(s: &str) -> String {
+pub(crate) fn shell_quote(s: &str) -> String {
     let plain = |c: char| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c);
     if !s.is_empty() && s.chars().all(plain) {
         s.to_string()
@@ -371,7 +353,7 @@ pub fn state(run: &Run) -> State {
     }
 }
 
-fn last_metrics_step(path: &Path) -> Option<usize> {
+pub(crate) fn last_metrics_step(path: &Path) -> Option<usize> {
     let mut reader = csv::Reader::from_path(path).ok()?;
     let column = reader.headers().ok()?.iter().position(|h| h == "step")?;
     reader
@@ -381,136 +363,6 @@ fn last_metrics_step(path: &Path) -> Option<usize> {
         .get(column)?
         .parse()
         .ok()
-}
-
-pub fn run(args: &SweepArgs) -> CliResult {
-    let (spec, text) = Spec::load(&args.spec).map_err(CliError)?;
-    let runs = spec.runs(args.out.as_deref()).map_err(CliError)?;
-    if args.list {
-        if args.json {
-            let json = serde_json::to_string_pretty(&runs).map_err(|e| CliError(e.to_string()))?;
-            println!("{json}");
-        } else {
-            for r in &runs {
-                println!(
-                    "{}\t{}\t{}\t{}\t{}\t{}",
-                    r.suite,
-                    r.task,
-                    r.agent,
-                    r.seed,
-                    r.out.display(),
-                    r.command
-                );
-            }
-        }
-        return Ok(ExitCode::SUCCESS);
-    }
-    if !args.run {
-        return Err(CliError::new("sweep: say --list or --run"));
-    }
-    if args.jobs == 0 {
-        return Err(CliError::new("--jobs must be at least 1"));
-    }
-    let root = args.out.clone().unwrap_or_else(|| PathBuf::from(&spec.out));
-    fs::create_dir_all(&root).map_err(|e| CliError::new(format!("{}: {e}", root.display())))?;
-    let spec_path = root.join(SPEC_FILE);
-    fs::write(&spec_path, &text)
-        .map_err(|e| CliError::new(format!("{}: {e}", spec_path.display())))?;
-    execute(&runs, args.jobs)
-}
-
-/// Trains the runs that are not finished, `jobs` at a time, each as a child
-/// `successrl train` whose output goes to the run's `train.log`; prints a line as each
-/// starts and ends, so a log file shows the sweep's progress.
-fn execute(runs: &[Run], jobs: usize) -> CliResult {
-    let exe = std::env::current_exe().map_err(|e| CliError::new(format!("successrl: {e}")))?;
-    let todo: Vec<(&Run, State)> = runs
-        .iter()
-        .map(|r| (r, state(r)))
-        .filter(|(_, s)| *s != State::Finished)
-        .collect();
-    println!(
-        "{} runs: {} finished, {} to train ({} to resume), {jobs} at a time",
-        runs.len(),
-        runs.len() - todo.len(),
-        todo.len(),
-        todo.iter().filter(|(_, s)| *s == State::Unfinished).count()
-    );
-    let queue = Mutex::new(todo.iter().enumerate());
-    let failed = Mutex::new(Vec::new());
-    let total = todo.len();
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.min(total.max(1)) {
-            scope.spawn(|| {
-                loop {
-                    let next = queue.lock().expect("queue").next();
-                    let Some((i, (run, state))) = next else { break };
-                    let what =
-                        format!("{}/{} {} seed {}", run.suite, run.task, run.agent, run.seed);
-                    println!("[{}/{total}] start  {what}", i + 1);
-                    let started = Instant::now();
-                    match train_one(&exe, run, *state) {
-                        Ok(()) => println!(
-                            "[{}/{total}] done   {what} ({:.0} s)",
-                            i + 1,
-                            started.elapsed().as_secs_f64()
-                        ),
-                        Err(e) => {
-                            println!("[{}/{total}] FAILED {what}: {e}", i + 1);
-                            failed.lock().expect("failures").push(e);
-                        }
-                    }
-                }
-            });
-        }
-    });
-    let failed = failed.into_inner().expect("failures");
-    if failed.is_empty() {
-        println!("all {} runs finished", runs.len());
-        Ok(ExitCode::SUCCESS)
-    } else {
-        eprintln!(
-            "error: {} of {total} runs failed; each run's train.log has its output, and \
-             `successrl sweep … --run` again retries them",
-            failed.len()
-        );
-        Ok(ExitCode::from(1))
-    }
-}
-
-fn train_one(exe: &Path, run: &Run, state: State) -> Result<(), String> {
-    fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
-    let log_path = run.out.join("train.log");
-    let log = fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let err = log
-        .try_clone()
-        .map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let mut cmd = Command::new(exe);
-    cmd.arg("train").args(&run.args);
-    if state == State::Unfinished {
-        cmd.arg("--resume");
-    }
-    let status = cmd
-        .stdin(Stdio::null())
-        .stdout(log)
-        .stderr(err)
-        .status()
-        .map_err(|e| format!("{}: {e}", exe.display()))?;
-    if status.success() {
-        return Ok(());
-    }
-    let text = fs::read_to_string(&log_path).unwrap_or_default();
-    let last = text
-        .lines()
-        .rev()
-        .find(|l| l.starts_with("error:"))
-        .or_else(|| text.lines().last())
-        .unwrap_or("(no output)");
-    Err(format!("{last} (log: {})", log_path.display()))
 }
 
 #[cfg(test)]

@@ -113,16 +113,36 @@ else
 SWEEPS ?= embedded
 endif
 
+## LAUNCHER=slurm submits the runs as Slurm job arrays (`successrl sweep --launch slurm`,
+## options in SLURM_ARGS, e.g. SLURM_ARGS="--partition gpu --gpus-per-run 1 --time
+## 12:00:00") and renders nothing until they have all finished: run `make figures` again
+## then (it submits nothing twice, and resubmits runs that failed).
+LAUNCHER ?= local
+SLURM_ARGS ?=
+
 .PHONY: figures figures-tabular figures-deep
 figures: figures-tabular figures-deep
-	$(BIN) report $(RUNS) --out figures/report
+	@waiting=""; if [ "$(LAUNCHER)" = slurm ]; then \
+	  for s in $(SWEEPS); do \
+	    $(BIN) sweep configs/sweeps/$$s.toml --out $(RUNS)/$$s --status >/dev/null || waiting="$$waiting $$s"; \
+	  done; \
+	fi; \
+	if [ -n "$$waiting" ]; then \
+	  echo "make figures: the Slurm runs of$$waiting are not all finished (successrl sweep configs/sweeps/SPEC.toml --out $(RUNS)/SPEC --status); run make figures again when they are"; \
+	else \
+	  echo "$(BIN) report $(RUNS) --out figures/report"; $(BIN) report $(RUNS) --out figures/report; \
+	fi
 
 figures-tabular: build
 	for c in configs/tabular/*.toml; do $(BIN) ablate $$c || exit 1; done
 
 figures-deep: build $(if $(filter paper,$(SCALE)),setup)
 	for s in $(SWEEPS); do \
-	  $(BIN) sweep configs/sweeps/$$s.toml --run --jobs $(JOBS) --out $(RUNS)/$$s || exit 1; \
+	  if [ "$(LAUNCHER)" = slurm ]; then \
+	    $(BIN) sweep configs/sweeps/$$s.toml --launch slurm $(SLURM_ARGS) --out $(RUNS)/$$s || exit 1; \
+	  else \
+	    $(BIN) sweep configs/sweeps/$$s.toml --launch $(LAUNCHER) --jobs $(JOBS) --out $(RUNS)/$$s || exit 1; \
+	  fi; \
 	done
 
 clean:

@@ -153,3 +153,140 @@ fn a_sweep_runs_skips_finished_runs_resumes_longer_ones_and_labels_the_report() 
     );
     assert!(slow < fast, "the spec's column order: {header}");
 }
+
+fn sweep_with_path(args: &[&str], path_var: &str) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .arg("sweep")
+        .args(args)
+        .env("PATH", path_var)
+        .output()
+        .unwrap()
+}
+
+/// `--launch slurm --dry-run` prints the job-array script (one index per run of `--list`,
+/// throttled, requeue-able, USR1 before the time limit) and writes nothing; `--index I`
+/// trains run I here and `--status` reads it; bad input is one error line with status 2:
+/// no sbatch, Slurm options without Slurm, a bad time, a run that exists with another
+/// config.
+#[test]
+fn slurm_launches_print_their_script_and_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, out) = (dir.path().join("small.toml"), dir.path().join("runs"));
+    std::fs::write(&path, spec(100)).unwrap();
+    let (spec_arg, out_arg) = (path.to_str().unwrap(), out.to_str().unwrap());
+    let o = successrl(&[
+        "sweep",
+        spec_arg,
+        "--out",
+        out_arg,
+        "--launch",
+        "slurm",
+        "--dry-run",
+        "--partition",
+        "debug",
+        "--time",
+        "00:30:00",
+        "--max-parallel",
+        "2",
+        "--gpus-per-run",
+        "1",
+        "--sbatch-arg=--account=rl",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let script = stdout(&o);
+    for line in [
+        "#SBATCH --array=0-2%2",
+        "#SBATCH --partition=debug",
+        "#SBATCH --time=00:30:00",
+        "#SBATCH --gres=gpu:1",
+        "#SBATCH --account=rl",
+        "#SBATCH --requeue",
+        "#SBATCH --signal=B:USR1@180",
+    ] {
+        assert!(script.lines().any(|l| l == line), "{line}:\n{script}");
+    }
+    let list = stdout(&successrl(&["sweep", spec_arg, "--out", out_arg, "--list"]));
+    for (i, line) in list.lines().enumerate() {
+        let run = line.split('\t').nth(4).unwrap();
+        let abs = std::path::absolute(run).unwrap();
+        assert!(
+            script.contains(&format!("  [{i}]={}\n", abs.display())),
+            "{i} {run}:\n{script}"
+        );
+    }
+    assert!(
+        script.contains("--index \"$SLURM_ARRAY_TASK_ID\""),
+        "{script}"
+    );
+    assert!(!out.exists(), "a dry run writes nothing");
+
+    // Run 0 here, as an array task would; then the status of each run.
+    let o = successrl(&["sweep", spec_arg, "--out", out_arg, "--index", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = successrl(&["sweep", spec_arg, "--out", out_arg, "--status"]);
+    assert_eq!(o.status.code(), Some(1), "not all finished: {}", stderr(&o));
+    let status = stdout(&o);
+    let rows: Vec<&str> = status.lines().collect();
+    assert!(
+        rows[0].contains("finished") && rows[0].contains("step 100/100"),
+        "{status}"
+    );
+    assert!(
+        rows[1].contains("not submitted") && rows[1].contains("missing"),
+        "{status}"
+    );
+    assert_eq!(rows[3], "3 runs: 1 finished, 2 not submitted", "{status}");
+
+    let one_line = |o: &std::process::Output, key: &str| {
+        let e = stderr(o);
+        assert_eq!(o.status.code(), Some(2), "{key}: {e}");
+        assert_eq!(e.lines().count(), 1, "{key}: {e}");
+        assert!(e.contains(key), "{key}: {e}");
+    };
+    let no_slurm = dir.path().join("empty-bin");
+    std::fs::create_dir(&no_slurm).unwrap();
+    let o = sweep_with_path(
+        &[spec_arg, "--out", out_arg, "--launch", "slurm"],
+        no_slurm.to_str().unwrap(),
+    );
+    one_line(&o, "no `sbatch` on PATH");
+    let o = sweep_with_path(
+        &[spec_arg, "--out", out_arg, "--status"],
+        no_slurm.to_str().unwrap(),
+    );
+    assert_eq!(o.status.code(), Some(1), "no submission, no squeue needed");
+    for (extra, key) in [
+        (&["--run", "--partition", "gpu"][..], "--launch slurm"),
+        (
+            &["--launch", "slurm", "--dry-run", "--time", "1h"][..],
+            "--time 1h",
+        ),
+        (
+            &["--launch", "slurm", "--dry-run", "--time", "2"][..],
+            "--signal-before 180",
+        ),
+        (&["--index", "3"][..], "--index 3: the sweep has 3 runs"),
+    ] {
+        let mut args = vec![spec_arg, "--out", out_arg];
+        args.extend_from_slice(extra);
+        let mut all = vec!["sweep"];
+        all.extend(args);
+        one_line(&successrl(&all), key);
+    }
+    // The spec now gives run 0 another critic than the one it was trained with.
+    let other = spec(100).replace(
+        "set = [\"agent.learning_rate=1e-5\"]",
+        "set = [\"agent.learning_rate=1e-5\", \"agent.critic.width=32\"]",
+    );
+    std::fs::write(&path, other).unwrap();
+    let o = successrl(&[
+        "sweep",
+        spec_arg,
+        "--out",
+        out_arg,
+        "--launch",
+        "slurm",
+        "--dry-run",
+    ]);
+    one_line(&o, "slow/seed0: this run exists with another config");
+}

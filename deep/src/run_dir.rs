@@ -126,7 +126,7 @@ pub(crate) fn start_fresh(
 
 /// A resumed run must keep the agent it was started with (rule, networks, update); the
 /// `[train]` keys (e.g. a longer `total_steps`) may change.
-pub(crate) fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
+pub fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     let (saved, path) = read_config(out)?;
     match saved.agent.first_difference(&cfg.agent)? {
         None => Ok(()),

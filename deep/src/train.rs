@@ -20,6 +20,8 @@ use crate::env::bridge::{self, BridgeOptions, Render};
 use crate::env::{self, Environment};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay, Transition};
+/// Whether a run directory's stored agent is `cfg`'s (what `--resume` requires).
+pub use crate::run_dir::check_same_agent;
 use crate::run_dir::{
     append_metrics, read_config, read_state, resume_from, save_checkpoint, start_fresh, stop,
     truncate_metrics,

@@ -160,9 +160,14 @@ fn launch_slurm(spec: &Spec, text: &str, runs: &[Run], root: &Path, args: &Sweep
     }
     // One launcher at a time per sweep: two could both see a run as unsubmitted.
     let slurm_dir = root.join(slurm::SLURM_DIR);
-    fs::create_dir_all(&slurm_dir)
-        .map_err(|e| CliError::new(format!("{}: {e}", slurm_dir.display())))?;
-    let _lock = RunLock::acquire(&slurm_dir).map_err(CliError)?;
+    let _lock = match opts.dry_run {
+        true => None,
+        false => {
+            fs::create_dir_all(&slurm_dir)
+                .map_err(|e| CliError::new(format!("{}: {e}", slurm_dir.display())))?;
+            Some(RunLock::acquire(&slurm_dir).map_err(CliError)?)
+        }
+    };
     for run in runs
         .iter()
         .filter(|r| spec::state(r) != spec::State::Missing)
@@ -219,14 +224,16 @@ fn agrees_with_its_directory(run: &Run) -> Result<(), CliError> {
         .chain(run.args.iter().cloned())
         .chain(std::iter::once("--resume".into()));
     let parsed = TrainArgs::try_parse_from(args).map_err(|e| CliError::new(e.to_string()))?;
-    compose(&parsed).map(|_| ()).map_err(|e| {
-        CliError::new(format!(
-            "{}: this run exists with another config than the spec's ({}); give the sweep \
-             another --out, or remove the run",
-            run.out.display(),
-            e.0
-        ))
-    })
+    compose(&parsed)
+        .map_err(|e| e.0)
+        .and_then(|c| successrl_deep::train::check_same_agent(&run.out, &c.config))
+        .map_err(|e| {
+            CliError::new(format!(
+                "{}: this run exists with another config than the spec's ({e}); give the \
+                 sweep another --out, or remove the run",
+                run.out.display(),
+            ))
+        })
 }
 
 fn on_path(name: &str) -> bool {

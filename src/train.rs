@@ -158,7 +158,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     }
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     // SIGTERM (preemption), SIGUSR1 (Slurm's pre-timeout signal) and Ctrl-C checkpoint
-    // the run where it is and end it; a second SIGTERM or Ctrl-C ends it at once.
+    // the run where it is and end it; a second Ctrl-C ends it at once.
     stop_request::install().map_err(CliError)?;
     let total = config.train.total_steps;
     let t = &config.train;

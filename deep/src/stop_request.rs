@@ -3,8 +3,10 @@
 //! checkpoint where it is and exit, so that `--resume` (or a requeued Slurm job)
 //! continues it bit-identically. The training loops poll [`requested`] once per step; the
 //! handler only stores the signal's number (async-signal-safe, `signal-hook`). A second
-//! SIGINT or SIGTERM while the first is being served ends the process at once: the last
-//! complete checkpoint stays on disk (module `checkpoint`).
+//! Ctrl-C while the first is being served ends the process at once (the last complete
+//! checkpoint stays on disk, module `checkpoint`); repeated SIGTERMs do not, because a
+//! scheduler may deliver one to every process of a job and another through its batch
+//! script, and its SIGKILL after the grace time is the hard stop.
 
 use std::process::Command;
 use std::sync::Arc;
@@ -38,7 +40,7 @@ pub fn install() -> Result<(), String> {
             let f = flags();
             for sig in SIGNALS {
                 let err = |e: std::io::Error| format!("installing the {} handler: {e}", name(sig));
-                if sig != libc::SIGUSR1 {
+                if sig == libc::SIGINT {
                     // Registered first, so it sees the flag as an earlier signal left it:
                     // set means "stop now".
                     signal_hook::flag::register_conditional_shutdown(

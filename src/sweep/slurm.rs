@@ -330,15 +330,32 @@ pub fn script(runs: &[&Run], opts: &SlurmArgs, at: &ScriptPlaces) -> String {
 mkdir -p "$run" || exit 1
 echo "$(date -Is) task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} on $(hostname) (restart ${{SLURM_RESTART_COUNT:-0}})" >>"$run/train.log"
 
-# The run, its output in the run's train.log. It checkpoints and ends on SIGTERM (a
-# preemption or requeue: Slurm signals every process, then requeues the task) and on
-# SIGUSR1, which Slurm sends this shell before the time limit (--signal=B:USR1): then
-# the task requeues itself and, when it starts again, resumes from the checkpoint.
+# The run, its output in the run's train.log. It checkpoints and ends on SIGTERM, which
+# Slurm sends every process of the job on a preemption, requeue or cancel (and requeues
+# the task itself where it should), and on SIGUSR1, which Slurm sends this shell before
+# the time limit (--signal=B:USR1): passed on to the run, after which the task requeues
+# itself and, started again, resumes from the checkpoint. The traps only set a flag
+# (signals that arrive together can break a trap that does more, bash 5.2).
+stop=
+trap 'stop=USR1' USR1
+trap 'stop=TERM' TERM
 {exe} sweep {spec} --out {root} --index "$SLURM_ARRAY_TASK_ID" >>"$run/train.log" 2>&1 &
 child=$!
-trap 'kill -USR1 "$child"; wait "$child"; scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"; exit 0' USR1
-trap 'kill -TERM "$child" 2>/dev/null; wait "$child"; exit 143' TERM
+passed=
+while kill -0 "$child" 2>/dev/null; do
+  wait "$child"
+  if [ "$stop" = USR1 ] && [ -z "$passed" ]; then
+    kill -USR1 "$child" 2>/dev/null
+    passed=1
+  fi
+done
 wait "$child"
+status=$?
+if [ -n "$passed" ] && [ "$status" = 138 ]; then
+  scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"
+  exit 0
+fi
+exit "$status"
 "#,
         exe = q(at.exe),
         spec = q(at.spec),

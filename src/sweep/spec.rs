@@ -16,10 +16,14 @@ use successrl_deep::multitask::TaskSet;
 
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
 /// directory).
-pub const SHIPPED: [(&str, &str); 4] = [
+pub const SHIPPED: [(&str, &str); 5] = [
     (
         "embedded",
         include_str!("../../configs/sweeps/embedded.toml"),
+    ),
+    (
+        "reward-scale",
+        include_str!("../../configs/sweeps/reward-scale.toml"),
     ),
     (
         "paper-d4rl",
@@ -381,6 +385,7 @@ mod tests {
         assert_eq!(count("paper-exorl"), 72);
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
+        assert_eq!(count("reward-scale"), 63);
     }
 
     /// The column labels are exactly the paper's (Tables 4–6), in its order.

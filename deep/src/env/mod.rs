@@ -117,9 +117,12 @@ pub fn make_rendering(
     }
     no_options(name, options)?;
     match name.split_once('/') {
-        None if name == "pendulum" => Ok(Box::new(pendulum::Pendulum::new())),
+        None if let Some(variant) = pendulum::Variant::parse(name) => {
+            Ok(Box::new(pendulum::Pendulum::variant(name, variant?)))
+        }
         None => Err(format!(
-            "unknown environment `{name}` (available: pendulum, suite/task such as \
+            "unknown environment `{name}` (available: pendulum and its variants such as \
+             pendulum-m2-l0.5-r100, suite/task such as \
              d4rl/halfcheetah (`successrl tasks` lists them), gymnasium:ID or \
              python:MODULE:CLASS)"
         )),

@@ -2,6 +2,12 @@
 //! `−(θ² + 0.1 θ̇² + 0.001 u²)` with `θ` normalised to `[−π, π)`, torque `u ∈ [−2, 2]`,
 //! `θ̇` clipped to `[−8, 8]`, `dt = 0.05`, `g = 10`, `m = l = 1`, 200-step episodes, no
 //! terminal states. Initial state `θ ~ U(−π, π)`, `θ̇ ~ U(−1, 1)`.
+//!
+//! Variants ([`Variant`]) change the mass and length (Gymnasium's `m`, `l`: `θ̈ = 3g/(2l)
+//! sin θ + 3u/(m l²)`) and scale the reward and its bounds, so that one task can be posed
+//! at reward scales 10⁻² … 10² (the reward-scale experiment) and tasks of one multitask
+//! set can differ in dynamics and in scale (Section 1: a bounded-target critic is
+//! insensitive to the reward's scale).
 
 use super::{EnvSpec, Environment, Step};
 use rand::{Rng, SeedableRng};
@@ -19,8 +25,70 @@ const EPISODE: usize = 200;
 pub const WORST_REWARD: f64 =
     PI * PI + 0.1 * MAX_SPEED * MAX_SPEED + 0.001 * MAX_TORQUE * MAX_TORQUE;
 
+/// A pendulum's parameters, from its name: `pendulum` (m = l = 1, rewards as Gymnasium's)
+/// or `pendulum-` followed by `-`-separated `mM` (mass), `lL` (length) and `rS` (reward
+/// scale: every reward and both bounds × S), e.g. `pendulum-r100`, `pendulum-m2-l0.5-r0.01`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Variant {
+    pub mass: f64,
+    pub length: f64,
+    pub reward_scale: f64,
+}
+
+impl Default for Variant {
+    fn default() -> Self {
+        Self {
+            mass: 1.0,
+            length: 1.0,
+            reward_scale: 1.0,
+        }
+    }
+}
+
+impl Variant {
+    /// `None` where `name` is no pendulum's; an error names the bad part.
+    pub fn parse(name: &str) -> Option<Result<Self, String>> {
+        if name == "pendulum" {
+            return Some(Ok(Self::default()));
+        }
+        let rest = name.strip_prefix("pendulum-")?;
+        Some(Self::parse_parts(name, rest))
+    }
+
+    fn parse_parts(name: &str, rest: &str) -> Result<Self, String> {
+        let mut v = Self::default();
+        let mut seen = String::new();
+        for part in rest.split('-') {
+            let bad = || {
+                format!(
+                    "environment `{name}`: `{part}` is not mM, lL or rS with a positive \
+                     number (mass, length, reward scale; e.g. pendulum-m2-l0.5-r100)"
+                )
+            };
+            let mut chars = part.chars();
+            let key = chars.next().ok_or_else(bad)?;
+            let value: f64 = chars.as_str().parse().map_err(|_| bad())?;
+            if !(value.is_finite() && value > 0.0) {
+                return Err(bad());
+            }
+            if seen.contains(key) {
+                return Err(format!("environment `{name}`: `{key}` is given twice"));
+            }
+            seen.push(key);
+            match key {
+                'm' => v.mass = value,
+                'l' => v.length = value,
+                'r' => v.reward_scale = value,
+                _ => return Err(bad()),
+            }
+        }
+        Ok(v)
+    }
+}
+
 pub struct Pendulum {
     spec: EnvSpec,
+    variant: Variant,
     theta: f64,
     theta_dot: f64,
     t: usize,
@@ -35,17 +103,24 @@ impl Default for Pendulum {
 }
 
 impl Pendulum {
+    /// Gymnasium's `Pendulum-v1`.
     pub fn new() -> Self {
+        Self::variant("pendulum", Variant::default())
+    }
+
+    /// The pendulum `variant`, named `name`.
+    pub fn variant(name: &str, variant: Variant) -> Self {
         Self {
             spec: EnvSpec {
-                name: "pendulum".into(),
+                name: name.into(),
                 obs_dim: 3,
                 action_dim: 1,
-                reward_range: RewardRange::new(-WORST_REWARD, 0.0)
+                reward_range: RewardRange::new(-WORST_REWARD * variant.reward_scale, 0.0)
                     .expect("a non-empty reward range"),
                 max_episode_steps: EPISODE,
                 reports_success: false,
             },
+            variant,
             theta: 0.0,
             theta_dot: 0.0,
             t: 0,
@@ -58,14 +133,16 @@ impl Pendulum {
         let u = (action[0] as f64 * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE);
         let th = angle_normalize(self.theta);
         let cost = th * th + 0.1 * self.theta_dot * self.theta_dot + 0.001 * u * u;
-        let theta_dot = (self.theta_dot + (3.0 * G / 2.0 * self.theta.sin() + 3.0 * u) * DT)
+        let (m, l) = (self.variant.mass, self.variant.length);
+        let theta_dot = (self.theta_dot
+            + (3.0 * G / (2.0 * l) * self.theta.sin() + 3.0 / (m * l * l) * u) * DT)
             .clamp(-MAX_SPEED, MAX_SPEED);
         self.theta += theta_dot * DT;
         self.theta_dot = theta_dot;
         self.t += 1;
         Step {
             obs: self.obs(),
-            reward: -cost,
+            reward: -cost * self.variant.reward_scale,
             terminated: false,
             truncated: self.t >= EPISODE,
             success: false,
@@ -138,6 +215,47 @@ mod tests {
         assert!((env.theta - (1.0 + theta_dot * DT)).abs() < 1e-15);
         assert!((s.reward - -(1.0 + 0.001)).abs() < 1e-15);
         assert!(!s.terminated && !s.truncated);
+    }
+
+    #[test]
+    fn a_variant_scales_rewards_and_bounds_and_changes_the_dynamics() {
+        let v = Variant::parse("pendulum-m2-l0.5-r100").unwrap().unwrap();
+        assert_eq!((v.mass, v.length, v.reward_scale), (2.0, 0.5, 100.0));
+        let mut env = Pendulum::variant("pendulum-m2-l0.5-r100", v);
+        let range = env.spec().reward_range;
+        assert_eq!((range.lo, range.hi), (-100.0 * WORST_REWARD, 0.0));
+        env.restore(&[1.0, 0.0, 0.0]).unwrap();
+        let s = env.step(&[0.5]).unwrap(); // u = 1
+        let theta_dot = (3.0 * G / (2.0 * 0.5) * 1f64.sin() + 3.0 / (2.0 * 0.25)) * DT;
+        assert!((env.theta_dot - theta_dot).abs() < 1e-15);
+        assert!((s.reward - -100.0 * (1.0 + 0.001)).abs() < 1e-12);
+        // The same task at scale 1: the same trajectory, rewards ÷ 100.
+        let mut base = Pendulum::new();
+        let mut scaled = Pendulum::variant(
+            "pendulum-r100",
+            Variant::parse("pendulum-r100").unwrap().unwrap(),
+        );
+        base.reset(7).unwrap();
+        scaled.reset(7).unwrap();
+        for _ in 0..50 {
+            let (a, b) = (base.step(&[0.3]).unwrap(), scaled.step(&[0.3]).unwrap());
+            assert_eq!(a.obs, b.obs);
+            assert!((b.reward - 100.0 * a.reward).abs() <= 1e-12 * b.reward.abs().max(1.0));
+        }
+        assert_eq!(Variant::parse("pendulum"), Some(Ok(Variant::default())));
+        assert_eq!(Variant::parse("cartpole"), None);
+        for bad in [
+            "pendulum-",
+            "pendulum-x2",
+            "pendulum-m0",
+            "pendulum-r-1",
+            "pendulum-mnan",
+            "pendulum-m2-m3",
+            "pendulum-rinf",
+        ] {
+            let e = Variant::parse(bad).unwrap().unwrap_err();
+            assert!(e.contains(bad) && !e.contains('\n'), "{bad}: {e}");
+        }
     }
 
     #[test]

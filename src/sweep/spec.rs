@@ -22,8 +22,8 @@ pub const SHIPPED: [(&str, &str); 5] = [
         include_str!("../../configs/sweeps/embedded.toml"),
     ),
     (
-        "reward-scale",
-        include_str!("../../configs/sweeps/reward-scale.toml"),
+        "pendulum-reward-scale",
+        include_str!("../../configs/sweeps/pendulum-reward-scale.toml"),
     ),
     (
         "paper-d4rl",
@@ -385,7 +385,7 @@ mod tests {
         assert_eq!(count("paper-exorl"), 72);
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
-        assert_eq!(count("reward-scale"), 63);
+        assert_eq!(count("pendulum-reward-scale"), 63);
     }
 
     /// The column labels are exactly the paper's (Tables 4–6), in its order.

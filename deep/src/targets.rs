@@ -147,15 +147,29 @@ pub fn c51_n_step(
     let atoms = row((0..k).map(|i| i as f64), &device);
     let tz_atoms = (offset + discount * atoms.clone()).clamp(0.0, (k - 1) as f64);
     // w[b, j, i] = clip(1 − |Tz_j − z_i|/Δz, 0, 1); m[b, i] = Σ_j p[b, j] w[b, j, i].
-    let weights = (tz_atoms.unsqueeze_dim::<3>(2) - atoms.unsqueeze_dim::<3>(0))
-        .abs()
-        .neg()
-        .add_scalar(1.0)
-        .clamp(0.0, 1.0);
+    let weights = split_weights(tz_atoms.unsqueeze_dim::<3>(2) - atoms.unsqueeze_dim::<3>(0));
     next_probs
         .unsqueeze_dim::<3>(1)
         .matmul(weights)
         .squeeze_dim::<2>(1)
+}
+
+/// Two-hot encodings `[B, K]` of the targets `y` `[B]`: `y` clamped to `[lo, hi]` and
+/// split between its two neighbouring atoms, `m_i = clip(1 − |y − z_i|/Δz, 0, 1)`, so
+/// that `Σ_i m_i z_i = clip(y, lo, hi)`; as [`successrl_tabular::targets::two_hot`] (the
+/// C51 projection of a point mass, without C51's `[B, K, K]` weights).
+pub fn two_hot(y: Tensor<1>, support: CategoricalSupport) -> Tensor<2> {
+    let (dz, k) = (support.delta(), support.atoms);
+    let device = y.device();
+    // In atom units from the support's centre (half the magnitude from its end, so half
+    // the f32 rounding): clamping y to [lo, hi] is clamping (y − c)/Δz to ±(K−1)/2.
+    let half = (k - 1) as f64 / 2.0;
+    let at = y
+        .sub_scalar((support.lo + support.hi) / 2.0)
+        .div_scalar(dz)
+        .clamp(-half, half)
+        .unsqueeze_dim::<2>(1);
+    split_weights(at - row((0..k).map(|i| i as f64 - half), &device))
 }
 
 /// The moment-matched Beta targets of Section 4.6, one entry per row (fields as in
@@ -220,6 +234,12 @@ pub fn beta_target(
         var,
         nu,
     }
+}
+
+/// `clip(1 − |d|, 0, 1)` elementwise, `d` a point's offset from an atom in atom units: the
+/// share of the point's mass that atom gets (C51's projection, two-hot).
+fn split_weights<const D: usize>(offset: Tensor<D>) -> Tensor<D> {
+    offset.abs().neg().add_scalar(1.0).clamp(0.0, 1.0)
 }
 
 fn is_terminal(terminal: Tensor<1>) -> Tensor<1, Bool> {

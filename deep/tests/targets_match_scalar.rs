@@ -6,8 +6,8 @@
 //! Tolerance: 1e-5 absolute; for the Beta concentrations `ν*, α*, β*`, which reach
 //! ~1/(1−γ), 1e-5 relative to `max(1, |scalar|)`.
 //! Batches include terminal rows (whose next-state inputs are NaN: they must be ignored),
-//! rewards exactly at the bounds, targets outside the value support, and `n`-step segments
-//! cut by terminals (whose padding rewards are NaN).
+//! rewards exactly at the bounds, targets outside the value support (HL-Gauss, two-hot),
+//! and `n`-step segments cut by terminals (whose padding rewards are NaN).
 
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
@@ -357,6 +357,52 @@ fn c51_projections_match() {
                 })
                 .collect();
             assert_close("c51_n_step", &got, &want, TOL, absolute);
+        }
+    }
+}
+
+#[test]
+fn two_hot_encodings_match() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let supports = [
+        CategoricalSupport::new(-10.0, 10.0, 51).unwrap(),
+        CategoricalSupport::new(-3.0, 17.0, 21).unwrap(),
+        CategoricalSupport::new(0.0, 1.0, 2).unwrap(),
+        // MT80's 204 atoms on Pendulum's value range [−16.27, 0]/(1 − 0.99): positions
+        // up to 203 atoms, where f32 rounding is largest.
+        CategoricalSupport::new(-1627.3, 0.0, 204).unwrap(),
+    ];
+    for support in supports {
+        let (span, k) = (support.hi - support.lo, support.atoms);
+        // A fifth of the rows outside the support (clipped to the end atoms), some exactly
+        // at its ends, some exactly on an interior atom.
+        let y: Vec<f32> = (0..ROWS)
+            .map(|b| match b % 10 {
+                0 => support.lo - rng.random_range(0.0..span),
+                1 => support.hi + rng.random_range(0.0..1e3),
+                2 => support.lo,
+                3 => support.hi,
+                4 => support.atom(rng.random_range(0..k)),
+                _ => rng.random_range(support.lo..support.hi),
+            } as f32)
+            .collect();
+        let got = read(tensor::two_hot(t1(&y), support));
+        let want: Vec<f64> = y
+            .iter()
+            .flat_map(|&y| scalar::two_hot(y.into(), support))
+            .collect();
+        assert_close("two_hot", &got, &want, TOL, absolute);
+        // Rows outside the support put all their mass on the nearer end atom.
+        for (b, row) in got.chunks(k).enumerate() {
+            let end = match b % 10 {
+                0 => Some(0),
+                1 => Some(k - 1),
+                _ => None,
+            };
+            if let Some(end) = end {
+                let one_hot: Vec<f64> = (0..k).map(|i| f64::from(u8::from(i == end))).collect();
+                assert_eq!(row, one_hot.as_slice(), "row {b}: y = {}", y[b]);
+            }
         }
     }
 }

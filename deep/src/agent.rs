@@ -90,11 +90,13 @@ pub struct Agent {
     capture: Capture,
 }
 
-/// The value-learning rules a deep agent trains with (`agent.rule`), in the paper's order.
-pub const RULES: [&str; 6] = [
+/// The value-learning rules a deep agent trains with (`agent.rule`), in the paper's order;
+/// two-hot, the lossless-binning control of Section 5.4, beside the binned rules.
+pub const RULES: [&str; 7] = [
     "td",
     "hl-gauss",
     "c51",
+    "two-hot",
     "psplus",
     "psplus-log",
     "psplus-beta",
@@ -126,7 +128,7 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
             support: CategoricalSupport::new(lo, hi, config.bins)
                 .map_err(|e| bad(e.to_string()))?,
         },
-        // Parsed like the others; `Head::new` is the one place that refuses it.
+        // The atoms span HL-Gauss's range: the same [lo, hi], `bins` points on it.
         "two-hot" => Rule::TwoHot {
             support: CategoricalSupport::new(lo, hi, config.bins)
                 .map_err(|e| bad(e.to_string()))?,
@@ -138,7 +140,7 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
             return Err(format!("unknown rule `{other}` ({})", RULES.join(", ")));
         }
     };
-    Head::new(rule, ctx)
+    Ok(Head::new(rule, ctx))
 }
 
 impl Agent {

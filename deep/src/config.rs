@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AgentConfig {
-    /// `td`, `hl-gauss`, `c51`, `psplus`, `psplus-log` or `psplus-beta`.
+    /// `td`, `hl-gauss`, `c51`, `two-hot`, `psplus`, `psplus-log` or `psplus-beta`.
     pub rule: String,
     /// Discount γ.
     pub gamma: f64,
@@ -20,11 +20,11 @@ pub struct AgentConfig {
     pub critics: usize,
     pub actor: MlpShape,
     pub critic: MlpShape,
-    /// Bins of HL-Gauss and C51.
+    /// Bins of HL-Gauss, atoms of C51 and two-hot.
     pub bins: usize,
     /// HL-Gauss σ as a multiple of the bin width (0.75, Farebrother et al. 2024).
     pub hl_gauss_sigma_ratio: f64,
-    /// `[lo, hi]` of the HL-Gauss/C51 return support; absent: the value range
+    /// `[lo, hi]` of the HL-Gauss/C51/two-hot return support; absent: the value range
     /// `[−R₋, R₊]/(1 − γ)` of the environment's reward bounds.
     pub value_support: Option<[f64; 2]>,
     /// β-KL target concentration floor ν_floor (Section 4.6).
@@ -458,7 +458,7 @@ fn memory_estimate(c: &Config, obs_dim: usize, action_dim: usize) -> Option<u128
         ))
     };
     let critic_out = match a.rule.as_str() {
-        "hl-gauss" | "c51" => a.bins,
+        "hl-gauss" | "c51" | "two-hot" => a.bins,
         _ => 2,
     };
     let (actor_w, actor_units) = mlp(obs_dim, 2 * action_dim, a.actor)?;

@@ -6,7 +6,9 @@
 //! deep learners.
 
 use crate::losses::{bce_with_logit, beta_kl, cross_entropy_logits, mse};
-use crate::targets::{beta_target, c51_n_step, hl_gauss_project, psplus_n_step, td_n_step};
+use crate::targets::{
+    beta_target, c51_n_step, hl_gauss_project, psplus_n_step, td_n_step, two_hot,
+};
 use burn::tensor::Tensor;
 use burn::tensor::activation::{log_sigmoid, sigmoid, softmax, softplus};
 pub use successrl_tabular::learners::rule::{BETA_PARAM_MIN, Ctx, Rule};
@@ -28,7 +30,7 @@ pub struct Segments {
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Next {
-    /// `V̄(s')` (TD, HL-Gauss) or `P̄(s⁺|s')` (Ps⁺).
+    /// `V̄(s')` (TD, HL-Gauss, two-hot) or `P̄(s⁺|s')` (Ps⁺).
     Scalar(Tensor<1>),
     /// Atom probabilities `[B, K]` (C51).
     Probs(Tensor<2>),
@@ -60,12 +62,9 @@ pub struct Head {
 }
 
 impl Head {
-    /// Rules that have a deep head (two-hot is a tabular-only teaching rule).
-    pub fn new(rule: Rule, ctx: Ctx) -> Result<Self, String> {
-        match rule {
-            Rule::TwoHot { .. } => Err("the two-hot rule is tabular-only".into()),
-            _ => Ok(Self { rule, ctx }),
-        }
+    /// Every rule has a deep head.
+    pub fn new(rule: Rule, ctx: Ctx) -> Self {
+        Self { rule, ctx }
     }
 
     /// Raw outputs per `(s, a)`.
@@ -106,7 +105,7 @@ impl Head {
     }
 
     /// What the actor ascends (Appendix A.2): `σ(z)` (Ps⁺), `log σ(z)` (Ps⁺ (log)), the
-    /// Beta mean (β-KL), the value (TD, HL-Gauss, C51).
+    /// Beta mean (β-KL), the value (TD and the categorical rules).
     pub fn actor_readout(&self, out: Tensor<2>) -> Tensor<1> {
         match self.rule {
             Rule::PsPlus | Rule::BetaKl { .. } => self.success(out),
@@ -118,9 +117,11 @@ impl Head {
     /// One member's next-state quantity from its outputs at `(s', a')`.
     pub fn next(&self, out: Tensor<2>) -> Next {
         match self.rule {
-            Rule::Td | Rule::HlGauss { .. } => Next::Scalar(self.value(out)),
+            // Two-hot bootstraps from the expected value, as HL-Gauss: it encodes a
+            // scalar TD target (the lossless-binning control of Section 5.4).
+            Rule::Td | Rule::HlGauss { .. } | Rule::TwoHot { .. } => Next::Scalar(self.value(out)),
             Rule::PsPlus | Rule::PsPlusLog => Next::Scalar(self.success(out)),
-            Rule::C51 { .. } | Rule::TwoHot { .. } => Next::Probs(softmax(out, 1)),
+            Rule::C51 { .. } => Next::Probs(softmax(out, 1)),
             Rule::BetaKl { .. } => {
                 let (a, b) = beta_params(out);
                 let total = a.clone() + b.clone();
@@ -180,6 +181,10 @@ impl Head {
                 td_n_step(rewards, mask, terminal, v, gamma),
                 support,
                 sigma,
+            )),
+            (Rule::TwoHot { support }, Next::Scalar(v)) => Target::Probs(two_hot(
+                td_n_step(rewards, mask, terminal, v, gamma),
+                support,
             )),
             (Rule::C51 { support }, Next::Probs(p)) => {
                 Target::Probs(c51_n_step(rewards, mask, terminal, p, gamma, support))

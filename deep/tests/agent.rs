@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use successrl_deep::agent::{Agent, RULES, UpdateStats, resolve_rule};
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
-use successrl_deep::heads::{Segments, Target};
+use successrl_deep::heads::{Rule, Segments, Target};
 use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
 use successrl_deep::params::{NamedTensor, first_non_finite, load, snapshot};
 use successrl_deep::replay::{Replay, Transition};
@@ -395,9 +395,77 @@ fn beta_rule_refuses_n_step_targets() {
 fn unknown_rules_are_named() {
     let spec = Pendulum::new().spec().clone();
     let err = resolve_rule(&small_config("q-learning").agent, &spec).unwrap_err();
-    assert!(err.contains("q-learning"), "{err}");
-    let err = resolve_rule(&small_config("two-hot").agent, &spec).unwrap_err();
-    assert!(err.contains("tabular-only"), "{err}");
+    assert!(
+        err.contains("q-learning") && err.contains("two-hot"),
+        "{err}"
+    );
+}
+
+/// The two-hot critic (Section 5.4's lossless-binning control): its atoms span the range
+/// HL-Gauss bins (the value range `[−R₋, R₊]/(1 − γ)`), the critic has `agent.bins`
+/// outputs, and the value readout is `Σ_k p_k z_k`, `p = softmax` of the outputs, here
+/// computed in f64 from the reward bounds alone.
+#[test]
+fn two_hot_reads_out_the_expected_atom() {
+    let spec = Pendulum::new().spec().clone();
+    let config = small_config("two-hot");
+    let mut hl = config.clone();
+    hl.agent.rule = "hl-gauss".into();
+    let (lo, hi) = match resolve_rule(&hl.agent, &spec).unwrap().rule {
+        Rule::HlGauss { support, .. } => (support.lo, support.hi),
+        other => panic!("{other:?}"),
+    };
+    let (gamma, bins) = (config.agent.gamma, config.agent.bins);
+    let want = [spec.reward_range.lo, spec.reward_range.hi].map(|r| r / (1.0 - gamma));
+    assert_eq!([lo, hi], want);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+    match agent.head.rule {
+        Rule::TwoHot { support } => assert_eq!((support.lo, support.hi), (lo, hi)),
+        other => panic!("{other:?}"),
+    }
+    let rows = 64;
+    let draw = |n: usize, scale: f32, rng: &mut ChaCha8Rng| {
+        let v: Vec<f32> = (0..rows * n)
+            .map(|_| scale * rng.random_range(-1.0f32..1.0))
+            .collect();
+        Tensor::<2>::from_data(TensorData::new(v, [rows, n]), &agent.train_device)
+    };
+    let (obs, action) = (
+        draw(spec.obs_dim, 1.0, &mut rng),
+        draw(spec.action_dim, 1.0, &mut rng),
+    );
+    let out = agent.online.critic.forward(obs, action);
+    assert_eq!(out[0].dims(), [rows, bins]);
+    // Logits in ±4, every 4th row peaked at one atom (its readout near that atom).
+    let mut logits: Vec<f32> = draw(bins, 4.0, &mut rng)
+        .into_data()
+        .try_into_vec()
+        .unwrap();
+    for (b, row) in logits.chunks_mut(bins).enumerate().step_by(4) {
+        row[(b * 7) % bins] += 20.0;
+    }
+    let out = Tensor::<2>::from_data(TensorData::new(logits.clone(), [rows, bins]), &agent.device);
+    let got: Vec<f32> = agent.head.value(out).into_data().try_into_vec().unwrap();
+    let atom = |k: usize| lo + k as f64 * (hi - lo) / (bins - 1) as f64;
+    for (b, (row, v)) in logits.chunks(bins).zip(&got).enumerate() {
+        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let w: Vec<f64> = row.iter().map(|&z| f64::from(z - max).exp()).collect();
+        let total: f64 = w.iter().sum();
+        let expected: f64 = w.iter().enumerate().map(|(k, w)| w / total * atom(k)).sum();
+        let err = (f64::from(*v) - expected).abs();
+        assert!(
+            err <= 1e-5 * (hi - lo),
+            "row {b}: readout {v}, Σ p_k z_k = {expected}"
+        );
+        if b % 4 == 0 {
+            let peak = atom((b * 7) % bins);
+            assert!(
+                (expected - peak).abs() < 1e-3 * (hi - lo),
+                "row {b}: {expected} vs {peak}"
+            );
+        }
+    }
 }
 
 #[test]

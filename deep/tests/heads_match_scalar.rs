@@ -39,6 +39,9 @@ fn rules() -> Vec<Rule> {
         Rule::C51 {
             support: CategoricalSupport::new(lo, hi, 51).unwrap(),
         },
+        Rule::TwoHot {
+            support: CategoricalSupport::new(lo, hi, 51).unwrap(),
+        },
         Rule::BetaKl { nu_floor: 4.0 },
     ]
 }
@@ -110,7 +113,7 @@ fn value_scale() -> f64 {
 fn readouts_match() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for rule in rules() {
-        let head = Head::new(rule, ctx()).unwrap();
+        let head = Head::new(rule, ctx());
         let out = outputs(rule, &mut rng);
         let o = || t2(&out, &device());
         let rows = || out.iter().map(|r| widen(r));
@@ -179,7 +182,7 @@ fn segments(reward: &[f32], terminal: &[bool]) -> Segments {
 fn ensemble_targets_match() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     for rule in rules() {
-        let head = Head::new(rule, ctx()).unwrap();
+        let head = Head::new(rule, ctx());
         let (a, b) = (outputs(rule, &mut rng), outputs(rule, &mut rng));
         let (reward, terminal) = transitions(&mut rng);
         let next = Head::aggregate(vec![
@@ -250,7 +253,7 @@ fn losses_and_gradients_match() {
     let mut rng = ChaCha8Rng::seed_from_u64(13);
     let ad = device().autodiff();
     for rule in rules() {
-        let head = Head::new(rule, ctx()).unwrap();
+        let head = Head::new(rule, ctx());
         let (a, b) = (outputs(rule, &mut rng), outputs(rule, &mut rng));
         let (reward, terminal) = transitions(&mut rng);
         let want = scalar_targets(rule, [&a, &b], &reward, &terminal);

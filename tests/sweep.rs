@@ -78,6 +78,32 @@ fn bad_specs_are_one_error_line_naming_the_key() {
     assert!(stderr(&o).contains("paper-d4rl"), "{}", stderr(&o));
 }
 
+/// `bins` is a setting of the three binned rules, two-hot included; the other rules
+/// refuse it.
+#[test]
+fn two_hot_agents_take_bins() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("two-hot.toml");
+    let base = "suite = \"native\"\ntasks = [\"pendulum\"]\npreset = \"pendulum\"\n\
+                seeds = 1\nout = \"runs/x\"\n[[agents]]\nlabel = \"Two-hot (101 bins)\"\n\
+                name = \"two-hot-101\"\nrule = \"two-hot\"\nbins = 101\n";
+    std::fs::write(&path, base).unwrap();
+    let o = successrl(&["sweep", path.to_str().unwrap(), "--list"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let list = stdout(&o);
+    assert!(
+        list.starts_with("native\tpendulum\tTwo-hot (101 bins)\t0\t")
+            && list.contains("successrl train --rule two-hot ")
+            && list.trim_end().ends_with(" agent.bins=101"),
+        "{list}"
+    );
+    std::fs::write(&path, base.replace("\"two-hot\"", "\"psplus\"")).unwrap();
+    let o = successrl(&["sweep", path.to_str().unwrap(), "--list"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("agents[0]") && e.contains(".bins"), "{e}");
+}
+
 fn spec(steps: usize) -> String {
     format!(
         "suite = \"native\"\ntasks = [\"pendulum\"]\npreset = \"pendulum\"\nsteps = {steps}\n\

@@ -72,6 +72,57 @@ fn a_run_writes_metrics_and_checkpoints_and_resumes() {
     assert_eq!(metric_rows(dir.path()), 3);
 }
 
+/// The two-hot rule (the lossless-binning control of Section 5.4) through the CLI: a
+/// short Pendulum run with 21 atoms, its metrics finite with the mean value readout inside
+/// the support `[−R₋, R₊]/(1 − γ)`, and the report names its column by rule and atoms.
+#[test]
+fn a_two_hot_run_trains_and_is_named_in_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = train(dir.path(), "two-hot", "200", &["--set", "agent.bins=21"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let config = std::fs::read_to_string(dir.path().join("run/config.toml")).unwrap();
+    assert!(
+        config.contains("rule = \"two-hot\"") && config.contains("bins = 21"),
+        "{config}"
+    );
+    let csv = std::fs::read_to_string(dir.path().join("run/metrics.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (loss, value) = (column("critic_loss"), column("value"));
+    // Pendulum's rewards lie in [−WORST_REWARD, 0].
+    let gamma = successrl_deep::config::Config::preset("pendulum")
+        .unwrap()
+        .agent
+        .gamma;
+    let lo = -successrl_deep::env::pendulum::WORST_REWARD / (1.0 - gamma);
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    for row in &rows {
+        assert!(row[loss].is_finite() && row[loss] > 0.0, "{csv}");
+        assert!(row[value] >= lo && row[value] <= 0.0, "{csv}");
+    }
+    let report = dir.path().join("report");
+    let o = successrl(&[
+        "report",
+        dir.path().join("run").to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+        "--resamples",
+        "200",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(report.join("table-pendulum.md")).unwrap();
+    assert!(table.contains("| Two-hot (21 bins) |"), "{table}");
+}
+
 #[test]
 fn bad_input_is_one_error_line() {
     let dir = tempfile::tempdir().unwrap();

@@ -68,9 +68,10 @@ impl Agent {
             "td" => (0, "TD".to_string()),
             "hl-gauss" => (1, format!("HL-Gauss ({} bins)", a.bins)),
             "c51" => (2, format!("Distributional ({} bins)", a.bins)),
-            "psplus" => (3, "Ps⁺".to_string()),
-            "psplus-log" => (4, "Ps⁺ (log)".to_string()),
-            "psplus-beta" => (5, format!("Ps⁺ β-KL (ν={})", a.nu_floor)),
+            "two-hot" => (3, format!("Two-hot ({} bins)", a.bins)),
+            "psplus" => (4, "Ps⁺".to_string()),
+            "psplus-log" => (5, "Ps⁺ (log)".to_string()),
+            "psplus-beta" => (6, format!("Ps⁺ β-KL (ν={})", a.nu_floor)),
             other => return Err(format!("rule `{other}` has no column in the report")),
         };
         Ok(Self::new(OUTSIDE_A_SWEEP + rank, label, config))
@@ -83,7 +84,7 @@ impl Agent {
 
     fn new(order: usize, label: String, config: &Config) -> Self {
         let a = &config.agent;
-        let binned = matches!(a.rule.as_str(), "hl-gauss" | "c51");
+        let binned = matches!(a.rule.as_str(), "hl-gauss" | "c51" | "two-hot");
         Self {
             order,
             bins: if binned { a.bins } else { 0 },

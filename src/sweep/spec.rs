@@ -82,7 +82,7 @@ pub struct AgentSpec {
     /// Directory name of its runs (`hl-gauss-51`).
     pub name: String,
     pub rule: String,
-    /// Bins of hl-gauss and c51.
+    /// Bins of hl-gauss, c51 and two-hot.
     pub bins: Option<usize>,
     /// ν floor of psplus-beta.
     pub nu_floor: Option<f64>,
@@ -216,8 +216,10 @@ impl Spec {
                     RULES.join(", ")
                 ));
             }
-            if a.bins.is_some() && !matches!(a.rule.as_str(), "hl-gauss" | "c51") {
-                return Err(format!("{here}.bins: only hl-gauss and c51 have bins"));
+            if a.bins.is_some() && !matches!(a.rule.as_str(), "hl-gauss" | "c51" | "two-hot") {
+                return Err(format!(
+                    "{here}.bins: only hl-gauss, c51 and two-hot have bins"
+                ));
             }
             if a.nu_floor.is_some() && a.rule != "psplus-beta" {
                 return Err(format!("{here}.nu_floor: only psplus-beta has a ν floor"));

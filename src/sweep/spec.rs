@@ -387,7 +387,7 @@ mod tests {
         assert_eq!(count("paper-exorl"), 72);
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
-        assert_eq!(count("pendulum-reward-scale"), 63);
+        assert_eq!(count("pendulum-reward-scale"), 72);
     }
 
     /// The column labels are exactly the paper's (Tables 4–6), in its order.

@@ -634,6 +634,55 @@ impl Agent {
         to_vec(self.actor.valid().sample(x, noise, mask.as_ref()).action)
     }
 
+    /// The online critics' success probability `P̂(s⁺|s, a)` at each row of `obs`
+    /// `[rows × O]` and `actions` `[rows × A]` of `task` (a one-seed agent): each member's
+    /// [`Head::success`] (Theorem 4.4 for the value critics), averaged over the ensemble as
+    /// the targets average it (Appendix A.2; for every rule the mean of the members'
+    /// success equals the success readout of their aggregated next-state quantity).
+    /// Padded action dimensions reach the critic as zeros, as in the update.
+    pub fn critic_success(&self, obs: &[f32], actions: &[f32], task: u32) -> Vec<f64> {
+        assert_eq!(self.seeds, 1, "a population of agents has no single critic");
+        let a = self.action_dim;
+        let rows = actions.len() / a;
+        assert_eq!(
+            actions.len(),
+            rows * a,
+            "actions are rows of the action width"
+        );
+        if rows == 0 {
+            return Vec::new();
+        }
+        let x = Tensor::<2>::from_data(
+            TensorData::new(obs.to_vec(), [rows, obs.len() / rows]),
+            &self.device,
+        );
+        let tasks = Tensor::<1, Int>::from_data(
+            TensorData::new(vec![task as i64; rows], [rows]),
+            &self.device,
+        );
+        let x = self.inputs(x, &tasks, false).inner();
+        let mut action =
+            Tensor::<2>::from_data(TensorData::new(actions.to_vec(), [rows, a]), &self.device);
+        if let Some(mask) = self.task_mask(task) {
+            action = action * mask.repeat_dim(0, rows);
+        }
+        let members = self.online.critic.valid().forward(x, action);
+        let n = members.len() as f64;
+        let mean = members
+            .into_iter()
+            .map(|out| self.head.success(out))
+            .reduce(|a, b| a + b)
+            .expect("an ensemble has members")
+            .div_scalar(n);
+        mean.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("float tensors read back as f32")
+            .into_iter()
+            .map(f64::from)
+            .collect()
+    }
+
     /// `[1, A]`: the action mask of `task`, if the agent has masks.
     fn task_mask(&self, task: u32) -> Option<Tensor<2>> {
         let a = self.action_dim;

@@ -15,11 +15,13 @@
 //! (atomic replacement, checksums, fault injection), [`export`] the actor as safetensors;
 //! `run_dir` a run directory's files, [`sinks`] the metrics' TensorBoard and W&B copies;
 //! [`lock`] one writer per run directory; [`stop_request`] checkpoint-and-exit on SIGTERM,
-//! SIGUSR1 and SIGINT; [`platform`] what a CPU run's bytes depend on.
+//! SIGUSR1 and SIGINT; [`platform`] what a CPU run's bytes depend on; [`calibration`] a
+//! trained critic's success predictions against Monte Carlo targets of its own rollouts.
 
 pub mod actor;
 pub mod agent;
 pub mod backend;
+pub mod calibration;
 pub mod capture;
 pub mod checkpoint;
 pub mod config;

@@ -12,6 +12,7 @@ mod bench_sample;
 mod bench_tabular;
 mod bench_update;
 mod beta_plot;
+mod calibrate;
 mod data;
 mod error;
 mod generate;
@@ -93,6 +94,9 @@ enum Command {
     Tasks(tasks::TasksArgs),
     /// Tables 4–6 and Figures 2–4 (bootstrap CIs) from a directory of training runs.
     Report(report::ReportArgs),
+    /// A run's critic as success probabilities against Monte Carlo targets of its own
+    /// rollouts: bias, RMSE, reliability diagram, expected calibration error.
+    Calibrate(calibrate::CalibrateArgs),
     /// Write a Garnet or grid-world MDP as MDP JSON.
     Generate(generate::GenerateArgs),
     /// Figures: learning curves of any runs, and the β-KL targets (no run needed).
@@ -136,6 +140,7 @@ fn main() -> ExitCode {
         Command::Data(cmd) => data::run(&cmd),
         Command::Tasks(args) => tasks::run(&args),
         Command::Report(args) => report::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Generate(args) => generate::run(&args),
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Plot(PlotCommand::Runs(args)) => plot_runs::run(&args),

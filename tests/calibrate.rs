@@ -1,9 +1,9 @@
 //! `successrl calibrate RUN` end to end: on short Pendulum runs (a Ps⁺ critic, whose
 //! predictions are probabilities, and a TD critic, whose Theorem 4.4 image may leave
-//! `[0, 1]`), a simulator task through the bridge and a two-task MT80 run, the rows,
-//! summary and reliability diagram are written and agree with each other; a seed repeats
-//! a calibration; bad input is one `error:` line with exit status 2 that writes nothing.
-
+//! `[0, 1]`), an own environment that both terminates and truncates, a simulator task
+//! through the bridge and a two-task MT80 run, the rows, summary and reliability diagram
+//! are written and agree with each other; a seed repeats a calibration; bad input is one
+//! `error:` line with exit status 2 that writes nothing.
 mod common;
 use common::{stderr, stdout, successrl};
 use serde_json::Value;
@@ -249,6 +249,107 @@ fn a_suite_task_is_calibrated_through_the_bridge() {
     // 500-step episodes, rows at t = 0, 25, …, 475.
     assert_eq!(csv.len(), 2 * 20);
     check_summary(&s["overall"], &csv, None);
+}
+
+/// Reward −½ in `[−1, 0]` at every step; every other episode terminates after 5 steps,
+/// the others run into the 8-step time limit.
+const ENDS_ENV: &str = r#"
+import gymnasium as gym
+import numpy as np
+
+
+class Ends(gym.Env):
+    """Reward −½ at every step; every other episode terminates after 5 steps, the others
+    run into the 8-step time limit."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.resets = 0
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.resets += 1
+        self.t = 0
+        self.x = float(self.np_random.uniform(-1, 1))
+        return np.array([self.x, 0.0], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        self.x += 0.1 * float(action[0])
+        ends = self.resets % 2 == 0 and self.t == 5
+        return np.array([self.x, self.t / 8], np.float32), -0.5, ends, False, {}
+
+
+gym.register("Ends-v0", entry_point=Ends, max_episode_steps=8)
+"#;
+
+/// An own environment (`gymnasium:ID` with its module and range from run.json), whose
+/// constant reward makes every target exact: `p(−½) = ½` and a terminal state's
+/// `R₋/(R₋+R₊) = 1` give `G_t = ½(1 − γ^{5−t}) + γ^{5−t}` after a termination; after the
+/// time limit `G_t = ½(1 − w) + w·tail` with `w = γ^{8−t}`, one tail per episode.
+#[test]
+fn an_own_environment_gets_the_terminal_and_the_truncated_tails() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("ends_env.py"), ENDS_ENV).unwrap();
+    std::fs::write(dir.path().join("small.toml"), SMALL).unwrap();
+    let run_in = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+            .args(args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    };
+    run_in(&[
+        "train",
+        "--rule",
+        "td",
+        "--env",
+        "gymnasium:Ends-v0",
+        "--env-module",
+        "ends_env",
+        "--reward-range=-1,0",
+        "--steps",
+        "40",
+        "--config",
+        "small.toml",
+        "--out",
+        "run",
+        "train.random_steps=20",
+        "train.eval_every=40",
+        "train.checkpoint_every=40",
+    ]);
+    run_in(&["calibrate", "run", "--episodes", "4"]);
+    let out = dir.path().join("run/calibration");
+    let s = summary(&out);
+    let gamma = num(&s, "gamma");
+    assert_eq!(num(&s["overall"], "terminated_episodes"), 2.0);
+    let text = std::fs::read_to_string(out.join("calibration.csv")).unwrap();
+    let mut tails: Vec<Vec<f64>> = vec![Vec::new(); 4];
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (e, t): (usize, i32) = (f[1].parse().unwrap(), f[2].parse().unwrap());
+        let (g, w): (f64, f64) = (f[4].parse().unwrap(), f[5].parse().unwrap());
+        if f[6] == "1" {
+            let d = gamma.powi(5 - t);
+            assert!((g - (0.5 * (1.0 - d) + d)).abs() < 1e-12, "{line}");
+            assert_eq!(w, 0.0, "{line}");
+        } else {
+            assert!((w - gamma.powi(8 - t)).abs() < 1e-12, "{line}");
+            tails[e].push((g - 0.5 * (1.0 - w)) / w);
+        }
+    }
+    let truncated: Vec<&Vec<f64>> = tails.iter().filter(|t| !t.is_empty()).collect();
+    assert_eq!(truncated.len(), 2);
+    for t in truncated {
+        assert_eq!(t.len(), 8);
+        assert!(
+            t.iter().all(|x| (x - t[0]).abs() < 1e-9),
+            "one tail per episode: {t:?}"
+        );
+    }
+    check_summary(&s["overall"], &rows(&out), None);
 }
 
 /// A two-task MT80 run (offline on synthetic data): one environment per task, a summary

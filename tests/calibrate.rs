@@ -4,6 +4,7 @@
 //! through the bridge and a two-task MT80 run, the rows, summary and reliability diagram
 //! are written and agree with each other; a seed repeats a calibration; bad input is one
 //! `error:` line with exit status 2 that writes nothing.
+
 mod common;
 use common::{stderr, stdout, successrl};
 use serde_json::Value;

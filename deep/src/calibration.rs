@@ -220,7 +220,7 @@ pub struct Calibration {
     pub per_task: Vec<Summary>,
 }
 
-/// A task to roll out: its environment and the agent's task index.
+/// A task to roll out (the agent's task index is its position in [`Loaded::tasks`]).
 #[derive(Clone, Debug)]
 pub struct TaskEnv {
     pub name: String,

@@ -38,6 +38,10 @@ pub struct CalibrateArgs {
     /// Bins of the reliability diagram over [0, 1].
     #[arg(long, default_value_t = 10, value_name = "K")]
     bins: usize,
+    /// Keep only the steps whose Monte Carlo target takes at most this weight (γ^(T−t))
+    /// from the critic's own tail at a time limit; 1 keeps every step.
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    max_tail_weight: f64,
     /// Compute backend (flex is the CPU).
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -60,6 +64,7 @@ pub fn run(args: &CalibrateArgs) -> CliResult {
         },
         seed: args.seed,
         bins: args.bins,
+        max_tail_weight: args.max_tail_weight,
     };
     options.check().map_err(CliError)?;
     let device = successrl_deep::backend::device(&args.backend)

@@ -61,6 +61,10 @@ pub struct Options {
     pub seed: u64,
     /// Equal-width bins of the reliability diagram over `[0, 1]`.
     pub bins: usize,
+    /// Keep only the rows whose target leans on the critic's own tail by at most this
+    /// weight (`γ^{T−t}`; 1 keeps all). Near a time limit the tail is most of the target,
+    /// which then agrees with the prediction by construction.
+    pub max_tail_weight: f64,
 }
 
 impl Options {
@@ -73,6 +77,10 @@ impl Options {
             if v == 0 {
                 return Err(format!("{flag} must be at least 1"));
             }
+        }
+        let w = self.max_tail_weight;
+        if !(w > 0.0 && w <= 1.0) {
+            return Err(format!("--max-tail-weight {w}: must be in (0, 1]"));
         }
         Ok(())
     }
@@ -329,6 +337,13 @@ pub fn calibrate(
             progress(episodes.len(), total);
         }
     }
+    if rows.is_empty() {
+        return Err(format!(
+            "--max-tail-weight {}: no step's target leans that little on the critic's \
+             tail (γ^(T−t)); raise it",
+            options.max_tail_weight
+        ));
+    }
     let per_task = (0..loaded.tasks.len() as u32)
         .map(|k| {
             let rows: Vec<Row> = rows.iter().filter(|r| r.task == k).cloned().collect();
@@ -447,6 +462,7 @@ fn rollout(
             mc_target: targets[t].target,
             tail_weight: targets[t].tail_weight,
         })
+        .filter(|row: &Row| row.tail_weight <= options.max_tail_weight)
         .collect();
     let record = EpisodeRecord {
         task: k,
@@ -761,6 +777,7 @@ mod tests {
             policy: RolloutPolicy::Stochastic,
             seed: 3,
             bins: 5,
+            max_tail_weight: 1.0,
         };
         let mut calls = 0;
         let c = calibrate(&loaded, &options, &mut |_, _| calls += 1).unwrap();
@@ -785,6 +802,24 @@ mod tests {
         assert_ne!(
             calibrate(&loaded, &other, &mut |_, _| ()).unwrap().rows,
             c.rows
+        );
+        // Rows near the time limit, whose targets are mostly the critic's own tail, can be
+        // left out: γ^(200−t) ≤ 0.2 keeps t ≤ 39 (t = 0, 7, …, 35 here).
+        let early = Options {
+            max_tail_weight: 0.2,
+            ..options
+        };
+        let kept = calibrate(&loaded, &early, &mut |_, _| ()).unwrap();
+        assert_eq!(kept.rows.len(), 2 * 6);
+        assert!(kept.rows.iter().all(|r| r.tail_weight <= 0.2 && r.t <= 35));
+        let none = Options {
+            max_tail_weight: 1e-30,
+            ..options
+        };
+        assert!(
+            calibrate(&loaded, &none, &mut |_, _| ())
+                .unwrap_err()
+                .contains("raise it")
         );
     }
 }

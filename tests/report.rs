@@ -273,3 +273,64 @@ fn runs_differing_in_any_config_key_are_separate_columns() {
         "{csv}"
     );
 }
+
+/// The pendulum's variants are rows of one table (its floor from each variant's own
+/// bounds), and runs that `successrl calibrate` has read add the critics' bias and ECE
+/// tables, in success-probability points, without bold (higher is not better there).
+#[test]
+fn pendulum_variants_are_rows_and_calibrated_runs_get_bias_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    for (env, scale) in [("pendulum", 1.0), ("pendulum-r100", 100.0)] {
+        for seed in 0..2 {
+            for (rule, bias) in [("td", 0.25), ("psplus", -0.125)] {
+                let run = dir.path().join(format!("runs/{env}/{rule}/seed{seed}"));
+                let returns = [-900.0 * scale, (-300.0 - 100.0 * seed as f64) * scale];
+                common::synthetic_run(&run, rule, "3e-4", seed, &returns);
+                let json = format!("{{\"env\":\"{env}\",\"seed\":{seed}}}\n");
+                std::fs::write(run.join("run.json"), json).unwrap();
+                std::fs::create_dir_all(run.join("calibration")).unwrap();
+                let summary = format!("{{\"overall\": {{\"bias\": {bias}, \"ece\": 0.0625}}}}");
+                std::fs::write(run.join("calibration/summary.json"), summary).unwrap();
+            }
+        }
+    }
+    let o = report(dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.path().join("report/table-pendulum.csv")).unwrap();
+    // Both variants are rows; the same returns ÷ scale normalise to the same scores.
+    let score = |task: &str, agent: &str| -> f64 {
+        let line = csv
+            .lines()
+            .find(|l| l.starts_with(&format!("{task},{agent},")))
+            .unwrap_or_else(|| panic!("{task} {agent}: {csv}"));
+        line.split(',').nth(2).unwrap().parse().unwrap()
+    };
+    for agent in ["TD", "Ps⁺"] {
+        assert!((score("pendulum", agent) - score("pendulum-r100", agent)).abs() < 1e-9);
+    }
+    let bias = std::fs::read_to_string(
+        dir.path()
+            .join("report/table-pendulum-calibration-bias.csv"),
+    )
+    .unwrap();
+    // × 100: TD's 0.25 and Ps⁺'s −0.125 at both scales, as the summaries say.
+    let cell = |task: &str, agent: &str| -> (f64, String) {
+        let line = bias
+            .lines()
+            .find(|l| l.starts_with(&format!("{task},{agent},")))
+            .unwrap_or_else(|| panic!("{task} {agent}: {bias}"));
+        let f: Vec<&str> = line.split(',').collect();
+        (f[2].parse().unwrap(), f[5].to_string())
+    };
+    for task in ["pendulum", "pendulum-r100", "Mean"] {
+        assert!((cell(task, "TD").0 - 25.0).abs() < 1e-9, "{bias}");
+        assert!((cell(task, "Ps⁺").0 + 12.5).abs() < 1e-9, "{bias}");
+        assert_eq!(cell(task, "TD").1, "false", "no bold: {bias}");
+    }
+    let ece = std::fs::read_to_string(dir.path().join("report/table-pendulum-calibration-ece.md"))
+        .unwrap();
+    assert!(
+        ece.contains("6.2") && ece.contains("expected calibration error"),
+        "{ece}"
+    );
+}

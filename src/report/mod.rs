@@ -55,6 +55,10 @@ pub struct Suite {
     /// set's tasks in order.
     pub set_scores: BTreeMap<(String, Agent), Vec<f64>>,
     pub set_tasks: Vec<String>,
+    /// (task, agent) → per-seed critic bias and ECE in success-probability points (× 100),
+    /// from the runs that `successrl calibrate` has read.
+    pub bias: BTreeMap<(String, Agent), Vec<f64>>,
+    pub ece: BTreeMap<(String, Agent), Vec<f64>>,
 }
 
 pub fn run(args: &ReportArgs) -> CliResult {
@@ -91,6 +95,14 @@ pub fn run(args: &ReportArgs) -> CliResult {
             (String::new(), Some(table(suite, args))),
             ("-tasks".to_string(), per_task_table(suite, args)),
             ("-d4rl-score".to_string(), reference_table(suite, args)),
+            (
+                "-calibration-bias".to_string(),
+                calibration_table(suite, args, false),
+            ),
+            (
+                "-calibration-ece".to_string(),
+                calibration_table(suite, args, true),
+            ),
         ];
         for (suffix, table) in tables {
             let Some(table) = table else { continue };
@@ -178,6 +190,16 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
                 .push(*score);
         }
     }
+    let (mut bias, mut ece) = (BTreeMap::new(), BTreeMap::new());
+    for r in runs {
+        if let Some(c) = r.calibration {
+            let key = (r.task.clone(), r.agent.clone());
+            bias.entry(key.clone())
+                .or_insert_with(Vec::new)
+                .push(100.0 * c.bias);
+            ece.entry(key).or_insert_with(Vec::new).push(100.0 * c.ece);
+        }
+    }
     for task in &tasks {
         let task_runs: Vec<&Run> = runs.iter().filter(|r| &r.task == task).collect();
         if !task_runs[0].prenormalised() && task_runs.iter().all(|r| r.ref_scores.is_some()) {
@@ -241,6 +263,8 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
         reference_tasks,
         set_scores,
         set_tasks,
+        bias,
+        ece,
     })
 }
 
@@ -293,6 +317,7 @@ fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
         return None;
     }
     Some(Table {
+        bold_max: true,
         title: format!(
             "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
              DMC return ÷ 10) of the multitask runs",
@@ -316,6 +341,7 @@ fn reference_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
         return None;
     }
     Some(Table {
+        bold_max: true,
         title: format!(
             "{}: D4RL-normalised score 100·(R − ref_min)/(ref_max − ref_min) (reference \
              returns from each run's dataset metadata, else the task registry), 95% \
@@ -330,6 +356,33 @@ fn reference_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
             "Total",
             args,
         ),
+    })
+}
+
+/// The critics' bias (or expected calibration error) on their own rollouts, in
+/// success-probability points, where every run of the suite has been calibrated
+/// (`successrl calibrate`): each rule in the same units (Theorem 4.4).
+fn calibration_table(suite: &Suite, args: &ReportArgs, ece: bool) -> Option<Table> {
+    let (scores, what) = match ece {
+        true => (&suite.ece, "expected calibration error"),
+        false => (
+            &suite.bias,
+            "bias (prediction − Monte Carlo target; > 0 over-estimates)",
+        ),
+    };
+    let runs: usize = suite.finals.values().map(Vec::len).sum();
+    if scores.values().map(Vec::len).sum::<usize>() != runs || runs == 0 {
+        return None;
+    }
+    Some(Table {
+        bold_max: false,
+        title: format!(
+            "{}: the critic's {what} on its own rollouts, in success-probability points \
+             (× 100; `successrl calibrate`), mean over seeds with 95% bootstrap CIs",
+            suite.name
+        ),
+        agents: suite.agents.iter().map(|a| a.label.clone()).collect(),
+        rows: rows(scores, &suite.tasks, &suite.agents, "Mean", args),
     })
 }
 
@@ -362,6 +415,7 @@ fn table(suite: &Suite, args: &ReportArgs) -> Table {
         "final return normalised per task (best run = 100)"
     };
     Table {
+        bold_max: true,
         title: format!(
             "{}: {scored}, {seeds} seed(s) per task, 95% task-stratified bootstrap CIs; bold: within 95% of the row maximum",
             suite.name

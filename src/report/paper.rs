@@ -68,6 +68,7 @@ fn parse() -> Result<Vec<(String, Table)>, String> {
             Ok((
                 t.suite,
                 Table {
+                    bold_max: true,
                     title: format!("Paper, Table {}. {}", t.number, t.caption),
                     agents: t.agents,
                     rows,

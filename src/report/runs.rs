@@ -39,6 +39,40 @@ pub struct Run {
     /// D4RL's reference returns `[min, max]` of the task: the run's Minari dataset's own
     /// (`ref_min_score`/`ref_max_score` in its metadata), else the task registry's.
     pub ref_scores: Option<[f64; 2]>,
+    /// `successrl calibrate`'s overall numbers for the run, where it has
+    /// `calibration/summary.json`.
+    pub calibration: Option<Calibrated>,
+}
+
+/// A critic's calibration on its own rollouts, in success probability (Theorem 4.4).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Calibrated {
+    /// Mean of prediction − Monte Carlo target.
+    pub bias: f64,
+    /// Expected calibration error.
+    pub ece: f64,
+}
+
+/// `DIR/calibration/summary.json`'s overall bias and ECE, if the file is there.
+fn calibration(dir: &Path) -> Result<Option<Calibrated>, String> {
+    let path = dir.join("calibration").join("summary.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    let json: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let number = |key: &str| {
+        json["overall"][key]
+            .as_f64()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{}: overall.{key} is not a finite number", path.display()))
+    };
+    Ok(Some(Calibrated {
+        bias: number("bias")?,
+        ece: number("ece")?,
+    }))
 }
 
 /// An agent as the paper's tables name it; ordered as their columns: a sweep's agents in
@@ -227,6 +261,11 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     };
     let (suite, task) = match run.env.split_once('/') {
         Some((s, t)) => (s.to_string(), t.to_string()),
+        // The native pendulum's variants (mass, length, reward scale) are the rows of one
+        // table, as a suite's tasks are.
+        None if successrl_deep::env::pendulum::Variant::parse(&run.env).is_some() => {
+            ("pendulum".to_string(), run.env.clone())
+        }
         None => (run.env.clone(), run.env.clone()),
     };
     let dataset = config
@@ -244,6 +283,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         None => None,
     };
     Ok(Run {
+        calibration: calibration(dir)?,
         task_scores,
         ref_scores: dataset.or(registry),
         curve: curve(&at("metrics.csv"))?,

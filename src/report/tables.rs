@@ -8,6 +8,9 @@ use std::fmt::Write;
 #[derive(Clone, Debug)]
 pub struct Table {
     pub title: String,
+    /// Bold the cells within 95% of the row maximum (a higher score is better); off for
+    /// tables where it is not, such as a critic's bias.
+    pub bold_max: bool,
     pub agents: Vec<String>,
     /// (row label, one cell per agent; `None` where the agent has no runs).
     pub rows: Vec<(String, Vec<Option<Cell>>)>,
@@ -58,6 +61,13 @@ fn text(c: &Cell) -> String {
 }
 
 impl Table {
+    fn marks(&self, row: &[Option<Cell>]) -> Vec<bool> {
+        match self.bold_max {
+            true => bold(row),
+            false => vec![false; row.len()],
+        }
+    }
+
     pub fn markdown(&self) -> String {
         let mut out = format!(
             "**{}**\n\n| | {} |\n|---|",
@@ -67,7 +77,7 @@ impl Table {
         out.push_str(&"---|".repeat(self.agents.len()));
         out.push('\n');
         for (label, row) in &self.rows {
-            let marks = bold(row);
+            let marks = self.marks(row);
             let cells: Vec<String> = row
                 .iter()
                 .zip(marks)
@@ -86,7 +96,7 @@ impl Table {
     pub fn csv(&self) -> String {
         let mut out = String::from("row,agent,mean,lo,hi,bold\n");
         for (label, row) in &self.rows {
-            for ((agent, c), b) in self.agents.iter().zip(row).zip(bold(row)) {
+            for ((agent, c), b) in self.agents.iter().zip(row).zip(self.marks(row)) {
                 if let Some(c) = c {
                     let (lo, hi) = c.ci.map_or((String::new(), String::new()), |(l, h)| {
                         (l.to_string(), h.to_string())
@@ -129,7 +139,7 @@ impl Table {
             }
             let cells: Vec<String> = row
                 .iter()
-                .zip(bold(row))
+                .zip(self.marks(row))
                 .map(|(c, b)| match c {
                     None => "--".into(),
                     Some(c) if b => format!("\\textbf{{{}}}", text(c)),
@@ -163,6 +173,7 @@ mod tests {
             })
         };
         Table {
+            bold_max: true,
             title: "T".into(),
             agents: vec!["TD".into(), "Ps⁺".into(), "C, 51".into()],
             rows: vec![

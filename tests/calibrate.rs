@@ -6,32 +6,13 @@
 //! `error:` line with exit status 2 that writes nothing.
 
 mod common;
-use common::{stderr, stdout, successrl};
+use common::{SMALL, stderr, stdout, successrl};
 use serde_json::Value;
 use std::path::Path;
 
-const SMALL: &str = "[agent]\nbatch_size = 32\nactor = { width = 16, depth = 3 }\n\
-critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 100\neval_every = 100\n\
-eval_episodes = 1\ncheckpoint_every = 100\n";
-
 /// A `rule` run of `steps` steps in `dir/name` (`extra`: more train flags).
 fn train(dir: &Path, name: &str, rule: &str, steps: &str, extra: &[&str]) {
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
-    let out = dir.join(name);
-    let mut args = vec![
-        "train",
-        "--rule",
-        rule,
-        "--steps",
-        steps,
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let o = successrl(&args);
+    let o = common::train_small(dir, name, rule, steps, extra);
     assert!(o.status.success(), "{}", stderr(&o));
 }
 

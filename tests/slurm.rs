@@ -101,19 +101,6 @@ fn rows(out: &Path) -> usize {
         .map_or(0, |t| t.lines().count().saturating_sub(1))
 }
 
-/// The reproducible record: metrics without the wall clock, and the weights.
-fn record(out: &Path) -> (Vec<String>, Vec<u8>) {
-    let metrics = std::fs::read_to_string(out.join("metrics.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-        .collect();
-    (
-        metrics,
-        std::fs::read(out.join("checkpoint/tensors.bin")).unwrap(),
-    )
-}
-
 #[test]
 fn a_sweep_runs_as_a_slurm_job_array_survives_preemption_and_is_reported() {
     let tmp = tempfile::tempdir().unwrap();
@@ -270,7 +257,11 @@ fn a_sweep_runs_as_a_slurm_job_array_survives_preemption_and_is_reported() {
         assert!(o.status.success(), "{}", stderr(&o));
         let name = run(i);
         let rel = name.strip_prefix(&root).unwrap();
-        assert_eq!(record(&name), record(&here.join(rel)), "run {i}");
+        assert_eq!(
+            common::reproducible_record(&name),
+            common::reproducible_record(&here.join(rel)),
+            "run {i}"
+        );
     }
 
     // A real time limit: one long run with a 1-minute limit gets USR1 from Slurm itself

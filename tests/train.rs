@@ -6,31 +6,12 @@
 //! exit status 2.
 
 mod common;
-use common::{stderr, successrl};
+use common::{SMALL, stderr, successrl};
 use std::path::Path;
 use std::process::Output;
 
-const SMALL: &str = "[agent]\nbatch_size = 32\nactor = { width = 16, depth = 3 }\n\
-critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 100\neval_every = 100\n\
-eval_episodes = 1\ncheckpoint_every = 100\n";
-
 fn train(dir: &Path, rule: &str, steps: &str, extra: &[&str]) -> Output {
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
-    let out = dir.join("run");
-    let mut args = vec![
-        "train",
-        "--rule",
-        rule,
-        "--steps",
-        steps,
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    successrl(&args)
+    common::train_small(dir, "run", rule, steps, extra)
 }
 
 fn metric_rows(dir: &Path) -> usize {
@@ -476,14 +457,6 @@ fn a_stop_signal_checkpoints_where_the_run_is_and_resumes_bit_identically() {
     let a = args(&reference);
     let o = successrl(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "{}", stderr(&o));
-    // The record without the wall clock (the last column).
-    let record = |out: &Path| -> Vec<String> {
-        std::fs::read_to_string(out.join("metrics.csv"))
-            .unwrap()
-            .lines()
-            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-            .collect()
-    };
     for (sig, name) in [
         (libc::SIGTERM, "SIGTERM"),
         (libc::SIGUSR1, "SIGUSR1"),
@@ -527,10 +500,9 @@ fn a_stop_signal_checkpoints_where_the_run_is_and_resumes_bit_identically() {
 
         let o = successrl(&["train", "--resume", "--out", out.to_str().unwrap()]);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
-        assert_eq!(record(&out), record(&reference), "{name}");
         assert_eq!(
-            std::fs::read(out.join("checkpoint/tensors.bin")).unwrap(),
-            std::fs::read(reference.join("checkpoint/tensors.bin")).unwrap(),
+            common::reproducible_record(&out),
+            common::reproducible_record(&reference),
             "{name}"
         );
     }

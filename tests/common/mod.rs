@@ -21,6 +21,47 @@ pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// A small, fast training config (tiny networks, evaluations and checkpoints every 100
+/// steps) for runs that test the machinery, not learning.
+pub const SMALL: &str = "[agent]\nbatch_size = 32\nactor = { width = 16, depth = 3 }\n\
+critic = { width = 16, depth = 3 }\n[train]\nrandom_steps = 100\neval_every = 100\n\
+eval_episodes = 1\ncheckpoint_every = 100\n";
+
+/// `successrl train --rule RULE --steps STEPS` with [`SMALL`] into `dir/name`, with
+/// `extra` flags.
+pub fn train_small(dir: &Path, name: &str, rule: &str, steps: &str, extra: &[&str]) -> Output {
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = dir.join(name);
+    let mut args = vec![
+        "train",
+        "--rule",
+        rule,
+        "--steps",
+        steps,
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    successrl(&args)
+}
+
+/// What a run reproduces bit for bit: its metrics without the wall clock (the last
+/// column) and its weights.
+pub fn reproducible_record(out: &Path) -> (Vec<String>, Vec<u8>) {
+    let metrics = std::fs::read_to_string(out.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect();
+    (
+        metrics,
+        std::fs::read(out.join("checkpoint/tensors.bin")).unwrap(),
+    )
+}
+
 /// A recursive copy of a directory.
 pub fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();

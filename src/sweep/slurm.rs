@@ -31,6 +31,9 @@ pub const SLURM_DIR: &str = "slurm";
 /// The submissions' record in [`SLURM_DIR`].
 pub const JOBS_FILE: &str = "jobs.json";
 
+/// `--signal-before`'s default: seconds before the limit that a run is told to stop.
+const SIGNAL_BEFORE: u32 = 180;
+
 /// The job's resources (with `--launch slurm` and `--resubmit-failed`).
 #[derive(Args, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SlurmArgs {
@@ -55,7 +58,7 @@ pub struct SlurmArgs {
     pub max_parallel: Option<usize>,
     /// Seconds before the time limit at which a run is told to checkpoint and requeue
     /// (`--signal=B:USR1@SECONDS`).
-    #[arg(long, default_value_t = 180)]
+    #[arg(long, default_value_t = SIGNAL_BEFORE)]
     pub signal_before: u32,
     /// One more `#SBATCH` option, as sbatch takes it (`--account=rl`, `--qos=long`);
     /// repeatable.
@@ -72,7 +75,7 @@ impl SlurmArgs {
     pub fn any(&self) -> bool {
         *self
             != Self {
-                signal_before: 180,
+                signal_before: SIGNAL_BEFORE,
                 ..Self::default()
             }
     }

@@ -45,14 +45,16 @@ pub struct TrainArgs {
     #[arg(long, conflicts_with = "suite")]
     episode_steps: Option<usize>,
     /// Benchmark suite (d4rl, exorl, mt80; `successrl tasks` lists them), run on the
-    /// real simulator through the bridge (needs `make setup`).
+    /// real simulator through the bridge (needs `make setup`); or `native` with --tasks.
     #[arg(long, requires = "which")]
     suite: Option<String>,
     /// Task of --suite (e.g. halfcheetah, walker-run, mw-reach).
     #[arg(long, requires = "suite", conflicts_with = "tasks")]
     task: Option<String>,
-    /// One multitask agent on a task set of --suite, offline: `all`, `mt30` (MT80's 30
-    /// DeepMind-Control tasks) or `NAME,NAME,…` (at least two).
+    /// One multitask agent on a task set of --suite: `all`, `mt30` (MT80's 30
+    /// DeepMind-Control tasks) or `NAME,NAME,…` (at least two), offline on its dataset;
+    /// with `--suite native`, native environments (`pendulum-r0.01,pendulum-m2-r100`)
+    /// trained online, each in its own reward bounds.
     #[arg(long, requires = "suite")]
     tasks: Option<String>,
     /// Seeds the networks, the replay sampling and the episodes [default: 0].

@@ -10,7 +10,8 @@ use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule, Segments, Target};
 use crate::noise::{normal_tensor, normal_values};
 use crate::params::{
-    Adam, GradSquares, NamedTensor, first_non_finite, load, overwrite, polyak, snapshot,
+    Adam, GradSquares, NamedTensor, first_non_finite, gradient_square_sum, load, overwrite, polyak,
+    snapshot,
 };
 use crate::replay::Batch;
 use burn::module::{Module, Param};
@@ -298,6 +299,7 @@ impl Agent {
         assert_eq!(batches.len(), self.seeds, "one batch per seed");
         assert_eq!(rngs.len(), self.seeds, "one generator per seed");
         self.feed(batches, rngs);
+        self.schedule();
         let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
             Capture::Off => self.queue(false),
             Capture::WarmingUp(done) => {
@@ -348,8 +350,8 @@ impl Agent {
         outputs
     }
 
-    /// Writes the update's host-made inputs: the batch, the noise of the two actor samples,
-    /// the rows' target entropies, and each optimiser's bias corrections. A population's
+    /// Writes the update's host-made inputs: the batch, the noise of the two actor samples
+    /// and the rows' target entropies. A population's
     /// seeds are blocks of rows, their tasks numbered `seed·tasks + task` (the rows of
     /// the stacked temperatures and embeddings).
     fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
@@ -440,7 +442,11 @@ impl Agent {
             &dev,
         );
         overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
-        let lr = self.config.learning_rate;
+    }
+
+    /// Each optimiser's step count and bias corrections for the next update.
+    fn schedule(&mut self) {
+        let (lr, dev) = (self.config.learning_rate, self.device.clone());
         self.critic_opt.schedule(lr, &dev);
         self.actor_opt.schedule(lr, &dev);
         self.temperature_opt.schedule(lr, &dev);
@@ -457,39 +463,8 @@ impl Agent {
         // each seed's parameters get exactly the gradient of its own loss.
         let means = |rows: Tensor<1>| seed_means(rows, seeds);
 
-        // 1. Critic: targets from the target critics at a' ~ π(·|s'), mean over members.
-        let next_in = self.inputs(b.next_obs.clone(), &b.task, false).inner();
-        let next_action = self
-            .actor
-            .valid()
-            .sample(next_in.clone(), b.next_noise, b.action_mask.as_ref())
-            .action;
-        let next = Head::aggregate(
-            self.target
-                .forward(next_in, next_action)
-                .into_iter()
-                .map(|out| self.head.next(out))
-                .collect(),
-        );
-        let target = self.head.target(&b.segments, next);
-        let obs_in = self.inputs(b.obs.clone(), &b.task, true);
-        // Padded action dimensions reach the critic as zeros, whatever the data holds.
-        let action = match &b.action_mask {
-            Some(m) => b.action.clone() * m.clone(),
-            None => b.action.clone(),
-        };
-        let outs = self.online.critic.forward(obs_in, action);
-        let value = outs
-            .iter()
-            .map(|o| means(self.head.value(o.clone().inner())))
-            .reduce(|a, b| a + b)
-            .expect("an ensemble has members")
-            .div_scalar(outs.len() as f64);
-        let critic_loss = outs
-            .into_iter()
-            .map(|o| means(self.head.loss(o, &target)))
-            .reduce(|a, b| a + b)
-            .expect("an ensemble has members");
+        // 1. Critic: the rule's loss on targets from the target critics.
+        let (critic_loss, value, target) = self.critic_objective(&b);
         // Only non-autodiff values outlive a backward pass: a graph still held would hold
         // the parameters too, and a parameter held twice is copied, not updated in place.
         let critic_loss_value = critic_loss.clone().inner();
@@ -564,6 +539,69 @@ impl Agent {
             scalars: Tensor::cat(scalars, 0),
             squares: [critic_squares, actor_squares, temperature_squares],
         }
+    }
+
+    /// The critics' loss per seed (summed over members, each a batch mean), the mean
+    /// readout `V̂(s, a)` per seed, and the target: targets from the target critics at
+    /// `a' ~ π(·|s')`, averaged over members (Appendix A.2), entropy not bootstrapped.
+    fn critic_objective(&self, b: &BatchTensors) -> (Tensor<1>, Tensor<1>, Target) {
+        let means = |rows: Tensor<1>| seed_means(rows, self.seeds);
+        let next_in = self.inputs(b.next_obs.clone(), &b.task, false).inner();
+        let next_action = self
+            .actor
+            .valid()
+            .sample(
+                next_in.clone(),
+                b.next_noise.clone(),
+                b.action_mask.as_ref(),
+            )
+            .action;
+        let next = Head::aggregate(
+            self.target
+                .forward(next_in, next_action)
+                .into_iter()
+                .map(|out| self.head.next(out))
+                .collect(),
+        );
+        let target = self.head.target(&b.segments, next);
+        let obs_in = self.inputs(b.obs.clone(), &b.task, true);
+        // Padded action dimensions reach the critic as zeros, whatever the data holds.
+        let action = match &b.action_mask {
+            Some(m) => b.action.clone() * m.clone(),
+            None => b.action.clone(),
+        };
+        let outs = self.online.critic.forward(obs_in, action);
+        let value = outs
+            .iter()
+            .map(|o| means(self.head.value(o.clone().inner())))
+            .reduce(|a, b| a + b)
+            .expect("an ensemble has members")
+            .div_scalar(outs.len() as f64);
+        let loss = outs
+            .into_iter()
+            .map(|o| means(self.head.loss(o, &target)))
+            .reduce(|a, b| a + b)
+            .expect("an ensemble has members");
+        (loss, value, target)
+    }
+
+    /// `‖∇ L_critic‖` on `batch` (the critics' and the task embedding's parameters, before
+    /// clipping) without updating anything: how hard this batch pulls on the shared
+    /// critic. A multitask run reads it on one task's rows at a time to see the share of
+    /// the critic's gradient each task gets. Noise is drawn from `rng` (a one-seed agent).
+    pub fn critic_gradient_norm(&mut self, batch: &Batch, rng: &mut impl Rng) -> f64 {
+        assert_eq!(self.seeds, 1, "a population's seeds are probed one by one");
+        self.feed(std::slice::from_ref(batch), std::slice::from_mut(rng));
+        let (loss, _, _) = self.critic_objective(&self.inputs.tensors());
+        let grads = GradientsParams::from_grads(total(loss).backward(), &self.online);
+        gradient_square_sum(&self.online, &grads).map_or(0.0, |sq| {
+            let v: Vec<f32> = sq
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32");
+            (v[0] as f64).sqrt()
+        })
     }
 
     /// The update's results in one read, checked in update order (seed by seed).

@@ -419,6 +419,23 @@ impl ModuleVisitor for GradNorm<'_> {
     }
 }
 
+/// `‖g‖²` of `module`'s gradients in `grads` (one value, on the device), without a step:
+/// the same traversal as [`Adam::step`]'s norm. `None` where no parameter has a gradient.
+pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Option<Tensor<1>> {
+    let mut norm = GradNorm {
+        grads,
+        groups: 1,
+        path: Vec::new(),
+        squares: Vec::new(),
+        paths: Vec::new(),
+        flat: Vec::new(),
+        layout: Vec::new(),
+        index: 0,
+    };
+    module.visit(&mut norm);
+    (!norm.squares.is_empty()).then(|| Tensor::cat(norm.squares, 0).sum())
+}
+
 /// The sums of `k` equal consecutive blocks of `x`, in two stages: chunks (the largest
 /// divisor of the block length up to 1024), then the chunks' sums per block. Without autotuning, burn-cuda reduces an axis with one
 /// thread per output, so one pass over blocks of 2¹⁹ gradients would run on `k` threads

@@ -198,6 +198,18 @@ pub(crate) fn save_checkpoint(
     agent: &Agent,
     replay: &Replay,
 ) -> Result<(), String> {
+    save_checkpoint_with(out, state, agent, replay, &[])
+}
+
+/// [`save_checkpoint`] with more files of the loop's own (`(name, bytes)`), in the same
+/// checkpoint and manifest.
+pub(crate) fn save_checkpoint_with(
+    out: &Path,
+    state: &LoopState,
+    agent: &Agent,
+    replay: &Replay,
+    extra: &[(String, Vec<u8>)],
+) -> Result<(), String> {
     // The actor for PyTorch/JAX readers, in the checkpoint so it always matches it.
     let actor = export::actor_safetensors(agent, &state.env, state.step).map_err(|e| {
         let what = format!("stopped at step {}: {}: {e}", state.step, ACTOR_FILE);
@@ -207,6 +219,9 @@ pub(crate) fn save_checkpoint(
         files.write("tensors.bin", |w| write_tensors(w, &agent.snapshot()))?;
         files.write(ACTOR_FILE, |w| io::Write::write_all(w, &actor))?;
         files.write("replay.bin", |w| replay.write_to(w))?;
+        for (name, bytes) in extra {
+            files.write(name, |w| io::Write::write_all(w, bytes))?;
+        }
         let json = serde_json::to_vec_pretty(state).map_err(io::Error::other)?;
         files.write("state.json", |w| io::Write::write_all(w, &json))
     })

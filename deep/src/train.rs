@@ -540,7 +540,7 @@ pub(crate) fn episode_seed(seed: u64, episode: u64) -> u64 {
 
 /// A training reward inside the task's `[−R₋, R₊]` (Definition 4.3 needs the bound), or
 /// clipped into it when `clip` is on; otherwise an error naming the value.
-fn bounded_reward(r: f64, spec: &env::EnvSpec, clip: bool) -> Result<f64, String> {
+pub(crate) fn bounded_reward(r: f64, spec: &env::EnvSpec, clip: bool) -> Result<f64, String> {
     let range = spec.reward_range;
     if (range.lo..=range.hi).contains(&r) {
         Ok(r)

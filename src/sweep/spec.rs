@@ -53,7 +53,8 @@ pub struct Spec {
     pub suite: String,
     /// Task names of the suite; a multitask sweep names its task set (`all`).
     pub tasks: Vec<String>,
-    /// One agent trained on all of `tasks` together (MT80) instead of one run per task.
+    /// One agent trained on all of `tasks` together (MT80; native: `a,b,…` trained
+    /// online) instead of one run per task.
     #[serde(default)]
     pub multitask: bool,
     /// The base preset (configs/deep/).
@@ -171,9 +172,9 @@ impl Spec {
         if self.agents.is_empty() {
             return Err("agents: no agent".into());
         }
-        if self.multitask && self.suite != "mt80" {
+        if self.multitask && !["mt80", "native"].contains(&self.suite.as_str()) {
             return Err(format!(
-                "multitask: suite {} has no multitask agent (mt80)",
+                "multitask: suite {} has no multitask agent (mt80, native)",
                 self.suite
             ));
         }
@@ -183,7 +184,7 @@ impl Spec {
                 return Err(format!("tasks: `{task}` is listed twice"));
             }
             match self.suite.as_str() {
-                "native" => {
+                "native" if !self.multitask => {
                     successrl_deep::env::describe(task).map_err(|e| format!("tasks: {e}"))?;
                 }
                 suite if self.multitask => {
@@ -284,7 +285,7 @@ impl Spec {
     fn train_args(&self, task: &str, a: &AgentSpec, seed: u64, out: &Path) -> Vec<String> {
         let mut args = vec!["--rule".into(), a.rule.clone()];
         match (self.suite.as_str(), self.multitask) {
-            ("native", _) => args.extend(["--env".into(), task.into()]),
+            ("native", false) => args.extend(["--env".into(), task.into()]),
             (suite, true) => args.extend([
                 "--suite".into(),
                 suite.into(),

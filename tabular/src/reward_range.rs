@@ -91,6 +91,16 @@ impl RewardRange {
         self.terminal_success() + self.slope(gamma) * v
     }
 
+    /// The reward of `other` with the same termination-success probability as `r` has
+    /// here: `other.lo + (r − lo)·(other.hi − other.lo)/(hi − lo)`, the positive affine map
+    /// of this range onto `other`. A task posed in its own bounds keeps every
+    /// `(R₋ + r)/(R₋ + R₊)` of Definition 4.3 when its rewards are carried into a shared
+    /// range this way (terminal states only where both ranges give them the same `c`,
+    /// [`RewardRange::terminal_success`]).
+    pub fn map_into(&self, other: &RewardRange, r: f64) -> f64 {
+        other.lo + (r - self.lo) * ((other.hi - other.lo) / (self.hi - self.lo))
+    }
+
     /// Theorem 4.4 inverted: `V = ((R₋+R₊) P − R₋)/(1−γ)`.
     pub fn success_to_value(&self, p: f64, gamma: f64) -> f64 {
         (p - self.terminal_success()) / self.slope(gamma)
@@ -118,6 +128,22 @@ mod tests {
             let p = range.value_to_success(v, 0.99);
             assert!((range.success_to_value(p, 0.99) - v).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn map_into_keeps_the_termination_success() {
+        let own = RewardRange::new(-0.162, 0.0).unwrap();
+        let shared = RewardRange::new(-1627.0, 3.5).unwrap();
+        for r in [-0.162, -0.1, -0.01, 0.0] {
+            let mapped = own.map_into(&shared, r);
+            let (p, q) = (
+                own.termination_success(r),
+                shared.termination_success(mapped),
+            );
+            assert!((p - q).abs() < 1e-12, "r = {r}: {p} vs {q}");
+        }
+        assert!((own.map_into(&shared, own.lo) - shared.lo).abs() < 1e-12);
+        assert!((own.map_into(&shared, own.hi) - shared.hi).abs() < 1e-9);
     }
 
     #[test]

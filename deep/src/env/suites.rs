@@ -58,11 +58,48 @@ impl Task {
         }
     }
 
-    /// `suite/name`, the environment name the runner takes.
+    /// `suite/name`, the environment name the runner takes (a native task's own name).
     pub fn env_name(&self) -> String {
-        format!("{}/{}", self.suite, self.name)
+        match self.suite.as_str() {
+            NATIVE => self.name.clone(),
+            suite => format!("{suite}/{}", self.name),
+        }
+    }
+
+    /// A native environment (`pendulum` and its variants) as task `index` of a set, with
+    /// the facts it states itself.
+    pub fn native(name: &str, index: usize) -> Result<Self, String> {
+        if name.contains('/') || name.contains(':') {
+            return Err(format!(
+                "`{name}` is not a native environment (pendulum or a variant such as \
+                 pendulum-m2-r100)"
+            ));
+        }
+        let spec = super::describe(name)?;
+        Ok(Self {
+            suite: NATIVE.into(),
+            name: name.into(),
+            index,
+            source: NATIVE.into(),
+            id: name.into(),
+            obs_dim: spec.obs_dim,
+            action_dim: spec.action_dim,
+            episode_steps: spec.max_episode_steps,
+            action_repeat: 1,
+            reward: spec.reward_range,
+            reward_source: "the environment's own bounds".into(),
+            discount: None,
+            pad: None,
+            dataset: None,
+            ref_scores: None,
+            ref_scores_source: None,
+            fault: None,
+        })
     }
 }
+
+/// The suite name of the runner's native environments in a task set.
+pub const NATIVE: &str = "native";
 
 /// TD-MPC2's per-task discount from the episode length: `frac = steps/5`,
 /// `γ = clip((frac − 1)/frac, 0.95, 0.995)`.

@@ -235,6 +235,20 @@ pub struct TaskEnv {
     pub options: EnvOptions,
     /// The task's own action width (a multitask agent's actions are padded).
     pub action_dim: usize,
+    /// The bounds the task's targets and predictions are read in: the critic's own
+    /// construction (`None`), or the task's own bounds where an online multitask run
+    /// posed each task in them (Ps⁺ learned them; a value critic's prediction is carried
+    /// there through `V` by Theorem 4.4, so every rule reads in the task's units).
+    pub own: Option<Own>,
+}
+
+/// A task's own bounds and whether the critic learned in them.
+#[derive(Clone, Copy, Debug)]
+pub struct Own {
+    pub range: RewardRange,
+    /// The critic learned the task in its own bounds ([`TaskSet::reward_map`]): its
+    /// predictions are already there.
+    pub learned: bool,
 }
 
 /// A run's trained agent and what it acts on.
@@ -279,6 +293,7 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
                 name: env_name.clone(),
                 options,
                 action_dim: spec.action_dim,
+                own: None,
             }],
             env: env_name,
         });
@@ -299,20 +314,28 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
     agent
         .restore(read_tensors(&tensors)?, state.adam_steps)
         .map_err(|e| format!("{}: {e}", tensors.display()))?;
+    let tasks = set
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(k, t)| TaskEnv {
+            name: t.env_name(),
+            options: EnvOptions::default(),
+            action_dim: t.action_dim,
+            // The online loop poses each task in its own bounds; offline (MT80) every
+            // task is in the set's.
+            own: (cfg.train.protocol == "online").then(|| Own {
+                range: t.reward,
+                learned: set.reward_map(&agent.head.rule, k).is_some(),
+            }),
+        })
+        .collect();
     Ok(Loaded {
         agent,
         env: state.env,
         step: state.step,
         obs_width: spec.obs_dim,
-        tasks: set
-            .tasks
-            .iter()
-            .map(|t| TaskEnv {
-                name: t.env_name(),
-                options: EnvOptions::default(),
-                action_dim: t.action_dim,
-            })
-            .collect(),
+        tasks,
     })
 }
 
@@ -433,7 +456,17 @@ fn rollout(
         inputs.extend_from_slice(&obs);
         actions.extend_from_slice(&act(&obs));
     }
-    let predictions = agent.critic_success(&inputs, &actions, k);
+    let ctx = agent.head.ctx;
+    let range = task.own.map_or(ctx.range, |o| o.range);
+    let mut predictions = agent.critic_success(&inputs, &actions, k);
+    if let Some(own) = task.own.filter(|o| !o.learned) {
+        // The critic's `V = ((R₋+R₊)P − R₋)/(1−γ)` in the set's bounds, read in the
+        // task's (Theorem 4.4 both ways).
+        let v = |p: f64| ctx.range.success_to_value(p, ctx.gamma);
+        predictions
+            .iter_mut()
+            .for_each(|p| *p = own.range.value_to_success(v(*p), ctx.gamma));
+    }
     if let Some(i) = predictions.iter().position(|p| !p.is_finite()) {
         let at = recorded
             .get(i)
@@ -449,8 +482,7 @@ fn rollout(
             tail: predictions[recorded.len()],
         },
     };
-    let ctx = agent.head.ctx;
-    let targets = mc_targets(&rewards, ending, ctx.gamma, ctx.range);
+    let targets = mc_targets(&rewards, ending, ctx.gamma, range);
     let rows = recorded
         .iter()
         .zip(&predictions)
@@ -769,6 +801,7 @@ mod tests {
                 name: "pendulum".into(),
                 options: EnvOptions::default(),
                 action_dim: 1,
+                own: None,
             }],
         };
         let options = Options {

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 use successrl_deep::backend::Device;
+use successrl_deep::calibration;
 use successrl_deep::config::Config;
 use successrl_deep::env::pendulum::WORST_REWARD;
 use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
@@ -91,6 +92,26 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
             assert!(pair.iter().all(|r| num(&r[2]) > 0.0), "{rule}: {pair:?}");
         }
         shares.push(num(&grads[3][3]));
+
+        // Calibration reads every task in its own bounds: the × 0.01 task's targets are
+        // its own success probabilities (in the set's bounds they would all be > 0.9999),
+        // and so are the predictions, which TD's critic gives in V (Theorem 4.4).
+        let loaded = calibration::load(&out, &Device::flex()).unwrap();
+        let own: Vec<_> = loaded.tasks.iter().map(|t| t.own.unwrap()).collect();
+        assert_eq!(own[0].learned, rule == "psplus", "{rule}");
+        assert!((own[0].range.lo + 0.01 * WORST_REWARD).abs() < 1e-12);
+        let options = calibration::Options {
+            episodes: 1,
+            every: 20,
+            policy: calibration::RolloutPolicy::Stochastic,
+            seed: 0,
+            bins: 10,
+            max_tail_weight: 1.0,
+        };
+        let c = calibration::calibrate(&loaded, &options, &mut |_, _| {}).unwrap();
+        let small = &c.per_task[0];
+        assert!(small.mean_target < 0.99, "{rule}: {}", small.mean_target);
+        assert!(c.rows.iter().all(|r| (0.0..=1.0).contains(&r.mc_target)));
         let load = |f: &str| Replay::load(&out.join("checkpoint").join(f)).unwrap();
         replays.push([load("replay.bin"), load("replay.1.bin")]);
     }

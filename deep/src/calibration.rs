@@ -20,6 +20,7 @@
 use crate::agent::Agent;
 use crate::checkpoint::{self, read_tensors};
 use crate::env::{self, EnvOptions, Environment};
+use crate::heads::Rule;
 use crate::multitask::TaskSet;
 use crate::run_dir::{read_config, read_state};
 use burn::tensor::Device;
@@ -314,22 +315,7 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
     agent
         .restore(read_tensors(&tensors)?, state.adam_steps)
         .map_err(|e| format!("{}: {e}", tensors.display()))?;
-    let tasks = set
-        .tasks
-        .iter()
-        .enumerate()
-        .map(|(k, t)| TaskEnv {
-            name: t.env_name(),
-            options: EnvOptions::default(),
-            action_dim: t.action_dim,
-            // The online loop poses each task in its own bounds; offline (MT80) every
-            // task is in the set's.
-            own: (cfg.train.protocol == "online").then(|| Own {
-                range: t.reward,
-                learned: set.reward_map(&agent.head.rule, k).is_some(),
-            }),
-        })
-        .collect();
+    let tasks = task_envs(&set, &agent.head.rule, cfg.train.protocol == "online");
     Ok(Loaded {
         agent,
         env: state.env,
@@ -339,6 +325,24 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
     })
 }
 
+/// The tasks of a multitask run to roll out. The online loop poses each task in its own
+/// bounds ([`TaskSet::reward_map`]); offline (MT80) every task is in the set's.
+pub fn task_envs(set: &TaskSet, rule: &Rule, online: bool) -> Vec<TaskEnv> {
+    set.tasks
+        .iter()
+        .enumerate()
+        .map(|(k, t)| TaskEnv {
+            name: t.env_name(),
+            options: EnvOptions::default(),
+            action_dim: t.action_dim,
+            own: online.then(|| Own {
+                range: t.reward,
+                learned: set.reward_map(rule, k).is_some(),
+            }),
+        })
+        .collect()
+}
+
 /// Rolls `options.episodes` episodes of every task of `loaded` and summarises them;
 /// `progress(done, total)` after each episode.
 pub fn calibrate(
@@ -346,8 +350,34 @@ pub fn calibrate(
     options: &Options,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Calibration, String> {
+    let what = Rollouts {
+        env: &loaded.env,
+        step: loaded.step,
+        obs_width: loaded.obs_width,
+        tasks: &loaded.tasks,
+    };
+    calibrate_agent(&loaded.agent, &what, options, progress)
+}
+
+/// What a calibration rolls out, beside the agent.
+pub struct Rollouts<'a> {
+    pub env: &'a str,
+    /// The agent's training step.
+    pub step: usize,
+    /// The agent's observation width (observations are zero-padded to it).
+    pub obs_width: usize,
+    /// In task-index order.
+    pub tasks: &'a [TaskEnv],
+}
+
+/// [`calibrate`] of a live agent (the train loops' measurement over training).
+pub fn calibrate_agent(
+    agent: &Agent,
+    loaded: &Rollouts,
+    options: &Options,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Calibration, String> {
     options.check()?;
-    let agent = &loaded.agent;
     let total = options.episodes * loaded.tasks.len();
     let (mut rows, mut episodes) = (Vec::new(), Vec::new());
     for (k, task) in loaded.tasks.iter().enumerate() {
@@ -377,7 +407,7 @@ pub fn calibrate(
         .collect();
     let ctx = agent.head.ctx;
     Ok(Calibration {
-        env: loaded.env.clone(),
+        env: loaded.env.to_string(),
         rule: agent.head.rule.name().to_string(),
         gamma: ctx.gamma,
         range: ctx.range,
@@ -405,7 +435,7 @@ fn rollout(
     env: &mut dyn Environment,
     k: u32,
     task: &TaskEnv,
-    loaded: &Loaded,
+    loaded: &Rollouts,
     options: &Options,
     e: usize,
 ) -> Result<(Vec<Row>, EpisodeRecord), String> {
@@ -505,6 +535,42 @@ fn rollout(
         clipped_rewards: clipped,
     };
     Ok((rows, record))
+}
+
+/// The calibration over training: one row per evaluation and task (`all`: pooled), from
+/// `train.calibration_episodes` stochastic-actor episodes per task after each evaluation.
+pub const OVER_TRAINING: &str = "calibration.csv";
+const OVER_TRAINING_HEADER: &str = "step,task,rows,bias,rmse,ece,mean_prediction,mean_target";
+
+/// Appends `c`'s rows to the run's [`OVER_TRAINING`].
+pub fn append_over_training(out: &Path, c: &Calibration) -> Result<(), String> {
+    let mut text = String::new();
+    let all = std::iter::once(("all", &c.overall));
+    let tasks = c.tasks.iter().map(String::as_str).zip(&c.per_task);
+    let parts: Vec<_> = match c.tasks.len() {
+        1 => all.collect(),
+        _ => all.chain(tasks).collect(),
+    };
+    for (task, s) in parts {
+        text.push_str(&format!(
+            "{},{task},{},{},{},{},{},{}\n",
+            c.step, s.rows, s.bias, s.rmse, s.ece, s.mean_prediction, s.mean_target
+        ));
+    }
+    crate::run_dir::append_rows(&out.join(OVER_TRAINING), Some(OVER_TRAINING_HEADER), &text)
+}
+
+/// The measurement after an evaluation: `train.calibration_episodes` episodes per task of
+/// the stochastic actor, every step recorded, seeded by the run seed and the evaluation.
+pub fn over_training_options(t: &crate::config::TrainConfig, seed: u64, eval: usize) -> Options {
+    Options {
+        episodes: t.calibration_episodes,
+        every: 1,
+        policy: RolloutPolicy::Stochastic,
+        seed: seed ^ (0x0c41_1b00 + eval as u64),
+        bins: 10,
+        max_tail_weight: t.calibration_max_tail_weight,
+    }
 }
 
 /// Pooled statistics of `rows` (from `episodes`) with a `bins`-bin reliability diagram.

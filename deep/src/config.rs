@@ -156,6 +156,15 @@ pub struct TrainConfig {
     /// A training reward outside the task's `[−R₋, R₊]` stops the run, naming the step;
     /// `true` clips it into the range instead and counts it (`clipped_rewards`).
     pub clip_rewards: bool,
+    /// Stochastic-actor episodes per task rolled out after every evaluation to measure the
+    /// critic's calibration over training (`calibration.csv`; what `successrl calibrate`
+    /// measures at the end); 0: off.
+    #[serde(default)]
+    pub calibration_episodes: usize,
+    /// Those measurements keep only steps whose target leans on the critic's own tail by
+    /// at most this weight (`γ^(T−t)`, as `calibrate --max-tail-weight`).
+    #[serde(default = "one")]
+    pub calibration_max_tail_weight: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -194,6 +203,10 @@ impl Default for LogConfig {
 
 fn yes() -> bool {
     true
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 fn uniform() -> String {
@@ -280,6 +293,12 @@ impl Config {
         }
         if !(a.tau > 0.0 && a.tau <= 1.0) {
             return Err(format!("agent.tau must be in (0, 1], got {}", a.tau));
+        }
+        let w = t.calibration_max_tail_weight;
+        if !(w > 0.0 && w <= 1.0) {
+            return Err(format!(
+                "train.calibration_max_tail_weight must be in (0, 1], got {w}"
+            ));
         }
         for (key, v) in [
             ("agent.learning_rate", a.learning_rate),

@@ -13,6 +13,7 @@
 //! every n-th evaluation (written through a `.partial` file and renamed when complete).
 
 use crate::agent::{Agent, UpdateStats};
+use crate::calibration;
 use crate::checkpoint::{self, RngState, read_tensors};
 use crate::config::Config;
 use crate::dataset::Dataset;
@@ -307,7 +308,7 @@ pub fn run_with(
             None => state.obs = env.reset(episode_seed(spec.seed, state.episode))?,
         }
         rng = state.rng.restore().map_err(|e| named("state.json", e))?;
-        truncate_metrics(out, state.step, &[])?;
+        truncate_metrics(out, state.step, &[calibration::OVER_TRAINING])?;
         state
     } else {
         let mut run = serde_json::json!({ "env": spec.env, "seed": spec.seed });
@@ -317,7 +318,7 @@ pub fn run_with(
             // the online ones).
             run["offline_clipped_rewards"] = data.clipped_rewards().into();
         }
-        start_fresh(out, cfg, &run, &[])?;
+        start_fresh(out, cfg, &run, &[calibration::OVER_TRAINING])?;
         let obs = env.reset(episode_seed(spec.seed, 0))?;
         LoopState::new(&spec.env, spec.seed, obs, &rng)
     };
@@ -418,6 +419,27 @@ pub fn run_with(
                     &format!("stopped evaluating at step {}: {e}", state.step),
                 )
             })?;
+            if t.calibration_episodes > 0 {
+                let task = calibration::TaskEnv {
+                    name: spec.env.clone(),
+                    options: spec.env_options.clone(),
+                    action_dim: env_spec.action_dim,
+                    own: None,
+                };
+                let what = calibration::Rollouts {
+                    env: &spec.env,
+                    step: state.step,
+                    obs_width: env_spec.obs_dim,
+                    tasks: std::slice::from_ref(&task),
+                };
+                let options = calibration::over_training_options(t, spec.seed, state.evals);
+                calibration::calibrate_agent(&agent, &what, &options, &mut |_, _| {})
+                    .and_then(|c| calibration::append_over_training(out, &c))
+                    .map_err(|e| {
+                        let what = format!("stopped calibrating at step {}: {e}", state.step);
+                        stop(out, &what)
+                    })?;
+            }
             state.evals += 1;
             let m = state.window.means();
             let row = EvalRow {

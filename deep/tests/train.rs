@@ -296,3 +296,55 @@ fn td_and_psplus_learn_pendulum() {
         );
     }
 }
+
+/// `train.calibration_episodes`: after every evaluation the live critic is calibrated
+/// (`calibration.csv`), and the last row is exactly what `calibrate` measures on the final
+/// checkpoint with the same options; a resumed run keeps the rows it had and adds the
+/// same ones an uninterrupted run has.
+#[test]
+fn calibration_over_training_matches_calibrate_on_the_checkpoint() {
+    use successrl_deep::calibration;
+    let tmp = tempfile::tempdir().unwrap();
+    let (whole, parts) = (tmp.path().join("whole"), tmp.path().join("parts"));
+    let mut s = spec("td", 300, &whole);
+    s.config.train.calibration_episodes = 1;
+    s.config.train.calibration_max_tail_weight = 0.5;
+    run(&s, false, &mut |_| {}).unwrap();
+    let text = fs::read_to_string(whole.join(calibration::OVER_TRAINING)).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let steps: Vec<&str> = rows.iter().map(|r| r[0]).collect();
+    assert_eq!(
+        steps,
+        ["100", "200", "300"],
+        "one pooled row per evaluation"
+    );
+
+    let loaded = calibration::load(&whole, &Device::flex()).unwrap();
+    assert_eq!(loaded.step, 300);
+    let options = calibration::over_training_options(&s.config.train, 3, 2);
+    let c = calibration::calibrate(&loaded, &options, &mut |_, _| {}).unwrap();
+    let last = &rows[2];
+    assert_eq!(last[2], c.overall.rows.to_string());
+    for (k, want) in [(3, c.overall.bias), (4, c.overall.rmse), (5, c.overall.ece)] {
+        assert_eq!(
+            last[k].parse::<f64>().unwrap(),
+            want,
+            "column {k}: {last:?}"
+        );
+    }
+
+    let mut first = spec("td", 300, &parts);
+    first.config.train = s.config.train.clone();
+    first.stop_after = Some(150);
+    run(&first, false, &mut |_| {}).unwrap();
+    first.stop_after = None;
+    run(&first, true, &mut |_| {}).unwrap();
+    assert_eq!(
+        fs::read_to_string(parts.join(calibration::OVER_TRAINING)).unwrap(),
+        text
+    );
+}

@@ -16,7 +16,7 @@ use successrl_deep::multitask::TaskSet;
 
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
 /// directory).
-pub const SHIPPED: [(&str, &str); 5] = [
+pub const SHIPPED: [(&str, &str); 6] = [
     (
         "embedded",
         include_str!("../../configs/sweeps/embedded.toml"),
@@ -24,6 +24,10 @@ pub const SHIPPED: [(&str, &str); 5] = [
     (
         "pendulum-reward-scale",
         include_str!("../../configs/sweeps/pendulum-reward-scale.toml"),
+    ),
+    (
+        "pendulum-multitask",
+        include_str!("../../configs/sweeps/pendulum-multitask.toml"),
     ),
     (
         "paper-d4rl",

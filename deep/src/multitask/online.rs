@@ -14,6 +14,7 @@
 
 use super::{MultitaskSpec, TASK_METRICS, TaskSet, append_task_metrics, eval_row, evaluate};
 use crate::agent::Agent;
+use crate::calibration;
 use crate::checkpoint::{RngState, read_tensors};
 use crate::env::{self, EnvOptions, Environment};
 use crate::lock::RunLock;
@@ -113,7 +114,8 @@ pub(super) fn run(
         .map(|_| Replay::new(obs_width, action_width, t.replay_capacity))
         .collect();
     let name = set.env_name();
-    let extra = [TASK_METRICS, GRADIENT_METRICS];
+    let task_envs = calibration::task_envs(set, &agent.head.rule, true);
+    let extra = [TASK_METRICS, GRADIENT_METRICS, calibration::OVER_TRAINING];
 
     let (mut state, mut loops) = if resume {
         let (dir, state) = resume_from(out, &name, &EnvOptions::default(), spec.seed, cfg)?;
@@ -274,6 +276,21 @@ pub(super) fn run(
                 )
             })?;
             let norms = probe(&mut agent, &replays, rows, n, need, spec.seed, state.evals);
+            if t.calibration_episodes > 0 {
+                let what = calibration::Rollouts {
+                    env: &name,
+                    step: state.step,
+                    obs_width,
+                    tasks: &task_envs,
+                };
+                let options = calibration::over_training_options(t, spec.seed, state.evals);
+                calibration::calibrate_agent(&agent, &what, &options, &mut |_, _| {})
+                    .and_then(|c| calibration::append_over_training(out, &c))
+                    .map_err(|e| {
+                        let what = format!("stopped calibrating at step {}: {e}", state.step);
+                        stop(out, &what)
+                    })?;
+            }
             state.evals += 1;
             let row = eval_row(&state, "online", &per_task, started.elapsed().as_secs_f64());
             state.window = Window::default();

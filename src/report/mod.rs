@@ -4,6 +4,7 @@
 //! Figure 2 (final scores with CIs), Figure 3 (normalised training curves with CI bands,
 //! offline phase in grey), Figure 4 (β-KL at its ν floors beside Ps⁺).
 
+mod experiments;
 mod figures;
 pub mod paper;
 mod runs;
@@ -59,6 +60,18 @@ pub struct Suite {
     /// from the runs that `successrl calibrate` has read.
     pub bias: BTreeMap<(String, Agent), Vec<f64>>,
     pub ece: BTreeMap<(String, Agent), Vec<f64>>,
+    /// (task, agent) → per-seed pooled bias (points) after each evaluation (`steps`),
+    /// from the runs that recorded their calibration over training.
+    pub bias_curves: BTreeMap<(String, Agent), Vec<Vec<(usize, f64)>>>,
+    /// Multitask runs: (task of the set, agent) → per-seed final returns, and the set's
+    /// lowest return per task (its reward floor × episode length).
+    pub set_returns: BTreeMap<(String, Agent), Vec<f64>>,
+    /// Online multitask runs: (task of the set, agent) → per-seed share of the critic's
+    /// gradient at the last evaluation.
+    pub gradient_shares: BTreeMap<(String, Agent), Vec<f64>>,
+    /// Multitask runs that recorded their calibration: (task of the set, agent) →
+    /// per-seed final bias in success-probability points, in the task's own bounds.
+    pub set_bias: BTreeMap<(String, Agent), Vec<f64>>,
 }
 
 pub fn run(args: &ReportArgs) -> CliResult {
@@ -104,6 +117,10 @@ pub fn run(args: &ReportArgs) -> CliResult {
                 calibration_table(suite, args, true),
             ),
         ];
+        let more = experiments::tables(suite, args).map_err(CliError)?;
+        let tables = tables
+            .into_iter()
+            .chain(more.into_iter().map(|(suffix, t)| (suffix, Some(t))));
         for (suffix, table) in tables {
             let Some(table) = table else { continue };
             let stem = format!("table-{}{suffix}", suite.name);
@@ -119,7 +136,8 @@ pub fn run(args: &ReportArgs) -> CliResult {
             index.push('\n');
         }
     }
-    let made = figures::all(&suites, &args.out, args.resamples, args.seed).map_err(CliError)?;
+    let mut made = figures::all(&suites, &args.out, args.resamples, args.seed).map_err(CliError)?;
+    made.extend(experiments::figures(&suites, &args.out, args).map_err(CliError)?);
     index.push_str("## Figures\n\n");
     for (file, caption) in &made {
         index.push_str(&format!("![{caption}]({file})\n\n*{caption}*\n\n"));
@@ -189,6 +207,33 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
                 .or_insert_with(Vec::new)
                 .push(*score);
         }
+    }
+    let (mut set_returns, mut gradient_shares) = (BTreeMap::new(), BTreeMap::new());
+    let mut set_bias = BTreeMap::new();
+    for r in runs {
+        for (task, ret) in r.task_returns.iter().flatten() {
+            let key = (task.clone(), r.agent.clone());
+            set_returns.entry(key).or_insert_with(Vec::new).push(*ret);
+        }
+        for (task, b) in r.task_bias.iter().flatten() {
+            let key = (task.clone(), r.agent.clone());
+            set_bias.entry(key).or_insert_with(Vec::new).push(100.0 * b);
+        }
+        for (task, share) in r.gradient_shares.iter().flatten() {
+            let key = (task.clone(), r.agent.clone());
+            gradient_shares
+                .entry(key)
+                .or_insert_with(Vec::new)
+                .push(*share);
+        }
+    }
+    let mut bias_curves = BTreeMap::new();
+    for r in runs.iter().filter(|r| !r.bias_curve.is_empty()) {
+        let points = r.bias_curve.iter().map(|&(s, b)| (s, 100.0 * b)).collect();
+        bias_curves
+            .entry((r.task.clone(), r.agent.clone()))
+            .or_insert_with(Vec::new)
+            .push(points);
     }
     let (mut bias, mut ece) = (BTreeMap::new(), BTreeMap::new());
     for r in runs {
@@ -265,6 +310,10 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
         set_tasks,
         bias,
         ece,
+        bias_curves,
+        set_returns,
+        gradient_shares,
+        set_bias,
     })
 }
 
@@ -318,11 +367,19 @@ fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
     }
     Some(Table {
         bold_max: true,
-        title: format!(
-            "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
-             DMC return ÷ 10) of the multitask runs",
-            suite.name
-        ),
+        title: match suite.name.as_str() {
+            "native" => format!(
+                "{}: per-task score at the last evaluation of the multitask runs (the mean \
+                 per-step success probability (R₋ + r)/(R₋ + R₊) × 100 in the task's own \
+                 bounds, Definition 4.3)",
+                suite.name
+            ),
+            _ => format!(
+                "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
+                 DMC return ÷ 10) of the multitask runs",
+                suite.name
+            ),
+        },
         agents: suite.agents.iter().map(|a| a.label.clone()).collect(),
         rows: rows(
             &suite.set_scores,

@@ -40,8 +40,18 @@ pub struct Run {
     /// (`ref_min_score`/`ref_max_score` in its metadata), else the task registry's.
     pub ref_scores: Option<[f64; 2]>,
     /// `successrl calibrate`'s overall numbers for the run, where it has
-    /// `calibration/summary.json`.
+    /// `calibration/summary.json`, else the last row of its calibration over training.
     pub calibration: Option<Calibrated>,
+    /// A multitask run's per-task returns at its last evaluation (`tasks.csv`).
+    pub task_returns: Option<Vec<(String, f64)>>,
+    /// An online multitask run's share of the critic's gradient per task at its last
+    /// evaluation (`task_gradients.csv`).
+    pub gradient_shares: Option<Vec<(String, f64)>>,
+    /// The pooled calibration bias after each evaluation (`calibration.csv`, from
+    /// `train.calibration_episodes`); empty without it.
+    pub bias_curve: Vec<(usize, f64)>,
+    /// A multitask run's calibration bias per task at its last evaluation (the same file).
+    pub task_bias: Option<Vec<(String, f64)>>,
 }
 
 /// A critic's calibration on its own rollouts, in success probability (Theorem 4.4).
@@ -53,12 +63,27 @@ pub struct Calibrated {
     pub ece: f64,
 }
 
-/// `DIR/calibration/summary.json`'s overall bias and ECE, if the file is there.
+/// `DIR/calibration/summary.json`'s overall bias and ECE, if the file is there; else the
+/// last pooled row of `DIR/calibration.csv` (the calibration over training), if that is.
 fn calibration(dir: &Path) -> Result<Option<Calibrated>, String> {
     let path = dir.join("calibration").join("summary.json");
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let over = dir.join(successrl_deep::calibration::OVER_TRAINING);
+            if !over.is_file() {
+                return Ok(None);
+            }
+            let rows = step_rows(&over, &[3, 5])?;
+            return Ok(rows
+                .iter()
+                .rev()
+                .find(|r| r.1 == "all")
+                .map(|r| Calibrated {
+                    bias: r.2[0],
+                    ece: r.2[1],
+                }));
+        }
         Err(e) => return Err(format!("{}: {e}", path.display())),
     };
     let json: serde_json::Value =
@@ -278,13 +303,51 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     let registry = successrl_deep::env::suites::find(&suite, &task)
         .ok()
         .and_then(|t| t.ref_scores);
-    let task_scores = match &run.tasks {
-        Some(_) => Some(task_scores(&at(successrl_deep::multitask::TASK_METRICS))?),
-        None => None,
+    let (task_scores, task_returns) = match &run.tasks {
+        Some(_) => {
+            let rows = last_rows(&step_rows(
+                &at(successrl_deep::multitask::TASK_METRICS),
+                &[5, 2],
+            )?);
+            let column = |k: usize| rows.iter().map(|(t, v)| (t.clone(), v[k])).collect();
+            (Some(column(0)), Some(column(1)))
+        }
+        None => (None, None),
     };
+    let shares = at(successrl_deep::multitask::GRADIENT_METRICS);
+    let gradient_shares = match shares.is_file() {
+        true => Some(
+            last_rows(&step_rows(&shares, &[3])?)
+                .into_iter()
+                .map(|(t, v)| (t, v[0]))
+                .collect(),
+        ),
+        false => None,
+    };
+    let over = at(successrl_deep::calibration::OVER_TRAINING);
+    let calibrated = match over.is_file() {
+        true => step_rows(&over, &[3])?,
+        false => Vec::new(),
+    };
+    let bias_curve = calibrated
+        .iter()
+        .filter(|r| r.1 == "all")
+        .map(|r| (r.0, r.2[0]))
+        .collect();
+    let per_task: Vec<_> = calibrated.into_iter().filter(|r| r.1 != "all").collect();
+    let task_bias = (!per_task.is_empty()).then(|| {
+        last_rows(&per_task)
+            .into_iter()
+            .map(|(t, v)| (t, v[0]))
+            .collect()
+    });
     Ok(Run {
         calibration: calibration(dir)?,
         task_scores,
+        task_returns,
+        gradient_shares,
+        bias_curve,
+        task_bias,
         ref_scores: dataset.or(registry),
         curve: curve(&at("metrics.csv"))?,
         dir: dir.to_path_buf(),
@@ -299,30 +362,43 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
 }
 
 /// The per-task scores of the last evaluation in a multitask run's `tasks.csv`.
-fn task_scores(path: &Path) -> Result<Vec<(String, f64)>, String> {
+/// The rows of a `step,task,…` CSV (`tasks.csv`, `task_gradients.csv`,
+/// `calibration.csv`): step, task and the numbers in `columns`.
+fn step_rows(path: &Path, columns: &[usize]) -> Result<Vec<(usize, String, Vec<f64>)>, String> {
     let mut reader =
         csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut rows: Vec<(usize, String, f64)> = Vec::new();
+    let mut rows = Vec::new();
     for (i, row) in reader.records().enumerate() {
         let row = row.map_err(|e| format!("{}: {e}", path.display()))?;
         let bad = || {
             format!(
-                "{}: line {}: expected step,task,…,score",
+                "{}: line {}: expected step,task and numbers in columns {columns:?}",
                 path.display(),
                 i + 2
             )
         };
         let step = row.get(0).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
         let task = row.get(1).ok_or_else(bad)?.to_string();
-        let score = row.get(5).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
-        rows.push((step, task, score));
+        let values = columns
+            .iter()
+            .map(|&c| {
+                row.get(c)
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .ok_or_else(bad)
+            })
+            .collect::<Result<Vec<f64>, String>>()?;
+        rows.push((step, task, values));
     }
+    Ok(rows)
+}
+
+/// The rows of the last step, by task.
+fn last_rows(rows: &[(usize, String, Vec<f64>)]) -> Vec<(String, Vec<f64>)> {
     let last = rows.iter().map(|r| r.0).max();
-    Ok(rows
-        .into_iter()
+    rows.iter()
         .filter(|r| Some(r.0) == last)
-        .map(|(_, t, s)| (t, s))
-        .collect())
+        .map(|(_, t, v)| (t.clone(), v.clone()))
+        .collect()
 }
 
 fn curve(path: &Path) -> Result<Vec<Point>, String> {
@@ -408,9 +484,9 @@ impl Run {
         Ok(spec.reward_range.lo.min(0.0) * spec.max_episode_steps as f64)
     }
 
-    /// Whether the suite is scored without per-task normalisation (MT80's score is
-    /// already on 0–100).
+    /// Whether the suite is scored without per-task normalisation (MT80's score and a
+    /// multitask run's mean task score are already on 0–100).
     pub fn prenormalised(&self) -> bool {
-        self.suite == "mt80"
+        self.suite == "mt80" || self.task_scores.is_some()
     }
 }

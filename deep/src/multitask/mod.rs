@@ -10,6 +10,8 @@
 mod offline;
 mod online;
 
+pub use online::GRADIENT_METRICS;
+
 use crate::agent::Agent;
 use crate::config::Config;
 use crate::dataset::Dataset;

@@ -327,10 +327,125 @@ fn pendulum_variants_are_rows_and_calibrated_runs_get_bias_tables() {
         assert!((cell(task, "Ps⁺").0 + 12.5).abs() < 1e-9, "{bias}");
         assert_eq!(cell(task, "TD").1, "false", "no bold: {bias}");
     }
+    for figure in [
+        "figure-pendulum-return.png",
+        "figure-pendulum-calibration-bias.png",
+    ] {
+        assert!(dir.path().join("report").join(figure).is_file(), "{figure}");
+    }
     let ece = std::fs::read_to_string(dir.path().join("report/table-pendulum-calibration-ece.md"))
         .unwrap();
     assert!(
         ece.contains("6.2") && ece.contains("expected calibration error"),
         "{ece}"
     );
+}
+
+/// Online multitask runs on native tasks (hand-written as `train --suite native --tasks`
+/// leaves them): each task's final return normalised by its best run against the task's
+/// own floor, its share of the critic's gradient and its calibration bias, per task; the
+/// calibration over training becomes a bias-over-training figure.
+#[test]
+fn native_multitask_runs_get_task_score_gradient_share_and_bias_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = "pendulum-r0.01,pendulum-r100";
+    // The floor of each task: −W·s per step over 200 steps.
+    let floor = |s: f64| -successrl_deep::env::pendulum::WORST_REWARD * s * 200.0;
+    for seed in 0..2 {
+        for (rule, fraction, share, bias) in [("td", 0.5, 0.9, 0.25), ("psplus", 0.75, 0.5, -0.125)]
+        {
+            let out = dir
+                .path()
+                .join(format!("runs/native/{set}/{rule}/seed{seed}"));
+            std::fs::create_dir_all(&out).unwrap();
+            let run = format!(
+                "{{\"env\":\"native/{set}\",\"seed\":{seed},\"tasks\":[\"pendulum-r0.01\",\"pendulum-r100\"]}}"
+            );
+            std::fs::write(out.join("run.json"), run).unwrap();
+            let preset = include_str!("../configs/deep/pendulum.toml")
+                .replace("rule = \"psplus\"", &format!("rule = \"{rule}\""))
+                .replace("total_steps = 10_000", "total_steps = 100");
+            std::fs::write(out.join("config.toml"), preset).unwrap();
+            std::fs::write(
+                out.join("metrics.csv"),
+                "step,phase,eval_return,eval_success\n50,online,10,NaN\n100,online,60,NaN\n",
+            )
+            .unwrap();
+            // The final return is `fraction` of the way from the floor to 0 on both tasks.
+            let ret = |s: f64| floor(s) * (1.0 - fraction);
+            let tasks = format!(
+                "step,task,eval_return,eval_return_std,eval_success,score\n\
+                 100,pendulum-r0.01,{},0,NaN,60\n100,pendulum-r100,{},0,NaN,60\n",
+                ret(0.01),
+                ret(100.0)
+            );
+            std::fs::write(out.join("tasks.csv"), tasks).unwrap();
+            let grads = format!(
+                "step,task,critic_grad_norm,critic_grad_share\n\
+                 100,pendulum-r0.01,1,{}\n100,pendulum-r100,9,{share}\n",
+                1.0 - share
+            );
+            std::fs::write(out.join("task_gradients.csv"), grads).unwrap();
+            let cal = format!(
+                "step,task,rows,bias,rmse,ece,mean_prediction,mean_target\n\
+                 50,all,10,0.5,0,0.1,0,0\n100,all,10,{bias},0,0.1,0,0\n\
+                 100,pendulum-r0.01,5,{bias},0,0.1,0,0\n100,pendulum-r100,5,{},0,0.1,0,0\n",
+                2.0 * bias
+            );
+            std::fs::write(out.join("calibration.csv"), cal).unwrap();
+        }
+    }
+    let o = report(dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |f: &str| std::fs::read_to_string(dir.path().join("report").join(f)).unwrap();
+    let cell = |csv: &str, task: &str, agent: &str| -> f64 {
+        let line = csv
+            .lines()
+            .find(|l| l.starts_with(&format!("{task},{agent},")))
+            .unwrap_or_else(|| panic!("{task} {agent}: {csv}"));
+        line.split(',').nth(2).unwrap().parse().unwrap()
+    };
+    // Ps⁺ is the best run on both tasks (100); TD got 0.5 / 0.75 of the way: 66.7.
+    let scores = read("table-native-task-scores.csv");
+    for task in ["pendulum-r0.01", "pendulum-r100", "Mean"] {
+        assert!(
+            (cell(&scores, task, "Ps⁺") - 100.0).abs() < 1e-9,
+            "{scores}"
+        );
+        assert!(
+            (cell(&scores, task, "TD") - 200.0 / 3.0).abs() < 1e-9,
+            "{scores}"
+        );
+    }
+    let shares = read("table-native-gradient-share.csv");
+    assert!(
+        (cell(&shares, "pendulum-r100", "TD") - 90.0).abs() < 1e-9,
+        "{shares}"
+    );
+    assert!(
+        (cell(&shares, "pendulum-r0.01", "Ps⁺") - 50.0).abs() < 1e-9,
+        "{shares}"
+    );
+    let bias = read("table-native-task-calibration-bias.csv");
+    assert!(
+        (cell(&bias, "pendulum-r0.01", "TD") - 25.0).abs() < 1e-9,
+        "{bias}"
+    );
+    assert!(
+        (cell(&bias, "pendulum-r100", "Ps⁺") + 25.0).abs() < 1e-9,
+        "{bias}"
+    );
+    // The pooled last row of calibration.csv stands in for calibrate's summary.
+    let pooled = read("table-native-calibration-bias.csv");
+    assert!(
+        (cell(&pooled, "Mean", "TD") - 25.0).abs() < 1e-9,
+        "{pooled}"
+    );
+    for figure in [
+        "figure-native-task-scores.png",
+        "figure-native-gradient-share.png",
+        "figure-native-bias-over-training-pendulum-r0.01+pendulum-r100.png",
+    ] {
+        assert!(dir.path().join("report").join(figure).is_file(), "{figure}");
+    }
 }

@@ -94,14 +94,19 @@ bench-update: build $(TORCH_PY)
 bench-bridge: build setup
 	./target/release/successrl bench bridge --steps 20000 --reps 7
 
-## `make figures`: the tabular figures, a deep comparison of every rule, and the report
-## (Tables 4–6 layout, Figures 2–4) from those runs. The deep runs are sweep specs
-## (configs/sweeps/; `successrl sweep SPEC --list` prints their runs), which also give the
-## report its agents' labels and column order. SCALE=embedded (default): `embedded`, every
-## rule on the native Pendulum, 3 seeds, the `pendulum` preset (10k steps); about 15 min on
-## 2 cores. SCALE=paper: `paper-d4rl` (130 runs), `paper-exorl` (72) and `paper-mt80` (5
-## multitask runs), the protocol of Appendix A on the real simulators, which needs datasets
-## in data/<suite>/<task> and data/mt80 (`successrl data import`) and far more compute.
+## `make figures`: the tabular figures, the deep experiments and the report (Tables 4–6
+## layout, Figures 2–4, and each experiment's tables and figures) from those runs. The
+## deep runs are sweep specs (configs/sweeps/; `successrl sweep SPEC --list` prints their
+## runs), which also give the report its agents' labels and column order.
+## SCALE=embedded (default), on a CPU (README, "What make figures shows"):
+##   pendulum-reward-scale: every rule on the native Pendulum at rewards × 0.01, × 1, × 100
+##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation);
+##   pendulum-multitask: one online multitask agent on four pendulums whose rewards span
+##     10⁴, TD / HL-Gauss / Distributional / two-hot / Ps⁺ (15 runs), with each task's share
+##     of the critic's gradient.
+## SCALE=paper: `paper-d4rl` (130 runs), `paper-exorl` (72) and `paper-mt80` (5 multitask
+## runs), the protocol of Appendix A on the real simulators, which needs datasets in
+## data/<suite>/<task> and data/mt80 (`successrl data import`) and far more compute.
 ## Runs are resumable: re-running continues unfinished runs and skips done ones.
 SCALE ?= embedded
 RUNS ?= runs/figures-$(SCALE)
@@ -110,7 +115,7 @@ BIN := ./target/release/successrl
 ifeq ($(SCALE),paper)
 SWEEPS ?= paper-d4rl paper-exorl paper-mt80
 else
-SWEEPS ?= embedded
+SWEEPS ?= pendulum-reward-scale pendulum-multitask
 endif
 
 ## LAUNCHER=slurm submits the runs as Slurm job arrays (`successrl sweep --launch slurm`,

@@ -603,6 +603,10 @@ fn environment(
             }
             Ok((tasks.env_name(), Some(tasks)))
         }
+        (Some(suite), Some(task)) if suite == suites::NATIVE => Err(CliError::new(format!(
+            "--suite native --task {task}: one native environment is --env {task}; \
+             --suite native takes a set, --tasks NAME,NAME,…"
+        ))),
         (Some(suite), Some(task)) => {
             let task = suites::find(suite, task).map_err(CliError)?;
             let gamma = config.agent.discount_on(task.discount);

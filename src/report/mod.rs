@@ -385,7 +385,10 @@ fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
             &suite.set_scores,
             &suite.set_tasks,
             &suite.agents,
-            "Normalized score",
+            match suite.name.as_str() {
+                "native" => "Mean",
+                _ => "Normalized score",
+            },
             args,
         ),
     })

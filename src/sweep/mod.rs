@@ -24,8 +24,8 @@ use successrl_deep::lock::RunLock;
 
 #[derive(Args)]
 pub struct SweepArgs {
-    /// Sweep spec: a TOML file, or a shipped one (embedded, pendulum-reward-scale, paper-d4rl,
-    /// paper-exorl, paper-mt80; see configs/sweeps/).
+    /// Sweep spec: a TOML file, or a shipped one (embedded, pendulum-reward-scale,
+    /// pendulum-multitask, paper-d4rl, paper-exorl, paper-mt80; see configs/sweeps/).
     spec: String,
     /// Print one line per run: suite, task, agent label, seed, run directory and its
     /// `successrl train` command, tab-separated.

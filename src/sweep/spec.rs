@@ -393,6 +393,30 @@ mod tests {
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
         assert_eq!(count("pendulum-reward-scale"), 72);
+        assert_eq!(count("pendulum-multitask"), 15);
+    }
+
+    /// A native multitask spec runs one `--suite native --tasks` agent per rule and seed.
+    #[test]
+    fn a_native_multitask_sweep_trains_one_agent_on_the_set() {
+        let (spec, _) = Spec::load("pendulum-multitask").unwrap();
+        let runs = spec.runs(None).unwrap();
+        let set = &spec.tasks[0];
+        assert_eq!(set.split(',').count(), 4);
+        for r in &runs {
+            let want = format!("--suite native --tasks {set} --preset pendulum");
+            assert!(r.command.contains(&want), "{}", r.command);
+            assert!(
+                r.command.contains("train.calibration_episodes=5"),
+                "{}",
+                r.command
+            );
+        }
+        let bad = "suite = \"native\"\nmultitask = true\ntasks = [\"pendulum\"]\n\
+                   preset = \"pendulum\"\nseeds = 1\nout = \"r\"\n\
+                   [[agents]]\nlabel = \"TD\"\nname = \"td\"\nrule = \"td\"\n";
+        let e = Spec::parse(bad, "x.toml").unwrap_err();
+        assert!(e.contains("at least two"), "{e}");
     }
 
     /// The column labels are exactly the paper's (Tables 4–6), in its order.

@@ -441,6 +441,12 @@ fn native_multitask_runs_get_task_score_gradient_share_and_bias_tables() {
         (cell(&pooled, "Mean", "TD") - 25.0).abs() < 1e-9,
         "{pooled}"
     );
+    // The bias curve's numbers beside its figure: TD's pooled bias 0.5 then 0.25 (× 100).
+    let curve = read("figure-native-bias-over-training-pendulum-r0.01+pendulum-r100.csv");
+    assert!(
+        curve.contains("TD,50,50,50,50\nTD,100,25,25,25\n"),
+        "{curve}"
+    );
     for figure in [
         "figure-native-task-scores.png",
         "figure-native-gradient-share.png",

@@ -30,4 +30,6 @@ pub mod notebooks {
     pub mod hypotheses {}
     #[doc = include_str!("../../notebooks/04-beta-floors.md")]
     pub mod beta_floors {}
+    #[doc = include_str!("../../notebooks/05-reward-scale-and-multitask.md")]
+    pub mod reward_scale_and_multitask {}
 }

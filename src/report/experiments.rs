@@ -168,6 +168,16 @@ pub fn figures(
             }
             let stem = format!("figure-{name}-bias-over-training-{}", file_safe(task));
             let title = format!("critic bias over training, {task}");
+            // The plotted numbers, for readers (and the notebooks' checks).
+            let mut csv = String::from("agent,step,mean,lo,hi\n");
+            for series in &series {
+                let band = series.band.as_deref().unwrap_or_default();
+                for (&(x, mean), &(_, lo, hi)) in series.points.iter().zip(band) {
+                    csv.push_str(&format!("{},{x},{mean},{lo},{hi}\n", series.label));
+                }
+            }
+            let path = out.join(format!("{stem}.csv"));
+            std::fs::write(&path, csv).map_err(|e| format!("{}: {e}", path.display()))?;
             line_plot(
                 &out.join(&stem),
                 &LinePlot {

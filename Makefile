@@ -125,8 +125,8 @@ endif
 LAUNCHER ?= local
 SLURM_ARGS ?=
 
-.PHONY: figures figures-tabular figures-deep
-figures: figures-tabular figures-deep
+.PHONY: figures figures-tabular figures-deep figures-reliability
+figures: figures-tabular figures-deep $(if $(filter embedded,$(SCALE)),figures-reliability)
 	@waiting=""; if [ "$(LAUNCHER)" = slurm ]; then \
 	  for s in $(SWEEPS); do \
 	    $(BIN) sweep configs/sweeps/$$s.toml --out $(RUNS)/$$s --status >/dev/null || waiting="$$waiting $$s"; \
@@ -137,6 +137,17 @@ figures: figures-tabular figures-deep
 	else \
 	  echo "$(BIN) report $(RUNS) --out figures/report"; $(BIN) report $(RUNS) --out figures/report; \
 	fi
+
+## Reliability diagrams (`successrl calibrate`, 10 stochastic-actor episodes, steps with
+## at most 20% of their target in the critic's own tail) of seed 0 of every rule at
+## rewards × 1 and × 100, in figures/calibration/<task>/<agent>/ (runs are not touched).
+figures-reliability: figures-deep
+	for d in $(RUNS)/pendulum-reward-scale/native/pendulum/*/seed0 \
+	         $(RUNS)/pendulum-reward-scale/native/pendulum-r100/*/seed0; do \
+	  agent=$$(basename $$(dirname $$d)); task=$$(basename $$(dirname $$(dirname $$d))); \
+	  $(BIN) calibrate $$d --episodes 10 --max-tail-weight 0.2 \
+	    --out figures/calibration/$$task/$$agent > /dev/null || exit 1; \
+	done
 
 figures-tabular: build
 	for c in configs/tabular/*.toml; do $(BIN) ablate $$c || exit 1; done

@@ -21,6 +21,9 @@ pub struct BarPanel {
     pub bars: Vec<Bar>,
     /// Dashed vertical lines (label, value), e.g. published baselines.
     pub references: Vec<(String, f64)>,
+    /// The x axis reaches at least this far (panels of one figure on one scale, e.g.
+    /// 100 for shares in %).
+    pub x_max: Option<f64>,
 }
 
 const PANEL_W: u32 = 900;
@@ -70,6 +73,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &BarPanel) -
         .chain(p.references.iter().map(|r| r.1))
         .filter(|v| v.is_finite());
     let (lo, hi) = values.fold((0.0f64, 1.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let hi = hi.max(p.x_max.unwrap_or(hi));
     let n = p.bars.len();
     let value_text = |b: &Bar| format!("{:.2}", b.value);
     let width = |text: &str| area.estimate_text_size(text, &font(TICK)).map(|(w, _)| w);

@@ -560,6 +560,29 @@ pub fn append_over_training(out: &Path, c: &Calibration) -> Result<(), String> {
     crate::run_dir::append_rows(&out.join(OVER_TRAINING), Some(OVER_TRAINING_HEADER), &text)
 }
 
+/// After an evaluation: with `train.calibration_episodes` > 0, calibrates the live agent
+/// ([`over_training_options`]) and appends the rows to the run's [`OVER_TRAINING`]; an
+/// error stops the run.
+pub(crate) fn after_evaluation(
+    agent: &Agent,
+    what: &Rollouts,
+    t: &crate::config::TrainConfig,
+    seed: u64,
+    eval: usize,
+    out: &Path,
+) -> Result<(), String> {
+    if t.calibration_episodes == 0 {
+        return Ok(());
+    }
+    let options = over_training_options(t, seed, eval);
+    calibrate_agent(agent, what, &options, &mut |_, _| {})
+        .and_then(|c| append_over_training(out, &c))
+        .map_err(|e| {
+            let msg = format!("stopped calibrating at step {}: {e}", what.step);
+            crate::run_dir::stop(out, &msg)
+        })
+}
+
 /// The measurement after an evaluation: `train.calibration_episodes` episodes per task of
 /// the stochastic actor, every step recorded, seeded by the run seed and the evaluation.
 pub fn over_training_options(t: &crate::config::TrainConfig, seed: u64, eval: usize) -> Options {

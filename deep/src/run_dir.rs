@@ -234,6 +234,43 @@ pub(crate) fn save_checkpoint_with(
     })
 }
 
+/// Before a checkpoint: a non-finite parameter (overflow through finite steps) must not
+/// replace the last good one, so the run stops, naming it.
+pub(crate) fn check_finite(out: &Path, step: usize, agent: &Agent) -> Result<(), String> {
+    match agent.first_non_finite_parameter() {
+        Some(path) => Err(stop(
+            out,
+            &format!(
+                "stopped at step {step}: rule {}: non-finite parameter {path}",
+                agent.head.rule.name()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// A training loop's progress report: after an evaluation, every 100 steps and at its
+/// last step, with the rate since this process started (`first_step` at `started`).
+pub(crate) fn tick(
+    progress: &mut dyn FnMut(&crate::train::Progress),
+    state: &LoopState,
+    (first_step, last_step, total): (usize, usize, usize),
+    started: std::time::Instant,
+    eval: Option<EvalRow>,
+    last_return: Option<f64>,
+) {
+    if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
+        let done = state.step - first_step;
+        progress(&crate::train::Progress {
+            step: state.step,
+            total,
+            steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
+            last_return,
+            eval,
+        });
+    }
+}
+
 /// A checkpoint's loop state; every error names the file.
 pub(crate) fn read_state(dir: &Path) -> Result<LoopState, String> {
     let path = dir.join("state.json");

@@ -24,8 +24,8 @@ use crate::replay::{self, Replay, Transition};
 /// Whether a run directory's stored agent is `cfg`'s (what `--resume` requires).
 pub use crate::run_dir::check_same_agent;
 use crate::run_dir::{
-    append_metrics, read_config, read_state, resume_from, save_checkpoint, start_fresh, stop,
-    truncate_metrics,
+    append_metrics, check_finite, read_config, read_state, resume_from, save_checkpoint,
+    start_fresh, stop, tick, truncate_metrics,
 };
 use crate::sinks::Sinks;
 use burn::tensor::Device;
@@ -432,13 +432,7 @@ pub fn run_with(
                     obs_width: env_spec.obs_dim,
                     tasks: std::slice::from_ref(&task),
                 };
-                let options = calibration::over_training_options(t, spec.seed, state.evals);
-                calibration::calibrate_agent(&agent, &what, &options, &mut |_, _| {})
-                    .and_then(|c| calibration::append_over_training(out, &c))
-                    .map_err(|e| {
-                        let what = format!("stopped calibrating at step {}: {e}", state.step);
-                        stop(out, &what)
-                    })?;
+                calibration::after_evaluation(&agent, &what, t, spec.seed, state.evals, out)?;
             }
             state.evals += 1;
             let m = state.window.means();
@@ -473,31 +467,14 @@ pub fn run_with(
             || state.step == last_step
             || stopped_by.is_some()
         {
-            // A non-finite parameter (overflow through finite steps) must not replace the
-            // last good checkpoint.
-            if let Some(path) = agent.first_non_finite_parameter() {
-                let msg = format!(
-                    "stopped at step {}: rule {}: non-finite parameter {path}",
-                    state.step,
-                    agent.head.rule.name(),
-                );
-                return Err(stop(out, &msg));
-            }
+            check_finite(out, state.step, &agent)?;
             state.env_state = env.snapshot();
             state.rng = RngState::of(&rng);
             state.adam_steps = agent.adam_steps();
             save_checkpoint(out, &state, &agent, &replay)?;
         }
-        let done = state.step - first_step;
-        if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
-            progress(&Progress {
-                step: state.step,
-                total: t.total_steps,
-                steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
-                last_return: state.last_return,
-                eval,
-            });
-        }
+        let steps = (first_step, last_step, t.total_steps);
+        tick(progress, &state, steps, started, eval, state.last_return);
         if stopped_by.is_some() {
             break;
         }

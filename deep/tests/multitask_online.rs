@@ -132,7 +132,7 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
     let (td, ps) = (&replays[0], &replays[1]);
     for i in 0..100 {
         let (raw, mapped) = (td[0].reward[i] as f64, ps[0].reward[i] as f64);
-        assert!(raw <= 0.0 && raw >= -0.01 * WORST_REWARD, "raw {raw}");
+        assert!((-0.01 * WORST_REWARD..=0.0).contains(&raw), "raw {raw}");
         assert!(
             (mapped - 1e4 * raw).abs() <= 1e-5 * mapped.abs().max(1.0),
             "{i}: {raw} {mapped}"

@@ -106,7 +106,14 @@ pub fn figures(
             let stem = format!("figure-{name}-return");
             bar_panels(
                 &out.join(&stem),
-                &panels(s, &s.finals, &s.tasks, 1.0, "normalised return", args),
+                &panels(
+                    s,
+                    &s.finals,
+                    &s.tasks,
+                    Some(100.0),
+                    "normalised return",
+                    args,
+                ),
             )?;
             made.push((
                 format!("{stem}.png"),
@@ -120,7 +127,7 @@ pub fn figures(
                         s,
                         &s.bias,
                         &s.tasks,
-                        1.0,
+                        None,
                         "bias (success-probability points)",
                         args,
                     ),
@@ -136,7 +143,14 @@ pub fn figures(
             let normalised = normalised_set_returns(s)?;
             bar_panels(
                 &out.join(&stem),
-                &panels(s, &normalised, &s.set_tasks, 1.0, "normalised return", args),
+                &panels(
+                    s,
+                    &normalised,
+                    &s.set_tasks,
+                    Some(100.0),
+                    "normalised return",
+                    args,
+                ),
             )?;
             made.push((
                 format!("{stem}.png"),
@@ -150,7 +164,7 @@ pub fn figures(
                         s,
                         &percent(&s.gradient_shares),
                         &s.set_tasks,
-                        1.0,
+                        Some(100.0),
                         "% of the critic's gradient",
                         args,
                     ),
@@ -199,12 +213,13 @@ pub fn figures(
     Ok(made)
 }
 
-/// One panel per task, one bar per agent (mean over seeds, 95% bootstrap CI) × `scale`.
+/// One panel per task, one bar per agent (mean over seeds, 95% bootstrap CI); the x axes
+/// reach `x_max` at least (the same scale in every panel).
 fn panels(
     s: &Suite,
     scores: &Scores,
     tasks: &[String],
-    scale: f64,
+    x_max: Option<f64>,
     x_label: &str,
     args: &ReportArgs,
 ) -> Vec<BarPanel> {
@@ -225,13 +240,14 @@ fn panels(
                     );
                     Some(Bar {
                         label: a.label.clone(),
-                        value: i.mean * scale,
-                        lo: i.lo * scale,
-                        hi: i.hi * scale,
+                        value: i.mean,
+                        lo: i.lo,
+                        hi: i.hi,
                     })
                 })
                 .collect(),
             references: Vec::new(),
+            x_max,
         })
         .filter(|p| !p.bars.is_empty())
         .collect()

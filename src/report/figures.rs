@@ -107,6 +107,7 @@ fn final_panel(s: &Suite, resamples: usize, seed: u64) -> BarPanel {
         x_label: "normalised score".into(),
         bars,
         references,
+        x_max: None,
     }
 }
 
@@ -154,6 +155,7 @@ fn paper_panels() -> Result<Vec<BarPanel>, String> {
                 x_label: "normalised score".into(),
                 bars,
                 references,
+                x_max: None,
             })
         })
         .collect()

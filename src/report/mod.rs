@@ -36,6 +36,9 @@ pub struct ReportArgs {
     seed: u64,
 }
 
+/// `(step, value)` after each evaluation.
+pub type Curve = Vec<(usize, f64)>;
+
 /// One suite's runs, scored: normalised final scores and curves per (task, agent).
 pub struct Suite {
     pub name: String,
@@ -62,7 +65,7 @@ pub struct Suite {
     pub ece: BTreeMap<(String, Agent), Vec<f64>>,
     /// (task, agent) → per-seed pooled bias (points) after each evaluation (`steps`),
     /// from the runs that recorded their calibration over training.
-    pub bias_curves: BTreeMap<(String, Agent), Vec<Vec<(usize, f64)>>>,
+    pub bias_curves: BTreeMap<(String, Agent), Vec<Curve>>,
     /// Multitask runs: (task of the set, agent) → per-seed final returns, and the set's
     /// lowest return per task (its reward floor × episode length).
     pub set_returns: BTreeMap<(String, Agent), Vec<f64>>,

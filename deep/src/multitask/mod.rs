@@ -1,6 +1,6 @@
 //! One agent over a task set. Offline, the MT80 protocol (Section 5.1, Appendix A.2–A.3,
-//! Table 3: TD-MPC2's MT80 dataset, [`offline`]); online, native tasks that differ in
-//! dynamics and reward scale, each in its own simulator ([`online`]: the mechanism of
+//! Table 3: TD-MPC2's MT80 dataset, `offline`); online, native tasks that differ in
+//! dynamics and reward scale, each in its own simulator (`online`: the mechanism of
 //! Section 1 and 5.4 at a size that runs on a CPU). Inputs are padded to the set's
 //! widest observation and action with per-task action masks, a learnable task embedding
 //! (ℓ2 ≤ 1) goes on the actor's and critic's inputs, one temperature per task with
@@ -196,7 +196,7 @@ pub struct MultitaskSpec {
 
 /// Runs (or, with `resume`, continues) a multitask run: offline on a multitask dataset
 /// (`train.protocol = "offline"`, MT80) or online in one simulator per task
-/// (`"online"`, [`online`]).
+/// (`"online"`).
 pub fn run(
     spec: &MultitaskSpec,
     resume: bool,

@@ -11,7 +11,8 @@ use crate::env::{EnvOptions, EnvSpec};
 use crate::lock::RunLock;
 use crate::replay::{self, Replay};
 use crate::run_dir::{
-    append_metrics, resume_from, save_checkpoint, start_fresh, stop, truncate_metrics,
+    append_metrics, check_finite, resume_from, save_checkpoint, start_fresh, stop, tick,
+    truncate_metrics,
 };
 use crate::sinks::Sinks;
 use crate::train::{LoopState, Progress, Summary, Window, offline_rewards};
@@ -124,27 +125,13 @@ pub(super) fn run(
             || state.step == last_step
             || stopped_by.is_some()
         {
-            if let Some(path) = agent.first_non_finite_parameter() {
-                let msg = format!(
-                    "stopped at step {}: non-finite parameter {path}",
-                    state.step
-                );
-                return Err(stop(out, &msg));
-            }
+            check_finite(out, state.step, &agent)?;
             state.rng = RngState::of(&rng);
             state.adam_steps = agent.adam_steps();
             save_checkpoint(out, &state, &agent, &replay)?;
         }
-        let done = state.step - first_step;
-        if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
-            progress(&Progress {
-                step: state.step,
-                total: t.total_steps,
-                steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
-                last_return: None,
-                eval,
-            });
-        }
+        let steps = (first_step, last_step, t.total_steps);
+        tick(progress, &state, steps, started, eval, None);
         if stopped_by.is_some() {
             break;
         }

@@ -20,8 +20,8 @@ use crate::env::{self, EnvOptions, Environment};
 use crate::lock::RunLock;
 use crate::replay::{Batch, Replay, Transition};
 use crate::run_dir::{
-    append_metrics, append_rows, resume_from, save_checkpoint_with, start_fresh, stop,
-    truncate_metrics,
+    append_metrics, append_rows, check_finite, resume_from, save_checkpoint_with, start_fresh,
+    stop, tick, truncate_metrics,
 };
 use crate::sinks::Sinks;
 use crate::train::{LoopState, Progress, Summary, Window, bounded_reward, episode_seed, eval_seed};
@@ -276,21 +276,13 @@ pub(super) fn run(
                 )
             })?;
             let norms = probe(&mut agent, &replays, rows, n, need, spec.seed, state.evals);
-            if t.calibration_episodes > 0 {
-                let what = calibration::Rollouts {
-                    env: &name,
-                    step: state.step,
-                    obs_width,
-                    tasks: &task_envs,
-                };
-                let options = calibration::over_training_options(t, spec.seed, state.evals);
-                calibration::calibrate_agent(&agent, &what, &options, &mut |_, _| {})
-                    .and_then(|c| calibration::append_over_training(out, &c))
-                    .map_err(|e| {
-                        let what = format!("stopped calibrating at step {}: {e}", state.step);
-                        stop(out, &what)
-                    })?;
-            }
+            let what = calibration::Rollouts {
+                env: &name,
+                step: state.step,
+                obs_width,
+                tasks: &task_envs,
+            };
+            calibration::after_evaluation(&agent, &what, t, spec.seed, state.evals, out)?;
             state.evals += 1;
             let row = eval_row(&state, "online", &per_task, started.elapsed().as_secs_f64());
             state.window = Window::default();
@@ -307,14 +299,7 @@ pub(super) fn run(
             || state.step == last_step
             || stopped_by.is_some()
         {
-            if let Some(path) = agent.first_non_finite_parameter() {
-                let msg = format!(
-                    "stopped at step {}: rule {}: non-finite parameter {path}",
-                    state.step,
-                    agent.head.rule.name(),
-                );
-                return Err(stop(out, &msg));
-            }
+            check_finite(out, state.step, &agent)?;
             for (l, env) in loops.iter_mut().zip(&envs) {
                 l.env_state = env.snapshot();
             }
@@ -324,16 +309,8 @@ pub(super) fn run(
                 .map_err(|e| stop(out, &format!("stopped at step {}: {e}", state.step)))?;
             save_checkpoint_with(out, &state, &agent, &replays[0], &files)?;
         }
-        let done = state.step - first_step;
-        if eval.is_some() || state.step.is_multiple_of(100) || state.step == last_step {
-            progress(&Progress {
-                step: state.step,
-                total: t.total_steps,
-                steps_per_second: done as f64 / started.elapsed().as_secs_f64().max(1e-9),
-                last_return: None,
-                eval,
-            });
-        }
+        let steps = (first_step, last_step, t.total_steps);
+        tick(progress, &state, steps, started, eval, None);
         if stopped_by.is_some() {
             break;
         }

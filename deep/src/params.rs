@@ -101,16 +101,7 @@ impl Adam {
         keep: bool,
     ) -> (M, GradSquares) {
         let groups = self.groups;
-        let mut norm = GradNorm {
-            grads,
-            groups,
-            path: Vec::new(),
-            squares: Vec::new(),
-            paths: Vec::new(),
-            flat: Vec::new(),
-            layout: Vec::new(),
-            index: 0,
-        };
+        let mut norm = GradNorm::new(grads, groups);
         module.visit(&mut norm);
         if norm.flat.is_empty() {
             let none = GradSquares {
@@ -390,6 +381,21 @@ struct GradNorm<'a> {
     index: usize,
 }
 
+impl<'a> GradNorm<'a> {
+    fn new(grads: &'a GradientsParams, groups: usize) -> Self {
+        Self {
+            grads,
+            groups,
+            path: Vec::new(),
+            squares: Vec::new(),
+            paths: Vec::new(),
+            flat: Vec::new(),
+            layout: Vec::new(),
+            index: 0,
+        }
+    }
+}
+
 impl ModuleVisitor for GradNorm<'_> {
     fn enter_module(&mut self, name: &str, _container_type: &str) {
         self.path.push(name.to_string());
@@ -422,16 +428,7 @@ impl ModuleVisitor for GradNorm<'_> {
 /// `‖g‖²` of `module`'s gradients in `grads` (one value, on the device), without a step:
 /// the same traversal as [`Adam::step`]'s norm. `None` where no parameter has a gradient.
 pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Option<Tensor<1>> {
-    let mut norm = GradNorm {
-        grads,
-        groups: 1,
-        path: Vec::new(),
-        squares: Vec::new(),
-        paths: Vec::new(),
-        flat: Vec::new(),
-        layout: Vec::new(),
-        index: 0,
-    };
+    let mut norm = GradNorm::new(grads, 1);
     module.visit(&mut norm);
     (!norm.squares.is_empty()).then(|| Tensor::cat(norm.squares, 0).sum())
 }

@@ -4,6 +4,9 @@
 //! tasks of different widths, evaluated on the real simulators; the score is TD-MPC2's,
 //! recomputed here from the per-task numbers; a killed and resumed run is bit-identical.
 
+mod common;
+
+use common::csv_rows;
 use std::path::Path;
 use successrl_deep::backend::Device;
 use successrl_deep::config::{Config, MatmulPrecision};
@@ -57,14 +60,6 @@ fn spec(config: Config, out: &Path, stop_after: Option<usize>) -> MultitaskSpec 
         device: Device::flex(),
         stop_after,
     }
-}
-
-fn csv_rows(path: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect()
 }
 
 #[test]

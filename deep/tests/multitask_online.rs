@@ -2,6 +2,9 @@
 //! its own simulator and its own bounds, scores free of the scale, the critic's gradient
 //! read per task, a killed run resumed bit-identically.
 
+mod common;
+
+use common::csv_rows;
 use std::path::Path;
 use successrl_deep::backend::Device;
 use successrl_deep::calibration;
@@ -36,14 +39,6 @@ fn spec(config: Config, out: &Path, stop_after: Option<usize>) -> MultitaskSpec 
         device: Device::flex(),
         stop_after,
     }
-}
-
-fn csv_rows(path: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect()
 }
 
 fn num(s: &str) -> f64 {

@@ -102,77 +102,46 @@ pub fn figures(
     let mut made = Vec::new();
     for s in suites {
         let name = &s.name;
+        let mut bars = |what: &str, scores: &Scores, tasks: &[String], x: Axis, caption: &str| {
+            let stem = format!("figure-{name}-{what}");
+            bar_panels(&out.join(&stem), &panels(s, scores, tasks, x, args))?;
+            made.push((format!("{stem}.png"), format!("{name}: {caption}")));
+            Ok::<(), String>(())
+        };
         if s.tasks.len() > 1 && s.set_returns.is_empty() {
-            let stem = format!("figure-{name}-return");
-            bar_panels(
-                &out.join(&stem),
-                &panels(
-                    s,
-                    &s.finals,
-                    &s.tasks,
-                    Some(100.0),
-                    "normalised return",
-                    args,
-                ),
+            bars(
+                "return",
+                &s.finals,
+                &s.tasks,
+                (Some(100.0), "normalised return"),
+                "final return normalised per task (best run = 100), per task, 95% CIs over seeds",
             )?;
-            made.push((
-                format!("{stem}.png"),
-                format!("{name}: final return normalised per task (best run = 100), per task, 95% CIs over seeds"),
-            ));
             if !s.bias.is_empty() {
-                let stem = format!("figure-{name}-calibration-bias");
-                bar_panels(
-                    &out.join(&stem),
-                    &panels(
-                        s,
-                        &s.bias,
-                        &s.tasks,
-                        None,
-                        "bias (success-probability points)",
-                        args,
-                    ),
+                bars(
+                    "calibration-bias",
+                    &s.bias,
+                    &s.tasks,
+                    (None, "bias (success-probability points)"),
+                    "the critic's final bias on its own rollouts in success-probability points (> 0 over-estimates), per task, 95% CIs over seeds",
                 )?;
-                made.push((
-                    format!("{stem}.png"),
-                    format!("{name}: the critic's final bias on its own rollouts in success-probability points (> 0 over-estimates), per task, 95% CIs over seeds"),
-                ));
             }
         }
         if !s.set_returns.is_empty() && name == "native" {
-            let stem = format!("figure-{name}-task-scores");
-            let normalised = normalised_set_returns(s)?;
-            bar_panels(
-                &out.join(&stem),
-                &panels(
-                    s,
-                    &normalised,
-                    &s.set_tasks,
-                    Some(100.0),
-                    "normalised return",
-                    args,
-                ),
+            bars(
+                "task-scores",
+                &normalised_set_returns(s)?,
+                &s.set_tasks,
+                (Some(100.0), "normalised return"),
+                "one multitask agent, each task's final return normalised by its best run, 95% CIs over seeds",
             )?;
-            made.push((
-                format!("{stem}.png"),
-                format!("{name}: one multitask agent, each task's final return normalised by its best run, 95% CIs over seeds"),
-            ));
             if !s.gradient_shares.is_empty() {
-                let stem = format!("figure-{name}-gradient-share");
-                bar_panels(
-                    &out.join(&stem),
-                    &panels(
-                        s,
-                        &percent(&s.gradient_shares),
-                        &s.set_tasks,
-                        Some(100.0),
-                        "% of the critic's gradient",
-                        args,
-                    ),
+                bars(
+                    "gradient-share",
+                    &percent(&s.gradient_shares),
+                    &s.set_tasks,
+                    (Some(100.0), "% of the critic's gradient"),
+                    "each task's share of the critic's gradient norm at the last evaluation (equal rows per task), 95% CIs over seeds",
                 )?;
-                made.push((
-                    format!("{stem}.png"),
-                    format!("{name}: each task's share of the critic's gradient norm at the last evaluation (equal rows per task), 95% CIs over seeds"),
-                ));
             }
         }
         for task in &s.tasks {
@@ -213,14 +182,16 @@ pub fn figures(
     Ok(made)
 }
 
-/// One panel per task, one bar per agent (mean over seeds, 95% bootstrap CI); the x axes
-/// reach `x_max` at least (the same scale in every panel).
+/// A bar figure's x axis: the value it reaches at least (the same scale in every panel)
+/// and its label.
+type Axis<'a> = (Option<f64>, &'a str);
+
+/// One panel per task, one bar per agent (mean over seeds, 95% bootstrap CI).
 fn panels(
     s: &Suite,
     scores: &Scores,
     tasks: &[String],
-    x_max: Option<f64>,
-    x_label: &str,
+    (x_max, x_label): Axis,
     args: &ReportArgs,
 ) -> Vec<BarPanel> {
     tasks

@@ -63,27 +63,17 @@ pub struct Calibrated {
     pub ece: f64,
 }
 
-/// `DIR/calibration/summary.json`'s overall bias and ECE, if the file is there; else the
-/// last pooled row of `DIR/calibration.csv` (the calibration over training), if that is.
-fn calibration(dir: &Path) -> Result<Option<Calibrated>, String> {
+/// `DIR/calibration/summary.json`'s overall bias and ECE, if the file is there; else
+/// `over_training`, the last pooled row of the calibration over training, if the run has
+/// one.
+fn calibration(
+    dir: &Path,
+    over_training: Option<Calibrated>,
+) -> Result<Option<Calibrated>, String> {
     let path = dir.join("calibration").join("summary.json");
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let over = dir.join(successrl_deep::calibration::OVER_TRAINING);
-            if !over.is_file() {
-                return Ok(None);
-            }
-            let rows = step_rows(&over, &[3, 5])?;
-            return Ok(rows
-                .iter()
-                .rev()
-                .find(|r| r.1 == "all")
-                .map(|r| Calibrated {
-                    bias: r.2[0],
-                    ece: r.2[1],
-                }));
-        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(over_training),
         Err(e) => return Err(format!("{}: {e}", path.display())),
     };
     let json: serde_json::Value =
@@ -325,15 +315,17 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         false => None,
     };
     let over = at(successrl_deep::calibration::OVER_TRAINING);
+    // step, task, bias, ECE of each evaluation (`all`: pooled).
     let calibrated = match over.is_file() {
-        true => step_rows(&over, &[3])?,
+        true => step_rows(&over, &[3, 5])?,
         false => Vec::new(),
     };
-    let bias_curve = calibrated
-        .iter()
-        .filter(|r| r.1 == "all")
-        .map(|r| (r.0, r.2[0]))
-        .collect();
+    let pooled: Vec<_> = calibrated.iter().filter(|r| r.1 == "all").collect();
+    let bias_curve = pooled.iter().map(|r| (r.0, r.2[0])).collect();
+    let last_pooled = pooled.last().map(|r| Calibrated {
+        bias: r.2[0],
+        ece: r.2[1],
+    });
     let per_task: Vec<_> = calibrated.into_iter().filter(|r| r.1 != "all").collect();
     let task_bias = (!per_task.is_empty()).then(|| {
         last_rows(&per_task)
@@ -342,7 +334,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
             .collect()
     });
     Ok(Run {
-        calibration: calibration(dir)?,
+        calibration: calibration(dir, last_pooled)?,
         task_scores,
         task_returns,
         gradient_shares,
@@ -361,7 +353,6 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     })
 }
 
-/// The per-task scores of the last evaluation in a multitask run's `tasks.csv`.
 /// The rows of a `step,task,…` CSV (`tasks.csv`, `task_gradients.csv`,
 /// `calibration.csv`): step, task and the numbers in `columns`.
 fn step_rows(path: &Path, columns: &[usize]) -> Result<Vec<(usize, String, Vec<f64>)>, String> {

@@ -1,4 +1,4 @@
-//! Helpers shared by the deep crate's run-directory tests (damaged.rs, faults.rs).
+//! Helpers shared by the deep crate's tests (run directories, metrics files).
 // Each test crate compiles this module and uses a subset of it.
 #![allow(dead_code)]
 
@@ -47,4 +47,14 @@ pub fn copy_dir(from: &Path, to: &Path) {
             fs::copy(entry.path(), target).unwrap();
         }
     }
+}
+
+/// A CSV file's rows after its header, split on commas (the metrics files hold no quoted
+/// fields).
+pub fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    let text = fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect()
 }

@@ -6,8 +6,10 @@ PY    := $(VENV)/bin/python
 
 SIM_VENV := .venv-sim
 SIM_PY := $(SIM_VENV)/bin/python
+SB3_VENV := .venv-sb3
+SB3_PY := $(SB3_VENV)/bin/python
 
-.PHONY: build build-tch setup install test lint doc verify bench-setup bench bench-update bench-bridge clean
+.PHONY: build build-tch setup install test lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
 
 build:
 	$(CARGO) build --release
@@ -39,8 +41,9 @@ install:
 
 ## The test command: unit tests, the theorem tests of proofs-tests/, the CLI and
 ## bad-input tests (including `successrl verify --mdps 200`), the notebook doctests, and
-## every benchmark task on the real simulators through the bridge.
-test: setup
+## every benchmark task on the real simulators through the bridge, and a short `bench
+## learn` beside Stable-Baselines3 (.venv-sb3).
+test: setup $(SB3_PY)
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
@@ -93,6 +96,20 @@ bench-update: build $(TORCH_PY)
 ## Simulator steps/s through the bridge vs in-process Python, same run (see BENCHMARKS.md).
 bench-bridge: build setup
 	./target/release/successrl bench bridge --steps 20000 --reps 7
+
+## Stable-Baselines3's SAC and CPU PyTorch, with the simulator pins of .venv-sim.
+$(SB3_PY): benches/requirements-sb3.txt
+	python3 -m venv $(SB3_VENV)
+	$(SB3_PY) -m pip install --quiet -r benches/requirements-sb3.txt
+	touch $(SB3_PY)
+
+bench-sb3-setup: $(SB3_PY)
+
+## The project's TD agent (SB3's settings) and SB3's SAC, 100k steps x 3 seeds on
+## HalfCheetah-v5 and Hopper-v5, one run at a time (BENCHMARKS.md, figures/bench-learn).
+bench-learn: build setup $(SB3_PY)
+	./target/release/successrl bench learn --tasks halfcheetah,hopper --steps 100000 --seeds 3 \
+	  --rules td --configs sb3 --with sb3 --python $(SB3_PY)
 
 ## `make figures`: the tabular figures, the deep experiments and the report (Tables 4–6
 ## layout, Figures 2–4, and each experiment's tables and figures) from those runs. The

@@ -25,6 +25,8 @@ pub enum BenchCommand {
     Matmul(crate::bench_matmul::MatmulBench),
     /// Batches per second drawn from a multitask dataset, and resident memory.
     Sample(crate::bench_sample::SampleBench),
+    /// Learning curves and training speed on MuJoCo tasks, against Stable-Baselines3's SAC.
+    Learn(crate::bench_learn::LearnBench),
 }
 
 #[derive(Args)]
@@ -171,6 +173,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
         BenchCommand::Matmul(args) => return crate::bench_matmul::run(args),
         BenchCommand::Sample(args) => return crate::bench_sample::run(args),
+        BenchCommand::Learn(args) => return crate::bench_learn::run(args),
     };
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(

@@ -303,7 +303,7 @@ fn distances(a: &[NamedTensor], b: &[NamedTensor], start: &[NamedTensor]) -> (f6
 fn update_flops(config: &Config, obs: usize, act: usize, outputs: usize) -> f64 {
     let a = &config.agent;
     let macs = |inputs: usize, s: MlpShape, out: usize| {
-        (inputs * s.width + 2 * s.blocks() * s.width * s.width + s.width * out) as f64
+        (inputs * s.width + (s.hidden_layers() - 1) * s.width * s.width + s.width * out) as f64
     };
     let critic = macs(obs + act, a.critic, outputs);
     let actor = macs(obs, a.actor, 2 * act);

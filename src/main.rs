@@ -7,6 +7,7 @@ mod ablate;
 mod ablate_plots;
 mod bench;
 mod bench_bridge;
+mod bench_learn;
 mod bench_matmul;
 mod bench_sample;
 mod bench_tabular;

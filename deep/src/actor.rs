@@ -1,7 +1,7 @@
 //! The tanh-squashed Gaussian actor of SAC (Haarnoja et al. 2018), as used by RLPD and the
 //! paper (Appendix A.2–A.3).
 
-use crate::nets::{MlpShape, Precision, ResidualMlp};
+use crate::nets::{MlpShape, Precision, Mlp};
 use burn::module::Module;
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor};
@@ -11,11 +11,11 @@ use rand::Rng;
 pub const LOG_STD_MIN: f64 = -5.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 
-/// `π(a|s) = tanh(N(μ(s), σ(s)²))`; the network (a one-member [`ResidualMlp`]) outputs
+/// `π(a|s) = tanh(N(μ(s), σ(s)²))`; the network (a one-member [`Mlp`]) outputs
 /// `(μ, raw log σ)`.
 #[derive(Module, Debug)]
 pub struct Actor {
-    net: ResidualMlp,
+    net: Mlp,
 }
 
 /// A reparameterised draw: the action in `(−1, 1)^A` and `log π(a|s)` per row.
@@ -35,7 +35,7 @@ impl Actor {
         device: &Device,
     ) -> Self {
         Self {
-            net: ResidualMlp::new(1, inputs, 2 * action_dim, shape, precision, rng, device),
+            net: Mlp::new(1, inputs, 2 * action_dim, shape, precision, rng, device),
         }
     }
 
@@ -43,7 +43,7 @@ impl Actor {
     /// rows).
     pub fn stack(actors: Vec<Self>) -> Self {
         Self {
-            net: ResidualMlp::stack(actors.into_iter().map(|a| a.net).collect()),
+            net: Mlp::stack(actors.into_iter().map(|a| a.net).collect()),
         }
     }
 

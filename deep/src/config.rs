@@ -214,11 +214,12 @@ fn uniform() -> String {
 }
 
 /// The shipped presets (`configs/deep/*.toml`).
-pub const PRESETS: [(&str, &str); 4] = [
+pub const PRESETS: [(&str, &str); 5] = [
     ("pendulum", include_str!("../../configs/deep/pendulum.toml")),
     ("d4rl", include_str!("../../configs/deep/d4rl.toml")),
     ("exorl", include_str!("../../configs/deep/exorl.toml")),
     ("mt80", include_str!("../../configs/deep/mt80.toml")),
+    ("sb3", include_str!("../../configs/deep/sb3.toml")),
 ];
 
 impl Config {
@@ -463,10 +464,10 @@ fn memory_estimate(c: &Config, obs_dim: usize, action_dim: usize) -> Option<u128
     let (a, t) = (&c.agent, &c.train);
     let m = |x: u128, y: usize| x.checked_mul(y as u128);
     let add = |x: u128, y: u128| x.checked_add(y);
-    // Weights and hidden units of one residual MLP (`1 + 2·blocks` hidden layers).
+    // Weights and hidden units of one MLP.
     let mlp = |inputs: usize, outputs: usize, shape: MlpShape| -> Option<(u128, u128)> {
         let w = shape.width as u128;
-        let hidden = 1 + 2 * shape.blocks() as u128;
+        let hidden = shape.hidden_layers() as u128;
         let inner = w.checked_mul(w)?.checked_mul(hidden - 1)?;
         let weights = inner
             .checked_add(w.checked_mul(inputs as u128)?)?

@@ -1,7 +1,7 @@
 //! Critic ensembles (Appendix A.3: 2 members with mean aggregation on D4RL, 1 on ExORL
 //! and MT80) and the learnable task embedding of the multitask protocol (96-d, ‖e‖₂ ≤ 1).
 
-use crate::nets::{MlpShape, Precision, ResidualMlp};
+use crate::nets::{MlpShape, Precision, Mlp};
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
@@ -11,7 +11,7 @@ use rand::Rng;
 /// population of seeds, every seed's ensemble in one network.
 #[derive(Module, Debug)]
 pub struct Critic {
-    net: ResidualMlp,
+    net: Mlp,
     /// Members per seed (the ensemble size); the network has `seeds × ensemble`.
     #[module(skip)]
     ensemble: usize,
@@ -28,7 +28,7 @@ impl Critic {
         device: &Device,
     ) -> Self {
         Self {
-            net: ResidualMlp::new(members, inputs, outputs, shape, precision, rng, device),
+            net: Mlp::new(members, inputs, outputs, shape, precision, rng, device),
             ensemble: members,
         }
     }
@@ -42,7 +42,7 @@ impl Critic {
             "stacked critics share an ensemble size"
         );
         Self {
-            net: ResidualMlp::stack(critics.into_iter().map(|c| c.net).collect()),
+            net: Mlp::stack(critics.into_iter().map(|c| c.net).collect()),
             ensemble,
         }
     }

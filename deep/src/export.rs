@@ -6,14 +6,16 @@
 //! `trunk.0.{weight,bias}` and `trunk.0.norm.{weight,bias}` (input layer and its
 //! LayerNorm), `trunk.K.{fc1,norm1,fc2,norm2}.{weight,bias}` for the residual blocks
 //! `K = 1…`, and the output head split into `mean.{weight,bias}` and
-//! `log_std.{weight,bias}` (the raw log σ, before its squashing). The header's metadata
+//! `log_std.{weight,bias}` (the raw log σ, before its squashing); a plain-layout actor
+//! (no LayerNorm, no residual blocks) has `trunk.K.{weight,bias}` for its hidden layers
+//! `K = 0…depth − 1` instead. The header's metadata
 //! holds the rest of what a reader needs to recompute the deterministic action
 //! ([`crate::actor::Actor::mode`]): dimensions, shape, activation, LayerNorm ε, the
 //! output squashing (`tanh`) and the log σ bounds; observations enter unnormalised.
 
 use crate::actor::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::agent::Agent;
-use crate::nets::LayerNorm;
+use crate::nets::{LayerNorm, Layout};
 use crate::params::{NamedTensor, snapshot};
 use safetensors::Dtype;
 use safetensors::tensor::TensorView;
@@ -28,6 +30,12 @@ const FORWARD: &str = "h = relu(LN_0(x W_0^T + b_0)); for each block K: \
     mean = h W_mean^T + b_mean; action = tanh(mean); \
     log_std = log_std_min + (log_std_max - log_std_min) * (tanh(h W_log_std^T + b_log_std) + 1) / 2; \
     LN(z) = (z - mean(z)) / sqrt(var(z) + layer_norm_eps) * weight + bias (biased variance)";
+
+/// The same for the plain layout (`layout = "plain"`).
+const FORWARD_PLAIN: &str = "h = x; for each hidden layer K = 0..depth-1: \
+    h = relu(h W_K^T + b_K); \
+    mean = h W_mean^T + b_mean; action = tanh(mean); \
+    log_std = log_std_min + (log_std_max - log_std_min) * (tanh(h W_log_std^T + b_log_std) + 1) / 2";
 
 /// `actor.safetensors` of a one-seed `agent` trained on `env` to `step`.
 pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8>, String> {
@@ -54,7 +62,13 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
         Ok::<_, String>(())
     };
     dense("trunk.0", "net.input", None)?;
-    let blocks = agent.config.actor.blocks();
+    let shape = agent.config.actor;
+    let plain = shape.layout == Layout::Plain;
+    let plain_layers = if plain { shape.hidden_layers() } else { 0 };
+    for k in 1..plain_layers {
+        dense(&format!("trunk.{k}"), &format!("net.hidden.{}", k - 1), None)?;
+    }
+    let blocks = shape.blocks();
     for k in 0..blocks {
         dense(
             &format!("trunk.{}.fc1", k + 1),
@@ -81,7 +95,9 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
         }
         Ok::<_, String>(())
     };
-    norm("trunk.0.norm", "net.input_norm")?;
+    if !plain {
+        norm("trunk.0.norm", "net.input_norm")?;
+    }
     for k in 0..blocks {
         norm(
             &format!("trunk.{}.norm1", k + 1),
@@ -114,9 +130,10 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
         ("action_dim", a.to_string()),
         ("width", agent.config.actor.width.to_string()),
         ("depth", agent.config.actor.depth.to_string()),
+        ("layout", if plain { "plain" } else { "residual" }.into()),
         ("residual_blocks", blocks.to_string()),
         ("activation", "relu".into()),
-        ("layer_norm", "true".into()),
+        ("layer_norm", (!plain).to_string()),
         ("layer_norm_eps", LayerNorm::EPSILON.to_string()),
         ("output_squashing", "tanh".into()),
         ("log_std_min", LOG_STD_MIN.to_string()),
@@ -138,7 +155,7 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
              of action_mask"
                 .into(),
         ),
-        ("forward", FORWARD.into()),
+        ("forward", if plain { FORWARD_PLAIN } else { FORWARD }.into()),
     ];
     let metadata: HashMap<String, String> =
         meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect();

@@ -182,38 +182,96 @@ impl ResidualBlock {
     }
 }
 
-/// Shape of a residual MLP: `width`-wide hidden layers, `depth` of them in all (the
-/// paper's "512-d × 32 layers": one input layer, then `(depth − 1)/2` residual blocks of
-/// two layers each, rounded down).
+/// How an MLP's hidden layers connect.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Layout {
+    /// Appendix A.2–A.3's network (BroNet, as in BRC/RLPD): `Dense → LN → ReLU`, residual
+    /// blocks, an output layer that starts small.
+    #[default]
+    Residual,
+    /// `depth` hidden `Dense → ReLU` layers and the output layer, no LayerNorm, PyTorch's
+    /// `nn.Linear` initialisation throughout: the SAC networks of Stable-Baselines3 and
+    /// CleanRL (`net_arch = [256, 256]` is width 256, depth 2).
+    Plain,
+}
+
+impl Layout {
+    fn is_residual(&self) -> bool {
+        *self == Self::Residual
+    }
+}
+
+/// Shape of an MLP: `width`-wide hidden layers, `depth` of them in all. Residual (the
+/// paper's "512-d × 32 layers"): one input layer, then `(depth − 1)/2` residual blocks of
+/// two layers each, rounded down. Plain: `depth` layers one after another.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct MlpShape {
     pub width: usize,
     pub depth: usize,
+    /// Omitted in configs (and in the configs runs write) when residual.
+    #[serde(default, skip_serializing_if = "Layout::is_residual")]
+    pub layout: Layout,
 }
 
 impl MlpShape {
-    /// Residual blocks after the input layer.
+    /// The paper's residual network of this width and depth.
+    pub const fn residual(width: usize, depth: usize) -> Self {
+        Self {
+            width,
+            depth,
+            layout: Layout::Residual,
+        }
+    }
+
+    /// A plain MLP of `depth` hidden layers of this width.
+    pub const fn plain(width: usize, depth: usize) -> Self {
+        Self {
+            width,
+            depth,
+            layout: Layout::Plain,
+        }
+    }
+
+    /// Residual blocks after the input layer (none in a plain MLP).
     pub fn blocks(&self) -> usize {
-        self.depth.saturating_sub(1) / 2
+        match self.layout {
+            Layout::Residual => self.depth.saturating_sub(1) / 2,
+            Layout::Plain => 0,
+        }
+    }
+
+    /// The hidden layers that are built: residual `1 + 2·blocks` (an even depth loses
+    /// one), plain `depth`.
+    pub fn hidden_layers(&self) -> usize {
+        match self.layout {
+            Layout::Residual => 1 + 2 * self.blocks(),
+            Layout::Plain => self.depth.max(1),
+        }
     }
 }
 
-/// `Dense → LN → ReLU`, residual blocks, then a dense output head; `members` independent
-/// networks of that shape evaluated as one batched network (every layer a batched
-/// [`Dense`]).
+/// `Dense → LN → ReLU`, residual blocks, then a dense output head (residual layout), or
+/// `Dense → ReLU` layers and the head (plain layout); `members` independent networks of
+/// that shape evaluated as one batched network (every layer a batched [`Dense`]).
 #[derive(Module, Debug)]
-pub struct ResidualMlp {
+pub struct Mlp {
     input: Dense,
-    input_norm: LayerNorm,
+    /// `None` in the plain layout (a transparent `Option`: parameter paths stay
+    /// `input_norm.gamma` in the residual one).
+    input_norm: Option<LayerNorm>,
     blocks: Vec<ResidualBlock>,
+    /// The plain layout's layers after the input one (empty when residual).
+    hidden: Vec<Dense>,
     output: Dense,
 }
 
-impl ResidualMlp {
-    /// `members` networks from `inputs` to `outputs`; the output layer starts small
-    /// (`U(±1e-3)`-scaled) so initial critics and actors sit near their neutral outputs.
-    /// Member by member, the weights are drawn layer after layer from `rng`, so member
-    /// `e`'s initialisation does not depend on how many members follow it.
+impl Mlp {
+    /// `members` networks from `inputs` to `outputs`. Residual: the output layer starts
+    /// small (`U(±1e-3)`) so initial critics and actors sit near their neutral outputs;
+    /// plain: `U(±1/√in)` there too, as `nn.Linear`. Member by member, the weights are
+    /// drawn layer after layer from `rng`, so member `e`'s initialisation does not
+    /// depend on how many members follow it.
     pub fn new(
         members: usize,
         inputs: usize,
@@ -224,10 +282,17 @@ impl ResidualMlp {
         device: &Device,
     ) -> Self {
         let w = shape.width;
+        let plain = shape.layout == Layout::Plain;
+        let inner = if plain {
+            shape.hidden_layers() - 1
+        } else {
+            2 * shape.blocks()
+        };
+        let output_k = if plain { 1.0 / (w as f64).sqrt() } else { 1e-3 };
         // (inputs, outputs, k) of every dense layer, in order.
         let mut layers = vec![(inputs, w, 1.0 / (inputs as f64).sqrt())];
-        layers.extend((0..2 * shape.blocks()).map(|_| (w, w, 1.0 / (w as f64).sqrt())));
-        layers.push((w, outputs, 1e-3));
+        layers.extend((0..inner).map(|_| (w, w, 1.0 / (w as f64).sqrt())));
+        layers.push((w, outputs, output_k));
         let mut draws: Vec<Vec<_>> = layers.iter().map(|_| Vec::with_capacity(members)).collect();
         for _ in 0..members {
             for (d, &(i, o, k)) in draws.iter_mut().zip(&layers) {
@@ -241,6 +306,16 @@ impl ResidualMlp {
         let mut next = || dense.next().expect("one draw per layer");
         let norm = || LayerNorm::new(members, w, device);
         let input = next();
+        if plain {
+            let hidden = (0..inner).map(|_| next()).collect();
+            return Self {
+                input,
+                input_norm: None,
+                blocks: vec![],
+                hidden,
+                output: next(),
+            };
+        }
         let blocks = (0..shape.blocks())
             .map(|_| ResidualBlock {
                 first: next(),
@@ -251,8 +326,9 @@ impl ResidualMlp {
             .collect();
         Self {
             input,
-            input_norm: norm(),
+            input_norm: Some(norm()),
             blocks,
+            hidden: vec![],
             output: next(),
         }
     }
@@ -261,22 +337,33 @@ impl ResidualMlp {
     /// (a population of seeds: seed `g`'s members are the `g`-th block).
     pub fn stack(nets: Vec<Self>) -> Self {
         assert!(!nets.is_empty(), "stacking needs at least one network");
-        let depth = nets[0].blocks.len();
+        let (depth, plain) = (nets[0].blocks.len(), nets[0].hidden.len());
+        let normed = nets[0].input_norm.is_some();
         let (mut input, mut input_norm, mut output) = (vec![], vec![], vec![]);
         let mut blocks: Vec<Vec<ResidualBlock>> = (0..depth).map(|_| vec![]).collect();
+        let mut hidden: Vec<Vec<Dense>> = (0..plain).map(|_| vec![]).collect();
         for net in nets {
-            assert_eq!(net.blocks.len(), depth, "stacked networks share a shape");
+            assert!(
+                net.blocks.len() == depth
+                    && net.hidden.len() == plain
+                    && net.input_norm.is_some() == normed,
+                "stacked networks share a shape"
+            );
             input.push(net.input);
-            input_norm.push(net.input_norm);
+            input_norm.extend(net.input_norm);
             output.push(net.output);
             for (all, block) in blocks.iter_mut().zip(net.blocks) {
                 all.push(block);
             }
+            for (all, layer) in hidden.iter_mut().zip(net.hidden) {
+                all.push(layer);
+            }
         }
         Self {
             input: Dense::stack(input),
-            input_norm: LayerNorm::stack(input_norm),
+            input_norm: normed.then(|| LayerNorm::stack(input_norm)),
             blocks: blocks.into_iter().map(ResidualBlock::stack).collect(),
+            hidden: hidden.into_iter().map(Dense::stack).collect(),
             output: Dense::stack(output),
         }
     }
@@ -288,9 +375,16 @@ impl ResidualMlp {
 
     /// `[E, B, in] → [E, B, out]`: member `e` on rows `x[e]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let mut h = relu(self.input_norm.forward(self.input.forward(x)));
+        let h = self.input.forward(x);
+        let mut h = relu(match &self.input_norm {
+            Some(norm) => norm.forward(h),
+            None => h,
+        });
         for block in &self.blocks {
             h = block.forward(h);
+        }
+        for layer in &self.hidden {
+            h = relu(layer.forward(h));
         }
         self.output.forward(h)
     }
@@ -348,10 +442,10 @@ mod tests {
         outputs: usize,
         seed: u64,
         device: &Device,
-    ) -> (ResidualMlp, Vec<ResidualMlp>, ChaCha8Rng) {
-        let shape = MlpShape { width: 8, depth: 5 };
+    ) -> (Mlp, Vec<Mlp>, ChaCha8Rng) {
+        let shape = MlpShape::residual(8, 5);
         let net = |members, rng: &mut ChaCha8Rng| {
-            ResidualMlp::new(members, inputs, outputs, shape, Precision::F32, rng, device)
+            Mlp::new(members, inputs, outputs, shape, Precision::F32, rng, device)
         };
         let batched = net(e, &mut ChaCha8Rng::seed_from_u64(seed));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -447,8 +541,8 @@ mod tests {
     fn members_are_drawn_one_after_another_weights_before_biases() {
         use rand::Rng;
         let device = Device::flex();
-        let shape = MlpShape { width: 3, depth: 3 };
-        let net = ResidualMlp::new(
+        let shape = MlpShape::residual(3, 3);
+        let net = Mlp::new(
             2,
             2,
             1,
@@ -479,10 +573,107 @@ mod tests {
         assert_eq!(values(net.output.bias.val()), output_bias);
     }
 
+    /// The plain layout (SB3's `net_arch = [w, w]`): layers drawn input, hidden, output,
+    /// every one `U(±1/√in)` (`nn.Linear`), no LayerNorm parameters; its forward pass is
+    /// `relu(relu(x W₀ + b₀) W₁ + b₁) W₂ + b₂`, computed here by hand in f64; two
+    /// one-member networks stacked give the two-member one.
+    #[test]
+    fn a_plain_mlp_is_dense_relu_layers_with_linear_init() {
+        use rand::Rng;
+        let device = Device::flex();
+        let shape = MlpShape::plain(3, 2);
+        assert_eq!((shape.hidden_layers(), shape.blocks()), (2, 0));
+        let net = |members, seed| {
+            Mlp::new(
+                members,
+                2,
+                1,
+                shape,
+                Precision::F32,
+                &mut ChaCha8Rng::seed_from_u64(seed),
+                &device,
+            )
+        };
+        let plain = net(1, 9);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut draw = |n: usize, k: f64| -> Vec<f32> {
+            (0..n)
+                .map(|_| (rng.random::<f64>() * 2.0 - 1.0) as f32 * k as f32)
+                .collect()
+        };
+        let (k_in, k_hidden) = (1.0 / 2f64.sqrt(), 1.0 / 3f64.sqrt());
+        let layers = [
+            (draw(6, k_in), draw(3, k_in)),
+            (draw(9, k_hidden), draw(3, k_hidden)),
+            (draw(3, k_hidden), draw(1, k_hidden)),
+        ];
+        assert_eq!(values(plain.input.weight.val()), layers[0].0);
+        assert_eq!(values(plain.hidden[0].weight.val()), layers[1].0);
+        assert_eq!(values(plain.output.bias.val()), layers[2].1);
+        assert!(plain.input_norm.is_none() && plain.blocks.is_empty());
+        let paths: Vec<String> = crate::params::snapshot(&plain)
+            .into_iter()
+            .map(|t| t.path)
+            .collect();
+        assert_eq!(
+            paths,
+            ["input.weight", "input.bias", "hidden.0.weight", "hidden.0.bias", "output.weight", "output.bias"]
+        );
+
+        let x = [[0.3f32, -1.2], [2.0, 0.5]];
+        let got = values(plain.forward_shared(Tensor::from_data(
+            TensorData::new(x.concat(), [2, 2]),
+            &device,
+        )));
+        for (row, got) in x.iter().zip(got) {
+            let mut h: Vec<f64> = row.iter().map(|&v| v as f64).collect();
+            for (i, (w, b)) in layers.iter().enumerate() {
+                let outs = b.len();
+                h = (0..outs)
+                    .map(|o| {
+                        let z = b[o] as f64
+                            + h.iter()
+                                .enumerate()
+                                .map(|(j, v)| v * w[j * outs + o] as f64)
+                                .sum::<f64>();
+                        if i + 1 < layers.len() { z.max(0.0) } else { z }
+                    })
+                    .collect();
+            }
+            assert!((got as f64 - h[0]).abs() < 1e-5, "{got} vs {}", h[0]);
+        }
+
+        let stacked = Mlp::stack(vec![net(1, 9), net(1, 10)]);
+        assert_eq!(stacked.members(), 2);
+        assert_eq!(
+            values(stacked.hidden[0].weight.val().narrow(0, 1, 1)),
+            values(net(1, 10).hidden[0].weight.val())
+        );
+    }
+
+    /// A config's `layout` key: `plain` is read, and residual (the default) is neither
+    /// required nor written, so configs and runs from before the key read and write as
+    /// they did.
+    #[test]
+    fn layout_is_read_and_only_plain_is_written() {
+        #[derive(serde::Deserialize, serde::Serialize)]
+        struct Holder {
+            shape: MlpShape,
+        }
+        let plain: Holder = toml::from_str("shape = { width = 256, depth = 2, layout = \"plain\" }").unwrap();
+        assert_eq!(plain.shape, MlpShape::plain(256, 2));
+        let residual: Holder = toml::from_str("shape = { width = 64, depth = 3 }").unwrap();
+        assert_eq!(residual.shape, MlpShape::residual(64, 3));
+        let written = toml::to_string(&residual).unwrap();
+        assert!(!written.contains("layout"), "{written}");
+        assert!(toml::to_string(&plain).unwrap().contains("layout = \"plain\""));
+        assert!(toml::from_str::<Holder>("shape = { width = 4, depth = 2, layout = \"dense\" }").is_err());
+    }
+
     /// The unbatched ensemble layout (one module per member), as the reference.
     #[derive(Module, Debug)]
     struct Separate {
-        members: Vec<ResidualMlp>,
+        members: Vec<Mlp>,
     }
 
     /// Trained side by side for 300 Adam steps with gradient clipping on the joint norm (as

@@ -593,7 +593,7 @@ fn evaluate(
 
 /// The reset seed of episode `e` of evaluation `index` (`episodes` per evaluation); it
 /// never touches the training generator.
-pub(crate) fn eval_seed(seed: u64, index: usize, episodes: usize, e: usize) -> u64 {
+pub fn eval_seed(seed: u64, index: usize, episodes: usize, e: usize) -> u64 {
     (seed ^ 0x5eed_e7a1).wrapping_mul(7919) + (index * episodes + e) as u64
 }
 

@@ -11,7 +11,7 @@ use successrl_deep::agent::{Agent, RULES, UpdateStats, resolve_rule};
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Rule, Segments, Target};
-use successrl_deep::nets::{MlpShape, Precision, ResidualMlp};
+use successrl_deep::nets::{MlpShape, Precision, Mlp};
 use successrl_deep::params::{NamedTensor, first_non_finite, load, snapshot};
 use successrl_deep::replay::{Replay, Transition};
 
@@ -19,14 +19,8 @@ fn small_config(rule: &str) -> Config {
     let mut c = Config::preset("pendulum").unwrap();
     c.agent.rule = rule.into();
     c.agent.batch_size = 32;
-    c.agent.actor = MlpShape {
-        width: 16,
-        depth: 3,
-    };
-    c.agent.critic = MlpShape {
-        width: 16,
-        depth: 3,
-    };
+    c.agent.actor = MlpShape::residual(16, 3);
+    c.agent.critic = MlpShape::residual(16, 3);
     c
 }
 
@@ -89,11 +83,11 @@ fn critic_gradients_match_finite_differences() {
         let head = resolve_rule(&small_config(rule).agent, &spec).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let rows = 16;
-        let net = ResidualMlp::new(
+        let net = Mlp::new(
             1,
             4,
             head.outputs(),
-            MlpShape { width: 8, depth: 3 },
+            MlpShape::residual(8, 3),
             Precision::F32,
             &mut rng,
             &ad,
@@ -101,11 +95,11 @@ fn critic_gradients_match_finite_differences() {
         let x: Vec<f32> = (0..rows * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
         let x = Tensor::<2>::from_data(TensorData::new(x, [rows, 4]), &Device::flex());
         // Targets from a second random network's outputs at the same inputs.
-        let other = ResidualMlp::new(
+        let other = Mlp::new(
             1,
             4,
             head.outputs(),
-            MlpShape { width: 8, depth: 3 },
+            MlpShape::residual(8, 3),
             Precision::F32,
             &mut rng,
             &Device::flex(),
@@ -119,9 +113,9 @@ fn critic_gradients_match_finite_differences() {
             terminal: Tensor::zeros([rows], &Device::flex()),
         };
         let target = head.target(&segments, head.next(other.forward_rows(x.clone())));
-        let loss_of = |net: &ResidualMlp| head.loss(net.forward_rows(x.clone()), &target);
+        let loss_of = |net: &Mlp| head.loss(net.forward_rows(x.clone()), &target);
         // The finite differences sum the per-row f32 losses in f64.
-        let mean_loss = |net: &ResidualMlp| {
+        let mean_loss = |net: &Mlp| {
             let rows: Vec<f32> = loss_of(net).inner().into_data().try_into_vec().unwrap();
             rows.iter().map(|&l| f64::from(l)).sum::<f64>() / rows.len() as f64
         };
@@ -160,7 +154,7 @@ fn critic_gradients_match_finite_differences() {
 }
 
 /// Scales a network's output layer so its "next-state" outputs are spread out.
-fn scale_outputs(net: ResidualMlp, k: f32) -> ResidualMlp {
+fn scale_outputs(net: Mlp, k: f32) -> Mlp {
     let mut params = snapshot(&net);
     let n = params.len();
     for p in &mut params[n - 2..] {
@@ -169,7 +163,7 @@ fn scale_outputs(net: ResidualMlp, k: f32) -> ResidualMlp {
     load(net, &params).unwrap()
 }
 
-fn grad_of(net: &ResidualMlp, index: usize, grads: &burn::tensor::Gradients) -> Vec<f32> {
+fn grad_of(net: &Mlp, index: usize, grads: &burn::tensor::Gradients) -> Vec<f32> {
     struct Pick<'a> {
         index: usize,
         seen: usize,

@@ -102,10 +102,7 @@ fn actor_safetensors_gives_the_rust_actors_actions() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let mut spec = tiny_spec(&out, 200, 50, 100, 3);
-    spec.config.agent.actor = MlpShape {
-        width: 16,
-        depth: 5,
-    };
+    spec.config.agent.actor = MlpShape::residual(16, 5);
     run(&spec, false, &mut |_| {}).unwrap();
     let (agent, env) = load_agent(&out, &spec.device).unwrap();
     assert_eq!(env, "pendulum");

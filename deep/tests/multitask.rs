@@ -31,10 +31,7 @@ fn write_dataset(dir: &Path) {
 
 fn config(data: &Path) -> Config {
     let mut c = Config::preset("mt80").unwrap();
-    let small = MlpShape {
-        width: 32,
-        depth: 2,
-    };
+    let small = MlpShape::residual(32, 2);
     c.agent.actor = small;
     c.agent.critic = small;
     c.agent.batch_size = 64;

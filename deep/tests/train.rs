@@ -17,14 +17,8 @@ fn spec(rule: &str, steps: usize, out: &Path) -> RunSpec {
     let mut config = Config::preset("pendulum").unwrap();
     config.agent.rule = rule.into();
     config.agent.batch_size = 32;
-    config.agent.actor = MlpShape {
-        width: 16,
-        depth: 3,
-    };
-    config.agent.critic = MlpShape {
-        width: 16,
-        depth: 3,
-    };
+    config.agent.actor = MlpShape::residual(16, 3);
+    config.agent.critic = MlpShape::residual(16, 3);
     let t = &mut config.train;
     t.total_steps = steps;
     t.random_steps = 100;

@@ -15,10 +15,7 @@ fn spec(env: &str, steps: usize, out: &Path) -> RunSpec {
     let mut config = Config::preset("pendulum").unwrap();
     config.agent.rule = "psplus".into();
     config.agent.batch_size = 16;
-    let small = MlpShape {
-        width: 16,
-        depth: 3,
-    };
+    let small = MlpShape::residual(16, 3);
     (config.agent.actor, config.agent.critic) = (small, small);
     let t = &mut config.train;
     t.total_steps = steps;

@@ -80,6 +80,32 @@ pub fn percentile(xs: &[f64], q: f64) -> f64 {
     }
 }
 
+/// The mean of `xs` with its 95% Student-t interval, `mean ± t₀.₉₇₅,ₙ₋₁ · s/√n` (sample
+/// standard deviation); a single value has no interval (`lo = hi = mean`). For a few
+/// seeds of one task, where a bootstrap over 3 values has only 10 distinct resamples.
+pub fn t_interval(xs: &[f64]) -> Interval {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    if xs.len() < 2 {
+        return Interval {
+            mean,
+            lo: mean,
+            hi: mean,
+        };
+    }
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let t = StudentsT::new(0.0, 1.0, n - 1.0)
+        .expect("n ≥ 2 degrees of freedom")
+        .inverse_cdf(0.975);
+    let half = t * sd / n.sqrt();
+    Interval {
+        mean,
+        lo: mean - half,
+        hi: mean + half,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,6 +144,16 @@ mod tests {
         let width = hi - lo;
         assert!((b.lo - lo).abs() < 0.05 * width, "{b:?} vs [{lo}, {hi}]");
         assert!((b.hi - hi).abs() < 0.05 * width, "{b:?} vs [{lo}, {hi}]");
+    }
+
+    /// Three values: t₀.₉₇₅,₂ = 4.302653 (tables), s = 2 for {1, 3, 5}.
+    #[test]
+    fn t_interval_of_three_seeds() {
+        let i = t_interval(&[1.0, 3.0, 5.0]);
+        let half = 4.302653 * 2.0 / 3f64.sqrt();
+        assert!((i.mean - 3.0).abs() < 1e-12);
+        assert!((i.lo - (3.0 - half)).abs() < 1e-5 && (i.hi - (3.0 + half)).abs() < 1e-5);
+        assert_eq!(t_interval(&[2.5]), Interval { mean: 2.5, lo: 2.5, hi: 2.5 });
     }
 
     #[test]

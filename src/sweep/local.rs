@@ -87,15 +87,26 @@ pub fn execute(runs: &[Run], jobs: usize) -> CliResult {
     }
 }
 
-enum Outcome {
+pub(crate) enum Outcome {
     Finished,
     /// Ended by a stop signal after its checkpoint.
     Stopped,
 }
 
 fn train_one(exe: &Path, run: &Run, state: State) -> Result<Outcome, String> {
-    fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
-    let log_path = run.out.join("train.log");
+    let mut cmd = Command::new(exe);
+    cmd.arg("train").args(&run.args);
+    if state == State::Unfinished {
+        cmd.arg("--resume");
+    }
+    run_logged(cmd, &run.out)
+}
+
+/// Runs `cmd` with its output appended to `dir/train.log`, passing a stop request on to
+/// it; a failure is the log's last `error:` line (or its last line) with the log's path.
+pub(crate) fn run_logged(mut cmd: Command, dir: &Path) -> Result<Outcome, String> {
+    fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let log_path = dir.join("train.log");
     let log = fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -104,17 +115,13 @@ fn train_one(exe: &Path, run: &Run, state: State) -> Result<Outcome, String> {
     let err = log
         .try_clone()
         .map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let mut cmd = Command::new(exe);
-    cmd.arg("train").args(&run.args);
-    if state == State::Unfinished {
-        cmd.arg("--resume");
-    }
+    let program = cmd.get_program().to_string_lossy().into_owned();
     let mut child = cmd
         .stdin(Stdio::null())
         .stdout(log)
         .stderr(err)
         .spawn()
-        .map_err(|e| format!("{}: {e}", exe.display()))?;
+        .map_err(|e| format!("{program}: {e}"))?;
     // A stop signal sent to this process alone (`kill`, a scheduler) goes on to the
     // child once; Ctrl-C reaches both, and the child's second signal would end it at once.
     let mut forwarded = false;

@@ -7,7 +7,7 @@
 //! Each run lives in `OUT/SUITE/TASK/AGENT/seedK`; launching leaves the spec beside them as
 //! `OUT/sweep.toml`, from which `successrl report` takes the agents' labels and column order.
 
-mod local;
+pub(crate) mod local;
 mod slurm;
 pub mod spec;
 mod status;

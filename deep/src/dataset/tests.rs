@@ -428,8 +428,8 @@ fn a_run_checks_offline_rewards_against_the_task_range() {
     let spec = |clip: bool, name: &str| {
         let mut config = Config::preset("pendulum").unwrap();
         config.agent.batch_size = 8;
-        config.agent.actor = MlpShape { width: 8, depth: 2 };
-        config.agent.critic = MlpShape { width: 8, depth: 2 };
+        config.agent.actor = MlpShape::residual(8, 2);
+        config.agent.critic = MlpShape::residual(8, 2);
         let t = &mut config.train;
         t.protocol = "offline".into();
         t.offline_data = Some(dir.display().to_string());

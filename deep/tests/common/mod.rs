@@ -15,7 +15,7 @@ pub fn tiny_spec(out: &Path, total: usize, random: usize, every: usize, seed: u6
     let mut config = Config::preset("pendulum").unwrap();
     config.agent.rule = "td".into();
     config.agent.batch_size = 16;
-    let shape = MlpShape { width: 8, depth: 2 };
+    let shape = MlpShape::residual(8, 2);
     config.agent.actor = shape;
     config.agent.critic = shape;
     let t = &mut config.train;

@@ -103,7 +103,10 @@ in a child process (the bridge), SB3 one Python process with the simulator in it
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Side {
     /// The project's agent: a configuration of [`configuration`] and a rule.
-    Ours { config: String, rule: String },
+    Ours {
+        config: String,
+        rule: String,
+    },
     Sb3,
 }
 
@@ -260,9 +263,7 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
                     let started = Instant::now();
                     let cmd = match &run.side {
                         Side::Sb3 => sb3_command(&python, args, run, threads),
-                        Side::Ours { config, rule } => {
-                            ours_command(&exe, args, run, config, rule)
-                        }
+                        Side::Ours { config, rule } => ours_command(&exe, args, run, config, rule),
                     };
                     match run_logged(cmd, &run.dir) {
                         Ok(Outcome::Finished) => println!(
@@ -303,7 +304,13 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
 
 /// `successrl train` for one of our runs: the `sb3` preset, the configuration's settings,
 /// the command's steps and evaluation schedule; `--resume` where a checkpoint exists.
-fn ours_command(exe: &Path, args: &LearnBench, run: &LearnRun, config: &str, rule: &str) -> Command {
+fn ours_command(
+    exe: &Path,
+    args: &LearnBench,
+    run: &LearnRun,
+    config: &str,
+    rule: &str,
+) -> Command {
     let mut cmd = Command::new(exe);
     cmd.arg("train");
     if successrl_deep::checkpoint::latest(&run.dir).is_some() {
@@ -362,7 +369,11 @@ fn check_versions(sb3_python: &Path) -> Result<(), String> {
                 "{}: cannot import gymnasium and mujoco ({}); `make bench-sb3-setup` makes \
                  .venv-sb3",
                 python.display(),
-                String::from_utf8_lossy(&out.stderr).trim().lines().last().unwrap_or("")
+                String::from_utf8_lossy(&out.stderr)
+                    .trim()
+                    .lines()
+                    .last()
+                    .unwrap_or("")
             ));
         }
         Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
@@ -421,16 +432,23 @@ fn read_curve(dir: &Path) -> Result<Option<Curve>, String> {
             .position(|h| h == name)
             .ok_or_else(|| format!("{at}: no column {name}"))
     };
-    let (step, ret, wall) = (column("step")?, column("eval_return")?, column("wall_seconds")?);
+    let (step, ret, wall) = (
+        column("step")?,
+        column("eval_return")?,
+        column("wall_seconds")?,
+    );
     let clipped_column = headers.iter().position(|h| h == "clipped_rewards");
     let (mut points, mut offset, mut last_wall, mut clipped) = (vec![], 0.0, 0.0, 0);
     for (i, record) in reader.records().enumerate() {
         let record = record.map_err(|e| format!("{at}: row {}: {e}", i + 1))?;
         let number = |c: usize| -> Result<f64, String> {
-            record
-                .get(c)
-                .and_then(|v| v.parse().ok())
-                .ok_or_else(|| format!("{at}: row {}: column {} is not a number", i + 1, headers[c].to_string()))
+            record.get(c).and_then(|v| v.parse().ok()).ok_or_else(|| {
+                format!(
+                    "{at}: row {}: column {} is not a number",
+                    i + 1,
+                    headers[c].to_string()
+                )
+            })
         };
         if let Some(c) = clipped_column {
             clipped = number(c)? as u64;
@@ -498,7 +516,12 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
     let median = |xs: Vec<f64>| crate::report::stats::percentile(&xs, 50.0);
     for (task, groups) in &by_task {
         let learning = |g: &Group| {
-            median(g.curves.iter().map(|(_, c)| c.learning_rate(args.learning_starts)).collect())
+            median(
+                g.curves
+                    .iter()
+                    .map(|(_, c)| c.learning_rate(args.learning_starts))
+                    .collect(),
+            )
         };
         let sb3_rate = groups.iter().find(|g| *g.side == Side::Sb3).map(&learning);
         let (mut by_steps, mut by_wall) = (vec![], vec![]);
@@ -522,7 +545,11 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
                 i.mean,
                 i.lo,
                 i.hi,
-                finals.iter().map(|v| format!("{v:.1}")).collect::<Vec<_>>().join(" ")
+                finals
+                    .iter()
+                    .map(|v| format!("{v:.1}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
             );
             let _ = writeln!(
                 md,
@@ -531,7 +558,11 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
                 i.mean,
                 i.lo,
                 i.hi,
-                if speed.is_finite() { format!("{speed:.2}×") } else { "–".into() }
+                if speed.is_finite() {
+                    format!("{speed:.2}×")
+                } else {
+                    "–".into()
+                }
             );
             for (seed, c) in &g.curves {
                 for &(s, v, w) in &c.points {
@@ -567,13 +598,21 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
         args.learning_starts,
         about(args)
     );
-    for (name, text) in [("table.csv", &csv), ("table.md", &md), ("curves.csv", &curves_csv)] {
+    for (name, text) in [
+        ("table.csv", &csv),
+        ("table.md", &md),
+        ("curves.csv", &curves_csv),
+    ] {
         let path = args.out.join(name);
         fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     print!("{md}");
     if missing > 0 {
-        println!("({missing} of {} runs have not reached step {} and are left out)", runs.len(), args.steps);
+        println!(
+            "({missing} of {} runs have not reached step {} and are left out)",
+            runs.len(),
+            args.steps
+        );
     }
     println!("wrote {}", args.out.display());
     Ok(())
@@ -639,7 +678,16 @@ mod tests {
             #[command(flatten)]
             bench: LearnBench,
         }
-        Cli::parse_from(["bench", "--tasks", "hopper", "--configs", configs, "--steps", "20000"]).bench
+        Cli::parse_from([
+            "bench",
+            "--tasks",
+            "hopper",
+            "--configs",
+            configs,
+            "--steps",
+            "20000",
+        ])
+        .bench
     }
 
     /// What each configuration trains: `sb3` is the preset (SB3's 256×2 plain networks),
@@ -653,29 +701,49 @@ mod tests {
         let exe = Path::new("successrl");
         for (config, actor, critic) in [
             ("sb3", MlpShape::plain(256, 2), MlpShape::plain(256, 2)),
-            ("paper", MlpShape::residual(256, 3), MlpShape::residual(256, 3)),
+            (
+                "paper",
+                MlpShape::residual(256, 3),
+                MlpShape::residual(256, 3),
+            ),
         ] {
             let run = runs
                 .iter()
-                .find(|r| r.side == Side::Ours { config: config.into(), rule: "td".into() })
+                .find(|r| {
+                    r.side
+                        == Side::Ours {
+                            config: config.into(),
+                            rule: "td".into(),
+                        }
+                })
                 .unwrap();
             let cmd = ours_command(exe, &a, run, config, "td");
-            let words: Vec<String> =
-                cmd.get_args().map(|s| s.to_string_lossy().into_owned()).collect();
+            let words: Vec<String> = cmd
+                .get_args()
+                .map(|s| s.to_string_lossy().into_owned())
+                .collect();
             let parsed = TrainArgs::try_parse_from(
                 std::iter::once("train".to_string()).chain(words.into_iter().skip(1)),
             )
             .unwrap();
-            let c = compose(&parsed).map_err(|e| e.to_string()).unwrap().config;
+            let c = compose(&parsed).map_err(|e| e.0).unwrap().config;
             assert_eq!((c.agent.actor, c.agent.critic), (actor, critic), "{config}");
             assert_eq!(c.agent.rule, "td");
             let t = &c.train;
             assert_eq!(
-                (t.total_steps, t.eval_every, t.random_steps, t.replay_capacity),
+                (
+                    t.total_steps,
+                    t.eval_every,
+                    t.random_steps,
+                    t.replay_capacity
+                ),
                 (20000, 5000, 5000, 20000),
                 "{config}"
             );
-            assert_eq!((c.agent.batch_size, c.agent.critics, c.agent.n_step), (256, 2, 1));
+            assert_eq!(
+                (c.agent.batch_size, c.agent.critics, c.agent.n_step),
+                (256, 2, 1)
+            );
         }
     }
 }

@@ -29,10 +29,30 @@ fn both_sides_learn_in_the_same_units() {
     let dir = tempfile::tempdir().unwrap();
     let (runs, out) = (dir.path().join("runs"), dir.path().join("fig"));
     let args = [
-        "bench", "learn", "--tasks", "hopper", "--steps", "300", "--seeds", "1",
-        "--eval-every", "150", "--eval-episodes", "2", "--learning-starts", "100",
-        "--with", "sb3", "--sb3-threads", "1", "--python", SB3_PYTHON,
-        "--runs", runs.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "bench",
+        "learn",
+        "--tasks",
+        "hopper",
+        "--steps",
+        "300",
+        "--seeds",
+        "1",
+        "--eval-every",
+        "150",
+        "--eval-episodes",
+        "2",
+        "--learning-starts",
+        "100",
+        "--with",
+        "sb3",
+        "--sb3-threads",
+        "1",
+        "--python",
+        SB3_PYTHON,
+        "--runs",
+        runs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ];
     let o = successrl(&args);
     assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
@@ -41,7 +61,11 @@ fn both_sides_learn_in_the_same_units() {
     // allow over an episode of at most 1000 steps, and a positive speed.
     let table = rows(&out.join("table.csv"));
     let agents: Vec<&str> = table.iter().map(|r| r[1].as_str()).collect();
-    assert_eq!(agents, ["successrl td (sb3 config)", "SB3 SAC"], "{table:?}");
+    assert_eq!(
+        agents,
+        ["successrl td (sb3 config)", "SB3 SAC"],
+        "{table:?}"
+    );
     for r in &table {
         let ret: f64 = r[4].parse().unwrap();
         assert!((-3000.0..=6000.0).contains(&ret), "{r:?}");
@@ -65,7 +89,13 @@ fn both_sides_learn_in_the_same_units() {
     for stem in ["hopper-steps", "hopper-wall"] {
         for ext in ["png", "svg"] {
             let f = out.join(format!("{stem}.{ext}"));
-            assert!(std::fs::metadata(&f).map(|m| m.len() > 1000).unwrap_or(false), "{}", f.display());
+            assert!(
+                std::fs::metadata(&f)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{}",
+                f.display()
+            );
         }
     }
     // SB3 ran on the bridge's simulator versions and recorded them.
@@ -94,18 +124,27 @@ fn both_sides_learn_in_the_same_units() {
 #[test]
 fn sb3_evaluates_on_the_projects_reset_seeds() {
     let benches = concat!(env!("CARGO_MANIFEST_DIR"), "/benches");
-    let cases = [(0u64, 0usize, 10usize, 0usize), (2, 7, 10, 9), (123456789, 19, 5, 4)];
+    let cases = [
+        (0u64, 0usize, 10usize, 0usize),
+        (2, 7, 10, 9),
+        (123456789, 19, 5, 4),
+    ];
     for (seed, index, episodes, e) in cases {
         let o = Command::new(SB3_PYTHON)
             .current_dir(benches)
             .args([
                 "-c",
-                &format!("import learn_sb3; print(learn_sb3.eval_seed({seed}, {index}, {episodes}, {e}))"),
+                &format!(
+                    "import learn_sb3; print(learn_sb3.eval_seed({seed}, {index}, {episodes}, {e}))"
+                ),
             ])
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", stderr(&o));
         let theirs: u64 = stdout(&o).trim().parse().unwrap();
-        assert_eq!(theirs, successrl_deep::train::eval_seed(seed, index, episodes, e));
+        assert_eq!(
+            theirs,
+            successrl_deep::train::eval_seed(seed, index, episodes, e)
+        );
     }
 }

@@ -1,7 +1,7 @@
 //! The tanh-squashed Gaussian actor of SAC (Haarnoja et al. 2018), as used by RLPD and the
 //! paper (Appendix A.2–A.3).
 
-use crate::nets::{MlpShape, Precision, Mlp};
+use crate::nets::{Mlp, MlpShape, Precision};
 use burn::module::Module;
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor};

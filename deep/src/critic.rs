@@ -1,7 +1,7 @@
 //! Critic ensembles (Appendix A.3: 2 members with mean aggregation on D4RL, 1 on ExORL
 //! and MT80) and the learnable task embedding of the multitask protocol (96-d, ‖e‖₂ ≤ 1).
 
-use crate::nets::{MlpShape, Precision, Mlp};
+use crate::nets::{Mlp, MlpShape, Precision};
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;

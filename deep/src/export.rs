@@ -66,7 +66,11 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
     let plain = shape.layout == Layout::Plain;
     let plain_layers = if plain { shape.hidden_layers() } else { 0 };
     for k in 1..plain_layers {
-        dense(&format!("trunk.{k}"), &format!("net.hidden.{}", k - 1), None)?;
+        dense(
+            &format!("trunk.{k}"),
+            &format!("net.hidden.{}", k - 1),
+            None,
+        )?;
     }
     let blocks = shape.blocks();
     for k in 0..blocks {
@@ -155,7 +159,10 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
              of action_mask"
                 .into(),
         ),
-        ("forward", if plain { FORWARD_PLAIN } else { FORWARD }.into()),
+        (
+            "forward",
+            if plain { FORWARD_PLAIN } else { FORWARD }.into(),
+        ),
     ];
     let metadata: HashMap<String, String> =
         meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect();

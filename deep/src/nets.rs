@@ -617,7 +617,14 @@ mod tests {
             .collect();
         assert_eq!(
             paths,
-            ["input.weight", "input.bias", "hidden.0.weight", "hidden.0.bias", "output.weight", "output.bias"]
+            [
+                "input.weight",
+                "input.bias",
+                "hidden.0.weight",
+                "hidden.0.bias",
+                "output.weight",
+                "output.bias"
+            ]
         );
 
         let x = [[0.3f32, -1.2], [2.0, 0.5]];
@@ -660,14 +667,22 @@ mod tests {
         struct Holder {
             shape: MlpShape,
         }
-        let plain: Holder = toml::from_str("shape = { width = 256, depth = 2, layout = \"plain\" }").unwrap();
+        let plain: Holder =
+            toml::from_str("shape = { width = 256, depth = 2, layout = \"plain\" }").unwrap();
         assert_eq!(plain.shape, MlpShape::plain(256, 2));
         let residual: Holder = toml::from_str("shape = { width = 64, depth = 3 }").unwrap();
         assert_eq!(residual.shape, MlpShape::residual(64, 3));
         let written = toml::to_string(&residual).unwrap();
         assert!(!written.contains("layout"), "{written}");
-        assert!(toml::to_string(&plain).unwrap().contains("layout = \"plain\""));
-        assert!(toml::from_str::<Holder>("shape = { width = 4, depth = 2, layout = \"dense\" }").is_err());
+        assert!(
+            toml::to_string(&plain)
+                .unwrap()
+                .contains("layout = \"plain\"")
+        );
+        assert!(
+            toml::from_str::<Holder>("shape = { width = 4, depth = 2, layout = \"dense\" }")
+                .is_err()
+        );
     }
 
     /// The unbatched ensemble layout (one module per member), as the reference.

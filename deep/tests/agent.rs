@@ -11,7 +11,7 @@ use successrl_deep::agent::{Agent, RULES, UpdateStats, resolve_rule};
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Rule, Segments, Target};
-use successrl_deep::nets::{MlpShape, Precision, Mlp};
+use successrl_deep::nets::{Mlp, MlpShape, Precision};
 use successrl_deep::params::{NamedTensor, first_non_finite, load, snapshot};
 use successrl_deep::replay::{Replay, Transition};
 

@@ -153,7 +153,14 @@ mod tests {
         let half = 4.302653 * 2.0 / 3f64.sqrt();
         assert!((i.mean - 3.0).abs() < 1e-12);
         assert!((i.lo - (3.0 - half)).abs() < 1e-5 && (i.hi - (3.0 + half)).abs() < 1e-5);
-        assert_eq!(t_interval(&[2.5]), Interval { mean: 2.5, lo: 2.5, hi: 2.5 });
+        assert_eq!(
+            t_interval(&[2.5]),
+            Interval {
+                mean: 2.5,
+                lo: 2.5,
+                hi: 2.5
+            }
+        );
     }
 
     #[test]

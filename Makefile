@@ -9,7 +9,7 @@ SIM_PY := $(SIM_VENV)/bin/python
 SB3_VENV := .venv-sb3
 SB3_PY := $(SB3_VENV)/bin/python
 
-.PHONY: build build-tch setup install test lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
+.PHONY: build build-tch setup install test docs book lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
 
 build:
 	$(CARGO) build --release
@@ -25,7 +25,7 @@ setup: $(SIM_PY)
 
 ## `make install PREFIX=…` (default ~/.local): the binary in PREFIX/bin and, beside it in
 ## PREFIX/share/successrl, the bridge package (python/successrl_sim) and a venv with the
-## simulator stack (venv/bin/python), where the installed binary looks for them (README,
+## simulator stack (venv/bin/python), where the installed binary looks for them (the book,
 ## "Install"). Re-running updates the binary and package; the venv is reused.
 PREFIX ?= $(HOME)/.local
 SHARE := $(PREFIX)/share/successrl
@@ -41,14 +41,28 @@ install:
 
 ## The test command: unit tests, the theorem tests of proofs-tests/, the CLI and
 ## bad-input tests (including `successrl verify --mdps 200`), the notebook doctests, and
-## every benchmark task on the real simulators through the bridge, and a short `bench
-## learn` beside Stable-Baselines3 (.venv-sb3).
-test: setup $(SB3_PY)
+## every benchmark task on the real simulators through the bridge, a short `bench learn`
+## beside Stable-Baselines3 (.venv-sb3), and the book (built; its links, generated CLI
+## reference and quick commands are checked by tests/docs.rs).
+test: setup $(SB3_PY) book
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
 	$(SIM_PY) deep/python/tests/test_own.py
 	$(CARGO) test --workspace
+
+## The book (mdBook 0.5: `cargo install mdbook --locked --version 0.5.4`): `make docs`
+## regenerates its CLI reference from the clap definitions and builds docs/book/;
+## `make book` only builds (what `make test` runs; the reference is checked by a test).
+MDBOOK ?= mdbook
+docs: build
+	./target/release/successrl help-markdown > docs/src/reference/cli.md
+	$(MAKE) book
+	./target/release/successrl help-man docs/book/man
+
+book:
+	@command -v $(MDBOOK) >/dev/null || { echo "error: mdbook not found: cargo install mdbook --locked --version 0.5.4" >&2; exit 2; }
+	$(MDBOOK) build docs
 
 lint:
 	$(CARGO) fmt --all -- --check
@@ -80,7 +94,7 @@ $(TORCH_PY): benches/requirements-torch.txt
 	$(TORCH_PY) -m pip install --quiet -r benches/requirements-torch.txt
 	touch $(TORCH_PY)
 
-## The LibTorch build (`--backend tch | tch-cuda`) against .venv-torch's PyTorch (README).
+## The LibTorch build (`--backend tch | tch-cuda`) against .venv-torch's PyTorch (the book, "GPU and LibTorch builds").
 build-tch: $(TORCH_PY)
 	LIBTORCH_USE_PYTORCH=1 LIBTORCH_BYPASS_VERSION_CHECK=1 VIRTUAL_ENV=$(CURDIR)/$(TORCH_VENV) \
 	  PATH=$(CURDIR)/$(TORCH_VENV)/bin:$$PATH CARGO_TARGET_DIR=target/tch \
@@ -115,7 +129,7 @@ bench-learn: build setup $(SB3_PY)
 ## layout, Figures 2–4, and each experiment's tables and figures) from those runs. The
 ## deep runs are sweep specs (configs/sweeps/; `successrl sweep SPEC --list` prints their
 ## runs), which also give the report its agents' labels and column order.
-## SCALE=embedded (default), on a CPU (README, "What make figures shows"):
+## SCALE=embedded (default), on a CPU (the book, "Reproducing the paper"):
 ##   pendulum-reward-scale: every rule on the native Pendulum at rewards × 0.01, × 1, × 100
 ##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation);
 ##   pendulum-multitask: one online multitask agent on four pendulums whose rewards span

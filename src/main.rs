@@ -49,7 +49,7 @@ struct Cli {
 enum Command {
     /// Exact V^π, P^π(s⁺|·), Q^π, P^π(s⁺|·,·) of an MDP file and the Theorem 4.4 error.
     Solve {
-        /// MDP JSON file (see README: "MDP file format").
+        /// MDP JSON file (format: the book, "The tabular laboratory").
         mdp: PathBuf,
         /// Print JSON instead of tables.
         #[arg(long)]
@@ -106,6 +106,16 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// The CLI reference as Markdown, from these definitions (the book's
+    /// `docs/src/reference/cli.md` is this output; `make docs` rewrites it).
+    #[command(hide = true)]
+    HelpMarkdown,
+    /// A man page for every command (`successrl.1`, `successrl-train.1`, …) into DIR.
+    #[command(hide = true)]
+    HelpMan {
+        /// Folder for the pages (made if missing).
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -115,6 +125,24 @@ enum PlotCommand {
     /// Learning curves of any runs, one line per config (mean ± sd over seeds), named
     /// by the config keys that differ between them.
     Runs(plot_runs::RunsArgs),
+}
+
+/// The generated CLI reference (`successrl help-markdown`).
+fn cli_reference() -> String {
+    let options = clap_markdown::MarkdownOptions::new()
+        .title("CLI reference".into())
+        .show_footer(false);
+    clap_markdown::help_markdown_custom::<Cli>(&options)
+}
+
+/// `successrl help-man DIR`: clap_mangen's pages for the command and every subcommand.
+fn man_pages(out: &std::path::Path) -> error::CliResult {
+    use clap::CommandFactory;
+    let fail = |e: std::io::Error| CliError::new(format!("{}: {e}", out.display()));
+    std::fs::create_dir_all(out).map_err(fail)?;
+    clap_mangen::generate_to(Cli::command(), out).map_err(fail)?;
+    println!("wrote man pages to {}", out.display());
+    Ok(ExitCode::SUCCESS)
 }
 
 fn main() -> ExitCode {
@@ -146,6 +174,11 @@ fn main() -> ExitCode {
         Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
         Command::Plot(PlotCommand::Runs(args)) => plot_runs::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
+        Command::HelpMarkdown => {
+            print!("{}", cli_reference());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::HelpMan { out } => man_pages(&out),
     };
     match result {
         Ok(code) => code,

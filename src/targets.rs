@@ -20,7 +20,7 @@ pub struct TargetsArgs {
     /// Target rule.
     #[arg(value_parser = ["td", "psplus", "hl-gauss", "c51", "two-hot", "beta"])]
     rule: String,
-    /// Input CSV with a header row (columns depend on the rule; see README).
+    /// Input CSV with a header row (columns depend on the rule; the book, "The tabular laboratory").
     #[arg(long)]
     input: PathBuf,
     /// Output CSV (default: standard output).

@@ -98,7 +98,7 @@ pub struct TrainArgs {
     #[arg(long)]
     wandb: bool,
     /// Record the first episode of every N-th evaluation (the first included) to
-    /// RUN/videos/step_STEP.mp4 (simulator tasks; needs EGL or OSMesa, see README).
+    /// RUN/videos/step_STEP.mp4 (simulator tasks; needs EGL or OSMesa; the book, "The deep runner").
     #[arg(long, value_name = "N")]
     video: Option<String>,
     /// The same as --set, without the flag.

@@ -97,7 +97,7 @@ fn one_agent_trains_on_four_tasks_and_scores_them_like_tdmpc2() {
             serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
         assert_eq!(run["env"], format!("mt80/{SET}"));
         assert_eq!(run["tasks"].as_array().unwrap().len(), 4);
-        // What the run's CPU bytes depend on (README: reproducibility across machines).
+        // What the run's CPU bytes depend on (the book, "The deep runner": reproducibility).
         let platform = successrl_deep::platform::Platform::this();
         assert_eq!(run["platform"]["simd"], platform.simd.as_str());
         assert_eq!(run["platform"]["libc"], platform.libc.as_str());

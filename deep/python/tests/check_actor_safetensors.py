@@ -13,7 +13,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file
 
 
-# The loader of the README ("The actor as safetensors"), line for line.
+# The loader of the book ("The deep runner", "The actor as safetensors"), line for line.
 def load_actor(path):
     w = load_file(path)
     with safe_open(path, framework="np") as f:

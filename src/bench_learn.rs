@@ -446,7 +446,7 @@ fn read_curve(dir: &Path) -> Result<Option<Curve>, String> {
                 format!(
                     "{at}: row {}: column {} is not a number",
                     i + 1,
-                    headers[c].to_string()
+                    &headers[c]
                 )
             })
         };

@@ -120,10 +120,14 @@ $(SB3_PY): benches/requirements-sb3.txt
 bench-sb3-setup: $(SB3_PY)
 
 ## The project's TD agent (SB3's settings) and SB3's SAC, 100k steps x 3 seeds on
-## HalfCheetah-v5 and Hopper-v5, one run at a time (BENCHMARKS.md, figures/bench-learn).
+## HalfCheetah-v5 and Hopper-v5, two runs at a time, each on one core (SB3 with one
+## PyTorch thread); the finished runs are kept in figures/bench-learn/runs, so a second
+## call trains only the rest (BENCHMARKS.md). The speed comparison, each run alone on
+## two cores: benches/learn_speed.sh.
 bench-learn: build setup $(SB3_PY)
 	./target/release/successrl bench learn --tasks halfcheetah,hopper --steps 100000 --seeds 3 \
-	  --rules td --configs sb3 --with sb3 --python $(SB3_PY)
+	  --rules td --configs sb3 --with sb3 --jobs 2 --python $(SB3_PY) \
+	  --runs figures/bench-learn/runs --out figures/bench-learn
 
 ## `make figures`: the tabular figures, the deep experiments and the report (Tables 4–6
 ## layout, Figures 2–4, and each experiment's tables and figures) from those runs. The

@@ -230,9 +230,12 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
         .python
         .clone()
         .unwrap_or_else(|| Path::new(TREE).join(".venv-sb3/bin/python"));
+    let script = sb3_script();
     if runs.iter().any(|r| r.side == Side::Sb3) {
+        script.as_ref().map_err(CliError::new)?;
         check_versions(&python).map_err(CliError)?;
     }
+    let script = script.unwrap_or_default();
     stop_request::install().map_err(CliError)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = args.sb3_threads.unwrap_or((cores / args.jobs).max(1));
@@ -262,7 +265,7 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
                     println!("[{}/{}] start  {what}", i + 1, todo.len());
                     let started = Instant::now();
                     let cmd = match &run.side {
-                        Side::Sb3 => sb3_command(&python, args, run, threads),
+                        Side::Sb3 => sb3_command(&python, &script, args, run, threads),
                         Side::Ours { config, rule } => ours_command(&exe, args, run, config, rule),
                     };
                     match run_logged(cmd, &run.dir) {
@@ -335,10 +338,28 @@ fn ours_command(
     cmd
 }
 
+/// `benches/learn_sb3.py` of the source tree this binary was built from, or of the
+/// working directory (a copy of the tree elsewhere).
+fn sb3_script() -> Result<PathBuf, String> {
+    let script = "benches/learn_sb3.py";
+    [Path::new(TREE).join(script), PathBuf::from(script)]
+        .into_iter()
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            format!("{script} is neither in {TREE} nor in the working directory (bench learn runs the source tree's script)")
+        })
+}
+
 /// `benches/learn_sb3.py` for one SB3 run, with the settings ours use.
-fn sb3_command(python: &Path, args: &LearnBench, run: &LearnRun, threads: usize) -> Command {
+fn sb3_command(
+    python: &Path,
+    script: &Path,
+    args: &LearnBench,
+    run: &LearnRun,
+    threads: usize,
+) -> Command {
     let mut cmd = Command::new(python);
-    cmd.arg(Path::new(TREE).join("benches/learn_sb3.py"))
+    cmd.arg(script)
         .args(["--env", &run.task.id])
         .args(["--episode-steps", &run.task.episode_steps.to_string()])
         .args(["--seed", &run.seed.to_string()])

@@ -617,7 +617,7 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
         "\nSpeeds are medians over seeds; \"learning\" counts from the first evaluation at or \
          after step {} (every step then also updates) to the last. {}\n\n{DIFFERENCES}\n",
         args.learning_starts,
-        about(args)
+        about(runs)
     );
     for (name, text) in [
         ("table.csv", &csv),
@@ -639,9 +639,9 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
     Ok(())
 }
 
-/// The machine and the command, for the table's note: CPU model, cores, runs at a time
-/// and SB3's threads.
-fn about(args: &LearnBench) -> String {
+/// The machine this report is rendered on (the runs' own record is their `run.json` and
+/// `sb3.json`), and the PyTorch threads the SB3 runs of the table trained with.
+fn about(runs: &[LearnRun]) -> String {
     let cpu = fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {
@@ -652,12 +652,27 @@ fn about(args: &LearnBench) -> String {
         })
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let threads = args.sb3_threads.unwrap_or((cores / args.jobs).max(1));
+    let threads: std::collections::BTreeSet<u64> = runs
+        .iter()
+        .filter(|r| r.side == Side::Sb3)
+        .filter_map(|r| fs::read_to_string(r.dir.join("sb3.json")).ok())
+        .filter_map(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .filter_map(|v| v["versions"]["torch_threads"].as_u64())
+        .collect();
+    let threads = match threads.len() {
+        0 => String::new(),
+        _ => format!(
+            " SB3 trained with {} PyTorch thread(s) per run.",
+            threads
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(" or ")
+        ),
+    };
     format!(
-        "Machine: {cpu}, {cores} cores ({}), {} run(s) at a time, SB3 with {threads} PyTorch \
-         thread(s).",
-        successrl_deep::platform::simd_class(),
-        args.jobs
+        "Rendered on: {cpu}, {cores} cores ({}).{threads}",
+        successrl_deep::platform::simd_class()
     )
 }
 

@@ -40,8 +40,10 @@ pub struct LearnBench {
     #[arg(long, value_delimiter = ',', default_value = "td")]
     rules: Vec<String>,
     /// Configurations of the project's agent, comma-separated: `sb3` (the `sb3` preset:
-    /// SB3's plain 256×2 networks and settings) and `paper` (the same settings with the
-    /// paper's residual LayerNorm networks at small size, 256 wide and 3 deep).
+    /// SB3's plain 256×2 networks and settings), `paper` (the same settings with the
+    /// paper's residual LayerNorm networks at small size, 256 wide and 3 deep), and `sb3`
+    /// with SB3's update choices: `min` (critics min-ed), `soft` (entropy bootstrapped),
+    /// `entropy-1` (entropy target −1 per dimension), `sac` (all three).
     #[arg(long, value_delimiter = ',', default_value = "sb3")]
     configs: Vec<String>,
     /// Peers trained beside ours: `sb3` (Stable-Baselines3's SAC).
@@ -91,7 +93,8 @@ as large as the run, the first learning-starts steps uniform random with no upda
 one gradient step per environment step, the entropy coefficient starting at 1, \
 deterministic evaluation every eval-every steps over the same reset seeds, wall seconds \
 of the whole loop (simulator, replay, updates, evaluation). Different (the paper's agent, \
-Appendix A.2, against SB3's SAC): the critics' next-state values are averaged, not \
+Appendix A.2, against SB3's SAC; the `min`, `soft`, `entropy-1` and `sac` configurations \
+remove the first three): the critics' next-state values are averaged, not \
 min-ed, in the target and in the actor's objective; the entropy is not bootstrapped into \
 the target; the entropy target is −0.5 per action dimension (SB3: −1); log σ is squashed \
 into [−5, 2] by tanh (SB3 clamps to [−20, 2]); the temperature's loss is α·(H − H̄) (SB3: \
@@ -133,20 +136,61 @@ struct LearnRun {
     dir: PathBuf,
 }
 
-/// `train`'s settings of a configuration beyond the `sb3` preset (which holds SB3's).
-fn configuration(name: &str) -> Result<Vec<&'static str>, String> {
-    match name {
-        "sb3" => Ok(vec![]),
-        "paper" => Ok(vec![
+/// The configurations of the project's agent: name, `train`'s settings beyond the `sb3`
+/// preset (which holds SB3's), and what they change (written under the table). Beside the
+/// paper's networks, each of SB3's three update differences can be removed alone, or all
+/// of them at once (`sac`), to find which one a gap in return comes from.
+const CONFIGURATIONS: &[(&str, &[&str], &str)] = &[
+    ("sb3", &[], "the `sb3` preset"),
+    (
+        "paper",
+        &[
             "agent.actor.layout=\"residual\"",
             "agent.actor.depth=3",
             "agent.critic.layout=\"residual\"",
             "agent.critic.depth=3",
-        ]),
-        other => Err(format!(
-            "--configs {other}: unknown configuration (known: sb3, paper)"
-        )),
-    }
+        ],
+        "the paper's residual LayerNorm networks at 256×3",
+    ),
+    (
+        "min",
+        &["agent.critic_aggregation=\"min\""],
+        "the critics min-ed (target and actor), as SB3",
+    ),
+    (
+        "soft",
+        &["agent.bootstrap_entropy=true"],
+        "the entropy bootstrapped into the target, as SB3",
+    ),
+    (
+        "entropy-1",
+        &["agent.target_entropy_per_dim=-1.0"],
+        "the entropy target −1 per action dimension, as SB3",
+    ),
+    (
+        "sac",
+        &[
+            "agent.critic_aggregation=\"min\"",
+            "agent.bootstrap_entropy=true",
+            "agent.target_entropy_per_dim=-1.0",
+        ],
+        "all three of SB3's update choices (min, soft target, entropy target −1)",
+    ),
+];
+
+/// `train`'s settings of a configuration beyond the `sb3` preset.
+fn configuration(name: &str) -> Result<&'static [&'static str], String> {
+    CONFIGURATIONS
+        .iter()
+        .find(|(n, ..)| *n == name)
+        .map(|(_, extra, _)| *extra)
+        .ok_or_else(|| {
+            let known: Vec<&str> = CONFIGURATIONS.iter().map(|(n, ..)| *n).collect();
+            format!(
+                "--configs {name}: unknown configuration (known: {})",
+                known.join(", ")
+            )
+        })
 }
 
 pub fn run(args: &LearnBench) -> CliResult {
@@ -330,7 +374,7 @@ fn ours_command(
             .args(["--preset", "sb3", "--seed", &run.seed.to_string()])
             .args(["--steps", &args.steps.to_string(), "--no-tensorboard"]);
         let extra = configuration(config).expect("checked in plan");
-        for set in sets.iter().map(String::as_str).chain(extra) {
+        for set in sets.iter().map(String::as_str).chain(extra.iter().copied()) {
             cmd.args(["--set", set]);
         }
     }
@@ -612,12 +656,19 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
             )?;
         }
     }
+    let configs: Vec<String> = CONFIGURATIONS
+        .iter()
+        .filter(|(n, ..)| args.configs.iter().any(|c| c == n))
+        .map(|(n, _, what)| format!("`{n}`: {what}"))
+        .collect();
     let _ = write!(
         md,
         "\nSpeeds are medians over seeds; \"learning\" counts from the first evaluation at or \
-         after step {} (every step then also updates) to the last. {}\n\n{DIFFERENCES}\n",
+         after step {} (every step then also updates) to the last. {}\n\nConfigurations \
+         of successrl's agent: {}.\n\n{DIFFERENCES}\n",
         args.learning_starts,
-        about(runs)
+        about(runs),
+        configs.join("; ")
     );
     for (name, text) in [
         ("table.csv", &csv),
@@ -781,5 +832,44 @@ mod tests {
                 (256, 2, 1)
             );
         }
+    }
+
+    /// The update ablations are the `sb3` preset with exactly SB3's choice(s) switched on.
+    #[test]
+    fn update_ablations_switch_on_sb3_choices() {
+        use successrl_deep::config::Aggregation::{Mean, Min};
+        let a = args("sb3,min,soft,entropy-1,sac");
+        let runs = plan(&a).unwrap();
+        let exe = Path::new("successrl");
+        for (config, want) in [
+            ("sb3", (Mean, false, -0.5)),
+            ("min", (Min, false, -0.5)),
+            ("soft", (Mean, true, -0.5)),
+            ("entropy-1", (Mean, false, -1.0)),
+            ("sac", (Min, true, -1.0)),
+        ] {
+            let side = Side::Ours {
+                config: config.into(),
+                rule: "td".into(),
+            };
+            let run = runs.iter().find(|r| r.side == side).unwrap();
+            let cmd = ours_command(exe, &a, run, config, "td");
+            let words = cmd.get_args().map(|s| s.to_string_lossy().into_owned());
+            let parsed =
+                TrainArgs::try_parse_from(std::iter::once("train".to_string()).chain(words.skip(1)))
+                    .unwrap();
+            let g = compose(&parsed).map_err(|e| e.0).unwrap().config.agent;
+            assert_eq!(
+                (
+                    g.critic_aggregation,
+                    g.bootstrap_entropy,
+                    g.target_entropy_per_dim
+                ),
+                want,
+                "{config}"
+            );
+            assert_eq!(g.actor, MlpShape::plain(256, 2), "{config}");
+        }
+        assert!(plan(&args("sb3,max")).is_err());
     }
 }

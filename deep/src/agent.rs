@@ -2,12 +2,14 @@
 //! Polyak-averaged target critics (mean over the ensemble, entropy not bootstrapped), a
 //! tanh-Gaussian actor ascending the rule's readout at a reparameterised sample, and a
 //! dual temperature per task driving the entropy toward −0.5 per action dimension.
+//! `agent.critic_aggregation = "min"` and `agent.bootstrap_entropy` turn it into SAC's
+//! own update (Haarnoja et al. 2018) for comparisons with other implementations.
 
 use crate::actor::Actor;
 use crate::config::AgentConfig;
 use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
-use crate::heads::{Ctx, Head, Rule, Segments, Target};
+use crate::heads::{Ctx, Head, Next, Rule, Segments, Target, combine};
 use crate::noise::{normal_tensor, normal_values};
 use crate::params::{
     Adam, GradSquares, NamedTensor, first_non_finite, gradient_square_sum, load, overwrite, polyak,
@@ -141,7 +143,12 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
             return Err(format!("unknown rule `{other}` ({})", RULES.join(", ")));
         }
     };
-    Ok(Head::new(rule, ctx))
+    let head = Head::new(rule, ctx);
+    head.check_aggregation(config.critic_aggregation)?;
+    if config.bootstrap_entropy {
+        head.check_entropy_bootstrap()?;
+    }
+    Ok(head)
 }
 
 impl Agent {
@@ -480,21 +487,15 @@ impl Agent {
             .actor
             .sample(obs_in.clone(), b.noise, b.action_mask.as_ref());
         let frozen = self.online.critic.clone().no_grad();
-        let readout = frozen
-            .forward(obs_in, sample.action)
-            .into_iter()
-            .map(|o| self.head.actor_readout(o))
-            .reduce(|a, b| a + b)
-            .expect("an ensemble has members")
-            .div_scalar(self.config.critics as f64);
+        let readout = combine(
+            frozen
+                .forward(obs_in, sample.action)
+                .into_iter()
+                .map(|o| self.head.actor_readout(o)),
+            self.config.critic_aggregation,
+        );
         drop(frozen);
-        let alpha = self
-            .temperature
-            .log_alpha
-            .val()
-            .inner()
-            .exp()
-            .select(0, b.task.clone());
+        let alpha = self.alpha_rows(&b.task);
         let entropy = sample.log_prob.clone().inner().neg();
         let actor_loss = means(sample.log_prob * alpha.clone() - readout);
         let actor_loss_value = actor_loss.clone().inner();
@@ -541,28 +542,44 @@ impl Agent {
         }
     }
 
+    /// `α` of each row's task (`[rows]`, outside the autodiff graph).
+    fn alpha_rows(&self, task: &Tensor<1, Int>) -> Tensor<1> {
+        self.temperature
+            .log_alpha
+            .val()
+            .inner()
+            .exp()
+            .select(0, task.clone())
+    }
+
     /// The critics' loss per seed (summed over members, each a batch mean), the mean
     /// readout `V̂(s, a)` per seed, and the target: targets from the target critics at
-    /// `a' ~ π(·|s')`, averaged over members (Appendix A.2), entropy not bootstrapped.
+    /// `a' ~ π(·|s')`, combined over members by `critic_aggregation` (Appendix A.2: the
+    /// mean) and, with `bootstrap_entropy`, with SAC's entropy bonus (the paper: none).
     fn critic_objective(&self, b: &BatchTensors) -> (Tensor<1>, Tensor<1>, Target) {
         let means = |rows: Tensor<1>| seed_means(rows, self.seeds);
         let next_in = self.inputs(b.next_obs.clone(), &b.task, false).inner();
-        let next_action = self
-            .actor
-            .valid()
-            .sample(
-                next_in.clone(),
-                b.next_noise.clone(),
-                b.action_mask.as_ref(),
-            )
-            .action;
-        let next = Head::aggregate(
+        let next_sample = self.actor.valid().sample(
+            next_in.clone(),
+            b.next_noise.clone(),
+            b.action_mask.as_ref(),
+        );
+        let mut next = Head::aggregate(
             self.target
-                .forward(next_in, next_action)
+                .forward(next_in, next_sample.action)
                 .into_iter()
                 .map(|out| self.head.next(out))
                 .collect(),
+            self.config.critic_aggregation,
         );
+        // SAC's soft target: the next state's value carries its entropy bonus −α log π
+        // (α before this update's temperature step); `resolve_rule` admits only rules
+        // whose next-state quantity is a value, so `Next::Scalar` here is in return units.
+        if self.config.bootstrap_entropy
+            && let Next::Scalar(v) = next
+        {
+            next = Next::Scalar(v - self.alpha_rows(&b.task) * next_sample.log_prob);
+        }
         let target = self.head.target(&b.segments, next);
         let obs_in = self.inputs(b.obs.clone(), &b.task, true);
         // Padded action dimensions reach the critic as zeros, whatever the data holds.

@@ -16,8 +16,18 @@ pub struct AgentConfig {
     /// `n` of the `n`-step targets (β-KL: 1, Appendix A.4).
     pub n_step: usize,
     pub batch_size: usize,
-    /// Critic ensemble size (next-state quantities are averaged over members).
+    /// Critic ensemble size (next-state quantities are combined by
+    /// `critic_aggregation`).
     pub critics: usize,
+    /// How the members combine into the target's next-state quantity and the actor's
+    /// readout: `mean` (Appendix A.2) or `min` (SAC's clipped double Q).
+    #[serde(default)]
+    pub critic_aggregation: Aggregation,
+    /// `true`: SAC's soft target `y = r + γ(V̄(s', a') − α log π(a'|s'))` (Haarnoja et al.
+    /// 2018, as Stable-Baselines3); the paper's agent does not bootstrap the entropy
+    /// (Appendix A.2), hence the default `false`. Rules with targets in return units only.
+    #[serde(default)]
+    pub bootstrap_entropy: bool,
     pub actor: MlpShape,
     pub critic: MlpShape,
     /// Bins of HL-Gauss, atoms of C51 and two-hot.
@@ -86,6 +96,18 @@ impl AgentConfig {
             _ => self.gamma,
         }
     }
+}
+
+/// `agent.critic_aggregation`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Aggregation {
+    /// The members' mean (Appendix A.2; Table 1: "2 (mean aggregation)").
+    #[default]
+    Mean,
+    /// The members' minimum: clipped double Q-learning (Fujimoto et al. 2018) as SAC and
+    /// Stable-Baselines3 use it; only where the next-state quantity is a scalar.
+    Min,
 }
 
 /// `agent.matmul_precision`. The paper's forward pass runs in bf16 (Appendix A.2);

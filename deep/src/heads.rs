@@ -5,6 +5,7 @@
 //! [`successrl_tabular::learners::rule::Rule`]: one definition for the tabular and the
 //! deep learners.
 
+use crate::config::Aggregation;
 use crate::losses::{bce_with_logit, beta_kl, cross_entropy_logits, mse};
 use crate::targets::{
     beta_target, c51_n_step, hl_gauss_project, psplus_n_step, td_n_step, two_hot,
@@ -24,8 +25,8 @@ pub struct Segments {
     pub terminal: Tensor<1>,
 }
 
-/// The next-state quantity a rule bootstraps from (per member, then averaged over the
-/// ensemble, Appendix A.2: mean aggregation).
+/// The next-state quantity a rule bootstraps from (per member, then combined over the
+/// ensemble by [`Head::aggregate`]).
 // Built and consumed once per update: boxing the larger variant buys nothing.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
@@ -135,8 +136,17 @@ impl Head {
         }
     }
 
-    /// Mean aggregation over ensemble members.
-    pub fn aggregate(parts: Vec<Next>) -> Next {
+    /// The ensemble's next-state quantity from its members'. `Mean` for every rule
+    /// (Appendix A.2: mean aggregation); `Min` (clipped double Q) for scalar quantities,
+    /// which [`Head::check_aggregation`] has checked.
+    pub fn aggregate(parts: Vec<Next>, how: Aggregation) -> Next {
+        if how == Aggregation::Min {
+            let scalars = parts.into_iter().map(|p| match p {
+                Next::Scalar(v) => v,
+                _ => unreachable!("min aggregation is checked to be over scalars"),
+            });
+            return Next::Scalar(combine(scalars, how));
+        }
         let n = parts.len() as f64;
         let mut parts = parts.into_iter();
         let first = parts.next().expect("an ensemble has members");
@@ -162,6 +172,33 @@ impl Head {
                 mean: mean.div_scalar(n),
                 second: second.div_scalar(n),
             },
+        }
+    }
+
+    /// `Ok` where this rule's next-state quantity can be combined `how`: the minimum of
+    /// members needs a scalar one (a minimum of C51 distributions or Beta moments is not
+    /// defined). The error names the key.
+    pub fn check_aggregation(&self, how: Aggregation) -> Result<(), String> {
+        match (how, self.rule) {
+            (Aggregation::Min, Rule::C51 { .. } | Rule::BetaKl { .. }) => Err(format!(
+                "agent.critic_aggregation = \"min\" needs a scalar next-state value \
+                 (td, hl-gauss, two-hot, psplus, psplus-log), not `{}`",
+                self.rule.name()
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// `Ok` where this rule's target is in return units, so that an entropy bonus
+    /// `−α log π` can be added to its next-state value (SAC's soft target).
+    pub fn check_entropy_bootstrap(&self) -> Result<(), String> {
+        match self.rule {
+            Rule::Td | Rule::HlGauss { .. } | Rule::TwoHot { .. } => Ok(()),
+            _ => Err(format!(
+                "agent.bootstrap_entropy = true needs a target in return units \
+                 (td, hl-gauss, two-hot), not `{}`",
+                self.rule.name()
+            )),
         }
     }
 
@@ -239,6 +276,22 @@ pub fn beta_params(out: Tensor<2>) -> (Tensor<1>, Tensor<1>) {
 
 fn column(out: Tensor<2>) -> Tensor<1> {
     out.narrow(1, 0, 1).squeeze_dim::<1>(1)
+}
+
+/// Per-row mean or minimum of the members' scalars (target values or actor readouts).
+pub fn combine(members: impl Iterator<Item = Tensor<1>>, how: Aggregation) -> Tensor<1> {
+    let mut n = 0usize;
+    let folded = members
+        .inspect(|_| n += 1)
+        .reduce(|a, b| match how {
+            Aggregation::Mean => a + b,
+            Aggregation::Min => a.min_pair(b),
+        })
+        .expect("an ensemble has members");
+    match how {
+        Aggregation::Mean => folded.div_scalar(n as f64),
+        Aggregation::Min => folded,
+    }
 }
 
 /// Applies the affine scalar map `f` (one of the Theorem 4.4 maps) elementwise, so the

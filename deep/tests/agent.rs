@@ -8,7 +8,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use successrl_deep::agent::{Agent, RULES, UpdateStats, resolve_rule};
-use successrl_deep::config::{Config, MatmulPrecision};
+use successrl_deep::config::{Aggregation, Config, MatmulPrecision};
 use successrl_deep::env::{EnvSpec, Environment, pendulum::Pendulum};
 use successrl_deep::heads::{Rule, Segments, Target};
 use successrl_deep::nets::{Mlp, MlpShape, Precision};
@@ -537,6 +537,44 @@ fn non_finite_losses_are_named_in_update_order() {
         agent.restore(tensors, agent.adam_steps()).unwrap();
         let e = agent.update(&batch, &mut rng).unwrap_err();
         assert_eq!(e.tensor, "actor loss", "{rule}");
+    }
+}
+
+/// SAC's soft target (`agent.bootstrap_entropy`): with an infinite temperature the
+/// target's entropy bonus `−α log π(a'|s')` is infinite, so the critic loss — not the
+/// actor loss, as without the option — is the first non-finite value; `min` aggregation
+/// with it trains TD finitely, and rules whose targets are not in return units refuse.
+#[test]
+fn bootstrapped_entropy_enters_the_critic_target() {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let replay = random_replay(200, &mut rng);
+    let spec = Pendulum::new().spec().clone();
+    let mut config = small_config("td");
+    config.agent.bootstrap_entropy = true;
+    config.agent.critic_aggregation = Aggregation::Min;
+    let batch = replay.sample(32, 1, &mut rng);
+    let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+    for _ in 0..50 {
+        let stats = agent.update(&replay.sample(32, 1, &mut rng), &mut rng).unwrap();
+        assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
+    }
+    let mut tensors = agent.snapshot();
+    for t in tensors
+        .iter_mut()
+        .filter(|t| t.path.starts_with("temperature/"))
+    {
+        t.values.fill(f32::INFINITY);
+    }
+    agent.restore(tensors, agent.adam_steps()).unwrap();
+    let e = agent.update(&batch, &mut rng).unwrap_err();
+    assert_eq!(e.tensor, "critic loss");
+
+    for rule in ["psplus", "psplus-log", "c51", "psplus-beta"] {
+        let mut c = small_config(rule);
+        c.agent.bootstrap_entropy = true;
+        c.agent.n_step = 1;
+        let e = resolve_rule(&c.agent, &spec).unwrap_err();
+        assert!(e.contains("agent.bootstrap_entropy") && e.contains(rule), "{e}");
     }
 }
 

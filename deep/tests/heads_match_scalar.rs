@@ -9,7 +9,8 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use successrl_deep::heads::{Ctx, Head, Segments, Target};
+use successrl_deep::config::Aggregation;
+use successrl_deep::heads::{Ctx, Head, Segments, Target, combine};
 use successrl_deep::special::{digamma, ln_gamma};
 use successrl_tabular::learners::rule::{self as scalar, Rule};
 use successrl_tabular::reward_range::RewardRange;
@@ -169,6 +170,66 @@ fn scalar_targets(
         .collect()
 }
 
+/// Clipped double Q (`critic_aggregation = "min"`): per row, the scalar rule's target
+/// from the member whose own next-state quantity is the smaller, and the actor's readout
+/// the smaller member readout; the rules without a scalar next-state quantity refuse.
+#[test]
+fn min_aggregation_takes_the_lower_member() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for rule in rules() {
+        let head = Head::new(rule, ctx());
+        let name = rule.name();
+        if matches!(rule, Rule::C51 { .. } | Rule::BetaKl { .. }) {
+            let err = head.check_aggregation(Aggregation::Min).unwrap_err();
+            assert!(err.contains("agent.critic_aggregation") && err.contains(name), "{err}");
+            continue;
+        }
+        head.check_aggregation(Aggregation::Min).unwrap();
+        let (a, b) = (outputs(rule, &mut rng), outputs(rule, &mut rng));
+        let (reward, terminal) = transitions(&mut rng);
+        let next = Head::aggregate(
+            vec![head.next(t2(&a, &device())), head.next(t2(&b, &device()))],
+            Aggregation::Min,
+        );
+        let got = match head.target(&segments(&reward, &terminal), next) {
+            Target::Scalar(y) => read(y),
+            Target::Probs(p) => read(p),
+            Target::Beta { .. } => unreachable!("{name}"),
+        };
+        let want: Vec<f64> = (0..ROWS)
+            .flat_map(|r| {
+                let member = |m: &Vec<Vec<f32>>| rule.next(&widen(&m[r]), &[1.0], ctx());
+                let (na, nb) = (member(&a), member(&b));
+                let lower = match (&na, &nb) {
+                    (scalar::Next::Scalar(x), scalar::Next::Scalar(y)) if y < x => nb,
+                    (scalar::Next::Scalar(_), scalar::Next::Scalar(_)) => na,
+                    _ => unreachable!("{name}: a scalar next-state quantity"),
+                };
+                match rule.target(reward[r].into(), terminal[r], &lower, ctx()) {
+                    scalar::Target::Scalar(y) => vec![y],
+                    scalar::Target::Probs(p) => p,
+                    scalar::Target::Beta { .. } => unreachable!("{name}"),
+                }
+            })
+            .collect();
+        assert_close(&format!("{name} min target"), &got, &want);
+
+        let readout = combine(
+            [&a, &b]
+                .into_iter()
+                .map(|m| head.actor_readout(t2(m, &device()))),
+            Aggregation::Min,
+        );
+        let want: Vec<f64> = (0..ROWS)
+            .map(|r| {
+                let f = |m: &Vec<Vec<f32>>| rule.actor_readout(&widen(&m[r]), ctx());
+                f(&a).min(f(&b))
+            })
+            .collect();
+        assert_close(&format!("{name} min readout"), &read(readout), &want);
+    }
+}
+
 fn segments(reward: &[f32], terminal: &[bool]) -> Segments {
     let flags: Vec<f32> = terminal.iter().map(|&d| f32::from(u8::from(d))).collect();
     Segments {
@@ -185,10 +246,10 @@ fn ensemble_targets_match() {
         let head = Head::new(rule, ctx());
         let (a, b) = (outputs(rule, &mut rng), outputs(rule, &mut rng));
         let (reward, terminal) = transitions(&mut rng);
-        let next = Head::aggregate(vec![
-            head.next(t2(&a, &device())),
-            head.next(t2(&b, &device())),
-        ]);
+        let next = Head::aggregate(
+            vec![head.next(t2(&a, &device())), head.next(t2(&b, &device()))],
+            Aggregation::Mean,
+        );
         let got = head.target(&segments(&reward, &terminal), next);
         let want = scalar_targets(rule, [&a, &b], &reward, &terminal);
         let name = rule.name();

@@ -12,14 +12,14 @@
 use crate::error::{CliError, CliResult};
 use crate::plot::{LinePlot, Series, line_plot};
 use crate::report::stats::{Interval, t_interval};
-use crate::sweep::local::{Outcome, run_logged};
+use crate::sweep::local::run_queue;
+use crate::sweep::spec::last_metrics_step;
 use clap::Args;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
-use std::time::Instant;
 use successrl_deep::env::suites;
 use successrl_deep::stop_request;
 
@@ -285,7 +285,7 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
     let threads = args.sb3_threads.unwrap_or((cores / args.jobs).max(1));
     let todo: Vec<&LearnRun> = runs
         .iter()
-        .filter(|r| last_step(&r.dir.join("metrics.csv")) != Some(args.steps))
+        .filter(|r| last_metrics_step(&r.dir.join("metrics.csv")) != Some(args.steps))
         .collect();
     println!(
         "{} runs: {} finished, {} to train, {} at a time",
@@ -294,55 +294,30 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
         todo.len(),
         args.jobs
     );
-    let queue = std::sync::Mutex::new(todo.iter().enumerate());
-    let failed = std::sync::Mutex::new(0usize);
-    std::thread::scope(|scope| {
-        for _ in 0..args.jobs.min(todo.len().max(1)) {
-            scope.spawn(|| {
-                loop {
-                    if stop_request::requested().is_some() {
-                        break;
-                    }
-                    let next = queue.lock().expect("queue").next();
-                    let Some((i, run)) = next else { break };
-                    let what = format!("{} {} seed {}", run.task.name, run.side.label(), run.seed);
-                    println!("[{}/{}] start  {what}", i + 1, todo.len());
-                    let started = Instant::now();
-                    let cmd = match &run.side {
-                        Side::Sb3 => sb3_command(&python, &script, args, run, threads),
-                        Side::Ours { config, rule } => ours_command(&exe, args, run, config, rule),
-                    };
-                    match run_logged(cmd, &run.dir) {
-                        Ok(Outcome::Finished) => println!(
-                            "[{}/{}] done   {what} ({:.0} s)",
-                            i + 1,
-                            todo.len(),
-                            started.elapsed().as_secs_f64()
-                        ),
-                        Ok(Outcome::Stopped) => {
-                            println!("[{}/{}] stopped {what}", i + 1, todo.len())
-                        }
-                        Err(e) => {
-                            println!("[{}/{}] FAILED {what}: {e}", i + 1, todo.len());
-                            *failed.lock().expect("failures") += 1;
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(sig) = stop_request::requested() {
+    let end = run_queue(
+        &todo,
+        args.jobs,
+        |run| format!("{} {} seed {}", run.task.name, run.side.label(), run.seed),
+        |run| {
+            let cmd = match &run.side {
+                Side::Sb3 => sb3_command(&python, &script, args, run, threads),
+                Side::Ours { config, rule } => ours_command(&exe, args, run, config, rule),
+            };
+            (cmd, run.dir.clone())
+        },
+    );
+    if let Some(sig) = end.stopped {
         eprintln!(
             "stopped by {}: the same command again resumes the runs",
             stop_request::name(sig)
         );
         return Ok(ExitCode::from(stop_request::exit_code(sig)));
     }
-    let failed = failed.into_inner().expect("failures");
-    if failed > 0 {
+    if end.failed > 0 {
         eprintln!(
-            "error: {failed} runs failed; each run's train.log has its output, and the same \
-             command again retries them"
+            "error: {} runs failed; each run's train.log has its output, and the same \
+             command again retries them",
+            end.failed
         );
         return Ok(ExitCode::from(1));
     }
@@ -526,10 +501,6 @@ fn read_curve(dir: &Path) -> Result<Option<Curve>, String> {
         points.push((number(step)?, number(ret)?, offset + w));
     }
     Ok(Some(Curve { points, clipped }))
-}
-
-fn last_step(path: &Path) -> Option<usize> {
-    crate::sweep::spec::last_metrics_step(path)
 }
 
 /// One agent on one task: its seeds' curves.
@@ -855,9 +826,10 @@ mod tests {
             let run = runs.iter().find(|r| r.side == side).unwrap();
             let cmd = ours_command(exe, &a, run, config, "td");
             let words = cmd.get_args().map(|s| s.to_string_lossy().into_owned());
-            let parsed =
-                TrainArgs::try_parse_from(std::iter::once("train".to_string()).chain(words.skip(1)))
-                    .unwrap();
+            let parsed = TrainArgs::try_parse_from(
+                std::iter::once("train".to_string()).chain(words.skip(1)),
+            )
+            .unwrap();
             let g = compose(&parsed).map_err(|e| e.0).unwrap().config.agent;
             assert_eq!(
                 (

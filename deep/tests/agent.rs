@@ -555,7 +555,9 @@ fn bootstrapped_entropy_enters_the_critic_target() {
     let batch = replay.sample(32, 1, &mut rng);
     let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
     for _ in 0..50 {
-        let stats = agent.update(&replay.sample(32, 1, &mut rng), &mut rng).unwrap();
+        let stats = agent
+            .update(&replay.sample(32, 1, &mut rng), &mut rng)
+            .unwrap();
         assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
     }
     let mut tensors = agent.snapshot();
@@ -574,7 +576,10 @@ fn bootstrapped_entropy_enters_the_critic_target() {
         c.agent.bootstrap_entropy = true;
         c.agent.n_step = 1;
         let e = resolve_rule(&c.agent, &spec).unwrap_err();
-        assert!(e.contains("agent.bootstrap_entropy") && e.contains(rule), "{e}");
+        assert!(
+            e.contains("agent.bootstrap_entropy") && e.contains(rule),
+            "{e}"
+        );
     }
 }
 

@@ -181,7 +181,10 @@ fn min_aggregation_takes_the_lower_member() {
         let name = rule.name();
         if matches!(rule, Rule::C51 { .. } | Rule::BetaKl { .. }) {
             let err = head.check_aggregation(Aggregation::Min).unwrap_err();
-            assert!(err.contains("agent.critic_aggregation") && err.contains(name), "{err}");
+            assert!(
+                err.contains("agent.critic_aggregation") && err.contains(name),
+                "{err}"
+            );
             continue;
         }
         head.check_aggregation(Aggregation::Min).unwrap();

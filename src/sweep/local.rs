@@ -14,10 +14,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use successrl_deep::stop_request;
 
-/// Trains the runs that are not finished, `jobs` at a time; prints a line as each starts
-/// and ends, so a log file shows the sweep's progress. A stop signal (Ctrl-C, SIGTERM)
-/// goes on to the running children, which checkpoint and end; no new run starts, and
-/// `--run` again resumes them.
+/// Trains the runs that are not finished, `jobs` at a time (see [`run_queue`]); `--run`
+/// again resumes stopped ones.
 pub fn execute(runs: &[Run], jobs: usize) -> CliResult {
     let exe = std::env::current_exe().map_err(|e| CliError::new(format!("successrl: {e}")))?;
     stop_request::install().map_err(CliError)?;
@@ -33,9 +31,56 @@ pub fn execute(runs: &[Run], jobs: usize) -> CliResult {
         todo.len(),
         todo.iter().filter(|(_, s)| *s == State::Unfinished).count()
     );
-    let queue = Mutex::new(todo.iter().enumerate());
-    let failed = Mutex::new(Vec::new());
-    let total = todo.len();
+    let end = run_queue(
+        &todo,
+        jobs,
+        |(run, _)| format!("{}/{} {} seed {}", run.suite, run.task, run.agent, run.seed),
+        |(run, state)| (train_command(&exe, run, *state), run.out.clone()),
+    );
+    if let Some(sig) = end.stopped {
+        eprintln!(
+            "stopped by {}: the running runs saved checkpoints; `successrl sweep … --run` \
+             again resumes them",
+            stop_request::name(sig)
+        );
+        return Ok(ExitCode::from(stop_request::exit_code(sig)));
+    }
+    if end.failed == 0 {
+        println!("all {} runs finished", runs.len());
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!(
+            "error: {} of {} runs failed; each run's train.log has its output, and \
+             `successrl sweep … --run` again retries them",
+            end.failed,
+            todo.len()
+        );
+        Ok(ExitCode::from(1))
+    }
+}
+
+/// How a queue of runs ended.
+pub(crate) struct QueueEnd {
+    /// The stop signal that ended it early.
+    pub stopped: Option<i32>,
+    /// Runs that failed (each printed with its error).
+    pub failed: usize,
+}
+
+/// Runs `items` `jobs` at a time, each as the child process `command(item)` (the
+/// command, and the directory whose `train.log` takes its output, see [`run_logged`]).
+/// Prints a line as each starts and ends, so a log file shows the progress. A stop
+/// signal (Ctrl-C, SIGTERM) goes on to the running children, which checkpoint and end,
+/// and no new one starts. [`stop_request::install`] must have run.
+pub(crate) fn run_queue<T: Sync>(
+    items: &[T],
+    jobs: usize,
+    what: impl Fn(&T) -> String + Sync,
+    command: impl Fn(&T) -> (Command, PathBuf) + Sync,
+) -> QueueEnd {
+    let queue = Mutex::new(items.iter().enumerate());
+    let failed = Mutex::new(0usize);
+    let total = items.len();
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(total.max(1)) {
             scope.spawn(|| {
@@ -44,12 +89,12 @@ pub fn execute(runs: &[Run], jobs: usize) -> CliResult {
                         break;
                     }
                     let next = queue.lock().expect("queue").next();
-                    let Some((i, (run, state))) = next else { break };
-                    let what =
-                        format!("{}/{} {} seed {}", run.suite, run.task, run.agent, run.seed);
+                    let Some((i, item)) = next else { break };
+                    let what = what(item);
                     println!("[{}/{total}] start  {what}", i + 1);
                     let started = Instant::now();
-                    match train_one(&exe, run, *state) {
+                    let (cmd, dir) = command(item);
+                    match run_logged(cmd, &dir) {
                         Ok(Outcome::Finished) => println!(
                             "[{}/{total}] done   {what} ({:.0} s)",
                             i + 1,
@@ -58,32 +103,16 @@ pub fn execute(runs: &[Run], jobs: usize) -> CliResult {
                         Ok(Outcome::Stopped) => println!("[{}/{total}] stopped {what}", i + 1),
                         Err(e) => {
                             println!("[{}/{total}] FAILED {what}: {e}", i + 1);
-                            failed.lock().expect("failures").push(e);
+                            *failed.lock().expect("failures") += 1;
                         }
                     }
                 }
             });
         }
     });
-    if let Some(sig) = stop_request::requested() {
-        eprintln!(
-            "stopped by {}: the running runs saved checkpoints; `successrl sweep … --run` \
-             again resumes them",
-            stop_request::name(sig)
-        );
-        return Ok(ExitCode::from(stop_request::exit_code(sig)));
-    }
-    let failed = failed.into_inner().expect("failures");
-    if failed.is_empty() {
-        println!("all {} runs finished", runs.len());
-        Ok(ExitCode::SUCCESS)
-    } else {
-        eprintln!(
-            "error: {} of {total} runs failed; each run's train.log has its output, and \
-             `successrl sweep … --run` again retries them",
-            failed.len()
-        );
-        Ok(ExitCode::from(1))
+    QueueEnd {
+        stopped: stop_request::requested(),
+        failed: failed.into_inner().expect("failures"),
     }
 }
 
@@ -93,13 +122,13 @@ pub(crate) enum Outcome {
     Stopped,
 }
 
-fn train_one(exe: &Path, run: &Run, state: State) -> Result<Outcome, String> {
+fn train_command(exe: &Path, run: &Run, state: State) -> Command {
     let mut cmd = Command::new(exe);
     cmd.arg("train").args(&run.args);
     if state == State::Unfinished {
         cmd.arg("--resume");
     }
-    run_logged(cmd, &run.out)
+    cmd
 }
 
 /// Runs `cmd` with its output appended to `dir/train.log`, passing a stop request on to

@@ -358,10 +358,15 @@ fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, 
         ("--warmup", s(args.warmup)),
         ("--updates", s(args.updates)),
         ("--threads", s(args.torch_threads)),
+        ("--n-step", s(a.n_step)),
     ];
-    let argv: Vec<String> = flags
+    let mut argv: Vec<String> = flags
         .into_iter()
         .flat_map(|(f, v)| [f.to_string(), v])
         .collect();
+    // Equal work: the same n-step targets and gradient clipping as the agent's config.
+    if let Some(c) = a.grad_clip_norm {
+        argv.extend(["--grad-clip".to_string(), c.to_string()]);
+    }
     crate::bench::reference_json(py, script, &argv)
 }

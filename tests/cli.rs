@@ -612,6 +612,48 @@ fn bench_update_capture_compares_with_the_eager_update() {
     );
 }
 
+/// PyTorch from `.venv-sb3` (`make bench-sb3-setup`; `make test` makes it).
+const TORCH_PYTHON: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv-sb3/bin/python");
+
+/// The PyTorch reference (`benches/update_torch.py`): its batched ensemble (`[E, in, out]`
+/// weights, one `baddbmm` per layer) computes the loop ensemble's update — same losses
+/// over three updates and the same parameters after them — for every head it has, with
+/// 4-step targets and gradient clipping; and `bench update --python` runs it beside the
+/// agent (with the preset's n-step and clipping).
+#[test]
+fn torch_reference_batched_ensemble_matches_the_loop() {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/update_torch.py");
+    for rule in ["td", "psplus", "psplus-log", "hl-gauss", "c51"] {
+        let out = std::process::Command::new(TORCH_PYTHON)
+            .args([
+                script, "--check", "--rule", rule, "--width", "32", "--depth", "3",
+            ])
+            .args(["--actor-width", "32", "--batch", "64", "--n-step", "4"])
+            .args(["--grad-clip", "1.0", "--bins", "21"])
+            .output()
+            .expect("the .venv-sb3 python");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && text.contains(&format!("\"check\": \"{rule}\"")),
+            "{rule}: {text}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let mut args = SMALL_CAPTURED_UPDATE[..14].to_vec();
+    args.extend(["--python", TORCH_PYTHON]);
+    let out = successrl(&args);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.lines().any(|l| l.starts_with("pytorch")) && text.contains("ratio successrl/pytorch"),
+        "{text}"
+    );
+}
+
 /// `bench update --seeds 3`: a population agent's update, reported per update and per
 /// seed (three times as many seed-updates), deterministic (the eager re-runs agree to the
 /// bit); `--seeds 0` is refused naming the flag.

@@ -70,6 +70,10 @@ pub struct UpdateBench {
     /// Timed updates.
     #[arg(long, default_value_t = 20)]
     updates: usize,
+    /// Runs of --updates timed updates after the warm-up; the rate is their median (the
+    /// PyTorch reference repeats the same way).
+    #[arg(long, default_value_t = 1)]
+    repeats: usize,
     /// Also time benches/update_torch.py with this Python (PyTorch CPU reference).
     #[arg(long)]
     python: Option<PathBuf>,
@@ -87,6 +91,7 @@ struct TorchTiming {
 pub fn run(args: &UpdateBench) -> CliResult {
     for (flag, v) in [
         ("--updates", args.updates),
+        ("--repeats", args.repeats),
         ("--obs-dim", args.obs_dim),
         ("--action-dim", args.action_dim),
         ("--seeds", args.seeds as usize),
@@ -142,7 +147,8 @@ pub fn run(args: &UpdateBench) -> CliResult {
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let seeds = args.seeds as usize;
     let mut run = Session::new(&config, &spec, &device, args.capture, seeds)?;
-    let (warmup_s, ups) = run.timed(args.warmup, args.updates)?;
+    let (warmup_s, rates) = run.timed(args.warmup, args.updates, args.repeats)?;
+    let ups = crate::bench::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
         "rule {} preset {} backend {} ({} matmuls): batch {}, critics {}x{}, actor {}, n-step {}",
@@ -160,6 +166,15 @@ pub fn run(args: &UpdateBench) -> CliResult {
         "successrl  {ups:>10.2} updates/s  ({} warm-up updates took {warmup_s:.1} s)",
         args.warmup
     );
+    if rates.len() > 1 {
+        let each: Vec<String> = rates.iter().map(|r| format!("{r:.2}")).collect();
+        println!(
+            "repeats    {} updates/s ({} runs of {} updates; the median above)",
+            each.join(", "),
+            rates.len(),
+            args.updates
+        );
+    }
     if seeds > 1 {
         println!(
             "population {:>10.2} seed-updates/s  ({seeds} seeds in one agent)",
@@ -187,12 +202,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
         let (start, eager_ups, eager) = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             let start = s.agent.snapshot();
-            let (_, ups) = s.timed(args.warmup, args.updates)?;
-            (start, ups, s.agent.snapshot())
+            let (_, rates) = s.timed(args.warmup, args.updates, args.repeats)?;
+            (start, crate::bench::median(rates), s.agent.snapshot())
         };
         let control = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
-            s.timed(args.warmup, args.updates)?;
+            s.timed(args.warmup, args.updates, args.repeats)?;
             s.agent.snapshot()
         };
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
@@ -202,7 +217,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
         println!(
             "capture    after {} updates, graph vs eager: max |Δθ| {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ \
              {rel:.3e}; eager vs eager (control): {cmax:.3e}, {crel:.3e}; graph/eager {:.2}×",
-            args.warmup + args.updates,
+            args.warmup + args.updates * args.repeats,
             ups / eager_ups
         );
     }
@@ -252,14 +267,24 @@ impl Session {
         })
     }
 
-    /// `warmup` untimed updates, then `updates` timed ones: (warm-up seconds, updates/s).
-    fn timed(&mut self, warmup: usize, updates: usize) -> Result<(f64, f64), CliError> {
+    /// `warmup` untimed updates, then `repeats` runs of `updates` timed ones: (warm-up
+    /// seconds, updates/s of each run).
+    fn timed(
+        &mut self,
+        warmup: usize,
+        updates: usize,
+        repeats: usize,
+    ) -> Result<(f64, Vec<f64>), CliError> {
         let cold = Instant::now();
         self.steps(warmup)?;
         let warmup_s = cold.elapsed().as_secs_f64();
-        let start = Instant::now();
-        self.steps(updates)?;
-        Ok((warmup_s, updates as f64 / start.elapsed().as_secs_f64()))
+        let mut rates = vec![];
+        for _ in 0..repeats {
+            let start = Instant::now();
+            self.steps(updates)?;
+            rates.push(updates as f64 / start.elapsed().as_secs_f64());
+        }
+        Ok((warmup_s, rates))
     }
 
     fn steps(&mut self, n: usize) -> Result<(), CliError> {
@@ -357,6 +382,7 @@ fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, 
         ("--action-dim", s(args.action_dim)),
         ("--warmup", s(args.warmup)),
         ("--updates", s(args.updates)),
+        ("--repeats", s(args.repeats)),
         ("--threads", s(args.torch_threads)),
         ("--n-step", s(a.n_step)),
     ];

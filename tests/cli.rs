@@ -618,8 +618,8 @@ const TORCH_PYTHON: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv-sb3/bin/p
 /// The PyTorch reference (`benches/update_torch.py`): its batched ensemble (`[E, in, out]`
 /// weights, one `baddbmm` per layer) computes the loop ensemble's update — same losses
 /// over three updates and the same parameters after them — for every head it has, with
-/// 4-step targets and gradient clipping; and `bench update --python` runs it beside the
-/// agent (with the preset's n-step and clipping).
+/// 4-step targets and gradient clipping; and `bench update --repeats 3 --python` runs it
+/// beside the agent (with the preset's n-step and clipping), both timed three times.
 #[test]
 fn torch_reference_batched_ensemble_matches_the_loop() {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/update_torch.py");
@@ -640,7 +640,7 @@ fn torch_reference_batched_ensemble_matches_the_loop() {
         );
     }
     let mut args = SMALL_CAPTURED_UPDATE[..14].to_vec();
-    args.extend(["--python", TORCH_PYTHON]);
+    args.extend(["--repeats", "3", "--python", TORCH_PYTHON]);
     let out = successrl(&args);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -652,6 +652,11 @@ fn torch_reference_batched_ensemble_matches_the_loop() {
         text.lines().any(|l| l.starts_with("pytorch")) && text.contains("ratio successrl/pytorch"),
         "{text}"
     );
+    let repeats = text
+        .lines()
+        .find(|l| l.starts_with("repeats"))
+        .unwrap_or_else(|| panic!("no repeats line in {text}"));
+    assert!(repeats.contains("(3 runs of 2 updates"), "{repeats}");
 }
 
 /// `bench update --seeds 3`: a population agent's update, reported per update and per

@@ -18,11 +18,14 @@ for f in sorted(glob.glob(d + "/*.txt")):
     if m: r["eager"] = float(m[1])
     m = re.search(r"graph vs eager: max \|Δθ\| (\S+), .*? (\S+); eager vs eager \(control\): (\S+), (\S+);", t)
     if m: r["max"], r["rel"], r["control_max"], r["control_rel"] = m[1], m[2], m[3], m[4]
+    m = re.search(r"^repeats\s+([\d., ]+) updates/s", t, re.M)
+    if m: r["repeats"] = [float(x) for x in m[1].split(",")]
     m = re.search(r"^model\s+([\d.]+) GFLOP", t, re.M)
     if m: r["gflop"] = float(m[1])
     for line in t.splitlines():
         if line.startswith("{") and "updates_per_s" in line:
-            j = json.loads(line); r.update(ups=j["updates_per_s"], warm=j["warmup_s"], torch_gib=j.get("peak_memory_gib"))
+            j = json.loads(line); r.update(ups=j["updates_per_s"], warm=j["warmup_s"], torch_gib=j.get("peak_memory_gib"),
+                                           cold=j.get("cold_start_s"), repeats=j.get("repeats"))
     mm = re.findall(r"successrl\s+([\d.]+) TFLOP/s(?:\s+pytorch\s+([\d.]+) TFLOP/s)?", t)
     if mm: r.update(ups=None, tflops=[(float(a), float(b) if b else None) for a, b in mm])
     if "warning" in t: r["warning"] = [l for l in t.splitlines() if "warning" in l][0][:200]
@@ -30,8 +33,8 @@ for f in sorted(glob.glob(d + "/*.txt")):
     rows[name] = r
 for k, v in rows.items(): print(k, v)
 
-# The issue-8 table: one row per preset and rule, updates/s per variant, and the best
-# successrl variant against the best torch.compile variant measured in the same folder.
+# One row per preset and rule: updates/s per variant, and the best successrl variant
+# against the best PyTorch variant of any kind (eager, graphed, compiled) in the folder.
 OURS = ("burn-", "fa-", "tch-")
 by = {}
 for k, v in rows.items():
@@ -45,6 +48,6 @@ for (preset, rule), vs in sorted(by.items()):
     # A population's update trains several seeds: it is compared per seed in its own cell,
     # not as one update against torch.compile's.
     ours = max(((v["ups"], n) for n, v in vs.items() if n.startswith(OURS) and "seeds" not in v), default=None)
-    comp = max(((v["ups"], n) for n, v in vs.items() if n.startswith("compile")), default=None)
+    comp = max(((v["ups"], n) for n, v in vs.items() if not n.startswith(OURS)), default=None)
     ratio = f"; best {ours[1]} / best {comp[1]} = {ours[0] / comp[0]:.2f}x" if ours and comp else ""
     print(f"| {preset} {rule} | {cells}{ratio} |")

@@ -24,6 +24,18 @@
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
 #   compile, compile-bf16          torch.compile TF32 / bf16 autocast (fused Adam)
 #   compile-ro                     torch.compile mode reduce-overhead (CUDA graphs inside)
+#   pt-MODE[-graph][-bf16][-loop][-dev]  PyTorch in any combination: MODE eager, compile
+#                                  (default mode), mang (max-autotune-no-cudagraphs), max
+#                                  (max-autotune) or ro (reduce-overhead); -graph records
+#                                  the whole update as one CUDA graph; -bf16 autocast;
+#                                  -loop the critics as separate networks (default: one
+#                                  batched network); -dev batches and noise drawn on the
+#                                  device (default: drawn on the host and uploaded, as
+#                                  successrl does)
+# Every PyTorch variant does the preset's work: n-step targets and gradient clipping as
+# configs/deep/PRESET.toml, fused Adam. Timing: $WARMUP warm-up updates (default 5; the
+# first alone is the cold start), then $REPEATS runs (default 3) of $UPDATES updates
+# (default 100), the median; successrl's burn-* variants the same (bench update --repeats).
 # Peak memory is sampled with nvidia-smi (memory.used of the whole GPU, so it includes the
 # CUDA context); each measurement has a time limit (rc 124; torch.compile: $COMPILE_LIMIT
 # s, default 240).
@@ -31,28 +43,49 @@ set -u
 bin=$1 out=$2 presets=${3:-"d4rl exorl mt80"} rules=${4:-"psplus c51"}
 variants=${VARIANTS:-"burn-f32 burn-bf16 burn-f32-graph burn-bf16-graph fa-f32 fa-f32-graph fa-bf16-graph eager eager-graph compile compile-bf16 compile-ro"}
 . "$(dirname "$0")/gpu_common.sh"
-# preset → critic width depth, actor width depth, batch, critics (as configs/deep/*.toml)
+# preset → critic width depth, actor width depth, batch, critics, n-step, gradient clip
+# (as configs/deep/*.toml; 0: no clip)
 shape() {
   case $1 in
-    d4rl) echo "512 32 512 4 256 2" ;;
-    exorl) echo "1024 8 1024 8 1024 1" ;;
-    mt80) echo "2048 16 2048 16 4096 1" ;;
+    d4rl) echo "512 32 512 4 256 2 1 0" ;;
+    exorl) echo "1024 8 1024 8 1024 1 4 100" ;;
+    mt80) echo "2048 16 2048 16 4096 1 4 100" ;;
   esac
 }
+warmup=${WARMUP:-5} updates=${UPDATES:-100} repeats=${REPEATS:-3}
 for preset in $presets; do
   set -- $(shape "$preset")
   for rule in $rules; do
     bins=204
     torch=(python3 benches/update_torch.py --device cuda --tf32 --rule "$rule" --bins $bins
-      --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6")
-    bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup 4)
-    burn=("$bin" "${bench[@]}" --backend cuda --updates 10)
-    fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda --updates 10)
+      --width "$1" --depth "$2" --actor-width "$3" --actor-depth "$4" --batch "$5" --critics "$6"
+      --n-step "$7")
+    [ "$8" = 0 ] || torch+=(--grad-clip "$8")
+    pt=("${torch[@]}" --warmup "$warmup" --updates "$updates" --repeats "$repeats")
+    bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup "$warmup")
+    burn=("$bin" "${bench[@]}" --backend cuda --updates "$updates" --repeats "$repeats")
+    fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda --updates "$updates" --repeats "$repeats")
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
       if [[ $v =~ ^(burn-(f32|bf16)-graph)-s([0-9]+)$ ]]; then
         peak "$name" 300 "${burn[@]}" --precision "${BASH_REMATCH[2]}" --capture --seeds "${BASH_REMATCH[3]}"
+        continue
+      fi
+      if [[ $v =~ ^pt-(eager|compile|mang|max|ro)((-graph|-bf16|-loop|-dev)*)$ ]]; then
+        flags=()
+        case ${BASH_REMATCH[1]} in
+          compile) flags+=(--compile) ;;
+          mang) flags+=(--compile --compile-mode max-autotune-no-cudagraphs) ;;
+          max) flags+=(--compile --compile-mode max-autotune) ;;
+          ro) flags+=(--compile --compile-mode reduce-overhead) ;;
+        esac
+        opts=${BASH_REMATCH[2]}
+        [[ $opts == *-graph* ]] && flags+=(--cuda-graph)
+        [[ $opts == *-bf16* ]] && flags+=(--bf16)
+        [[ $opts == *-loop* ]] && flags+=(--ensemble loop)
+        if [[ $opts == *-dev* ]]; then flags+=(--data device); else flags+=(--data host); fi
+        peak "$name" "$limit" "${pt[@]}" "${flags[@]}"
         continue
       fi
       case $v in

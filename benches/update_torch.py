@@ -280,7 +280,9 @@ class Update:
             self.actor_loss = torch.compile(self._actor_loss, mode=a.compile_mode)
 
     def autocast(self):
-        return torch.autocast(self.a.device.split(":")[0], dtype=torch.bfloat16, enabled=self.a.bf16)
+        # No weight-cast cache under graph capture (PyTorch's advice for autocast in graphs).
+        return torch.autocast(self.a.device.split(":")[0], dtype=torch.bfloat16, enabled=self.a.bf16,
+                              cache_enabled=not self.a.cuda_graph)
 
     def _critic_loss(self, obs, action, rewards, mask, done, nobs, next_noise):
         with self.autocast():

@@ -76,21 +76,23 @@ class StackedLinear(nn.Module):
     def __init__(self, layers):
         super().__init__()
         self.weight = nn.Parameter(torch.stack([l.weight.detach().t() for l in layers]).contiguous())
-        self.bias = nn.Parameter(torch.stack([l.bias.detach()[None] for l in layers]).contiguous())
+        # `[E, o]`, viewed `[E, 1, o]`: a size-1 parameter dimension made torch.compile
+        # return gradients of the wrong shape (torch 2.11, one member).
+        self.bias = nn.Parameter(torch.stack([l.bias.detach() for l in layers]).contiguous())
 
     def forward(self, x):  # [E, B, i] -> [E, B, o]
-        return torch.baddbmm(self.bias, x, self.weight)
+        return torch.baddbmm(self.bias[:, None], x, self.weight)
 
 
 class StackedLayerNorm(nn.Module):
     def __init__(self, norms):
         super().__init__()
         self.width = norms[0].normalized_shape
-        self.weight = nn.Parameter(torch.stack([n.weight.detach()[None] for n in norms]).contiguous())
-        self.bias = nn.Parameter(torch.stack([n.bias.detach()[None] for n in norms]).contiguous())
+        self.weight = nn.Parameter(torch.stack([n.weight.detach() for n in norms]).contiguous())
+        self.bias = nn.Parameter(torch.stack([n.bias.detach() for n in norms]).contiguous())
 
     def forward(self, x):
-        return torch.addcmul(self.bias, F.layer_norm(x, self.width), self.weight)
+        return torch.addcmul(self.bias[:, None], F.layer_norm(x, self.width), self.weight[:, None])
 
 
 class StackedMlp(nn.Module):
@@ -305,8 +307,14 @@ class Update:
             torch.nn.utils.clip_grad_norm_(params, self.a.grad_clip, foreach=True)
 
     def step(self, batch):
+        if self.a.compile and self.a.compile_mode == "reduce-overhead":
+            # A new iteration for torch.compile's own CUDA graphs: the last one's outputs
+            # (read after the next loss ran) are not to be overwritten before.
+            torch.compiler.cudagraph_mark_step_begin()
         obs, action, rewards, mask, done, nobs, next_noise, noise = batch
         loss = self.critic_loss(obs, action, rewards, mask, done, nobs, next_noise)
+        # Copies of the scalars returned (reduce-overhead reuses its graphs' output memory).
+        loss_value = loss.detach().clone()
         self.opt_c.zero_grad(set_to_none=True)
         loss.backward()
         self.clip(self.critic_params)
@@ -315,19 +323,20 @@ class Update:
             prm.requires_grad_(False)
         alpha = self.log_alpha.exp().detach()
         actor_loss, logp = self.actor_loss(obs, noise, alpha)
+        actor_value, logp = actor_loss.detach().clone(), logp.detach().clone()
         self.opt_a.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.clip(list(self.actor.parameters()))
         self.opt_a.step()
         for prm in self.critic_params:
             prm.requires_grad_(True)
-        t_loss = (self.log_alpha.exp() * (-logp.detach() - self.target_entropy)).mean()
+        t_loss = (self.log_alpha.exp() * (-logp - self.target_entropy)).mean()
         self.opt_t.zero_grad(set_to_none=True)
         t_loss.backward()
         self.opt_t.step()
         with torch.no_grad():
             torch._foreach_lerp_(self.target_params, self.critic_params, 0.005)
-        return loss.detach(), actor_loss.detach()
+        return loss_value, actor_value
 
 
 class Data:

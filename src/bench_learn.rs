@@ -540,12 +540,13 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
     }
     fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let mut csv = String::from(
-        "task,agent,seeds,steps,return_mean,return_ci_lo,return_ci_hi,steps_per_second,\
+        "task,agent,seeds,steps,return_mean,return_ci_lo,return_ci_hi,vs_sb3_ci,steps_per_second,\
          learning_steps_per_second,speed_vs_sb3,clipped_rewards,returns\n",
     );
     let mut md = format!(
-        "| task | agent | seeds | return at {} steps, mean [95% CI] | env steps/s, whole run | \
-         env steps/s, learning | vs SB3 (learning) |\n|---|---|---|---|---|---|---|\n",
+        "| task | agent | seeds | return at {} steps, mean [95% CI] | mean vs SB3's CI | env \
+         steps/s, whole run | env steps/s, learning | vs SB3 (learning) |\n\
+         |---|---|---|---|---|---|---|---|\n",
         args.steps
     );
     let mut curves_csv = String::from("task,agent,seed,step,eval_return,wall_seconds\n");
@@ -559,15 +560,27 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
                     .collect(),
             )
         };
-        let sb3_rate = groups.iter().find(|g| *g.side == Side::Sb3).map(&learning);
-        let (mut by_steps, mut by_wall) = (vec![], vec![]);
-        for g in groups {
-            let finals: Vec<f64> = g
-                .curves
+        let finals = |g: &Group| -> Vec<f64> {
+            g.curves
                 .iter()
                 .map(|(_, c)| c.points.last().expect("finished").1)
-                .collect();
+                .collect()
+        };
+        let sb3 = groups.iter().find(|g| *g.side == Side::Sb3);
+        let sb3_rate = sb3.map(&learning);
+        // The learning goal: our mean inside SB3's 95% interval over seeds, or above it.
+        let sb3_ci = sb3.map(|g| t_interval(&finals(g)));
+        let (mut by_steps, mut by_wall) = (vec![], vec![]);
+        for g in groups {
+            let finals = finals(g);
             let i = t_interval(&finals);
+            let verdict = match sb3_ci {
+                Some(_) if *g.side == Side::Sb3 => "–",
+                Some(c) if i.mean > c.hi => "above",
+                Some(c) if i.mean >= c.lo => "within",
+                Some(_) => "below",
+                None => "–",
+            };
             let whole = median(g.curves.iter().map(|(_, c)| c.rate()).collect());
             let r = learning(g);
             let speed = sb3_rate.map_or(f64::NAN, |s| r / s);
@@ -575,7 +588,7 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
             let label = g.side.label();
             let _ = writeln!(
                 csv,
-                "{task},{label},{},{},{},{},{},{whole:.2},{r:.2},{speed:.3},{clipped},{}",
+                "{task},{label},{},{},{},{},{},{verdict},{whole:.2},{r:.2},{speed:.3},{clipped},{}",
                 finals.len(),
                 args.steps,
                 i.mean,
@@ -589,7 +602,7 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
             );
             let _ = writeln!(
                 md,
-                "| {task} | {label} | {} | {:.0} [{:.0}, {:.0}] | {whole:.1} | {r:.1} | {} |",
+                "| {task} | {label} | {} | {:.0} [{:.0}, {:.0}] | {verdict} | {whole:.1} | {r:.1} | {} |",
                 finals.len(),
                 i.mean,
                 i.lo,

@@ -69,12 +69,22 @@ fn both_sides_learn_in_the_same_units() {
     for r in &table {
         let ret: f64 = r[4].parse().unwrap();
         assert!((-3000.0..=6000.0).contains(&ret), "{r:?}");
-        for rate in [&r[7], &r[8]] {
+        for rate in [&r[8], &r[9]] {
             let rate: f64 = rate.parse().unwrap();
             assert!(rate > 0.0 && rate.is_finite(), "{r:?}");
         }
     }
-    let sb3_speed: f64 = table[1][9].parse().unwrap();
+    // Our mean placed against SB3's interval (one seed: the interval is SB3's return).
+    let (ours, sb3): (f64, f64) = (table[0][4].parse().unwrap(), table[1][4].parse().unwrap());
+    let want = if ours > sb3 {
+        "above"
+    } else if ours == sb3 {
+        "within"
+    } else {
+        "below"
+    };
+    assert_eq!((table[0][7].as_str(), table[1][7].as_str()), (want, "–"));
+    let sb3_speed: f64 = table[1][10].parse().unwrap();
     assert_eq!(sb3_speed, 1.0, "SB3 against itself");
 
     // The same evaluation steps on both sides; wall seconds grow along each curve.
@@ -113,7 +123,7 @@ fn both_sides_learn_in_the_same_units() {
         t.lines()
             .map(|l| {
                 let c: Vec<&str> = l.split(',').collect();
-                [&c[..7], &c[10..]].concat().join(",")
+                [&c[..8], &c[11..]].concat().join(",")
             })
             .collect()
     };

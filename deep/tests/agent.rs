@@ -506,6 +506,18 @@ fn a_non_finite_parameter_is_found_and_named() {
     assert_eq!(agent.first_non_finite_parameter(), Some(name));
 }
 
+/// Sets every temperature of `agent` to +∞.
+fn infinite_temperature(agent: &mut Agent) {
+    let mut tensors = agent.snapshot();
+    for t in tensors
+        .iter_mut()
+        .filter(|t| t.path.starts_with("temperature/"))
+    {
+        t.values.fill(f32::INFINITY);
+    }
+    agent.restore(tensors, agent.adam_steps()).unwrap();
+}
+
 /// A non-finite value is found in the update's one read and named in update order: a NaN
 /// reward makes the critic loss the first; an infinite temperature (the critic targets do
 /// not bootstrap the entropy) leaves the critic step finite and makes the actor loss the
@@ -527,14 +539,7 @@ fn non_finite_losses_are_named_in_update_order() {
         assert_eq!((e.rule, e.tensor.as_str()), (rule, "critic loss"));
         batch.rewards[3] = 0.0;
         let mut agent = new_agent(&mut rng);
-        let mut tensors = agent.snapshot();
-        for t in tensors
-            .iter_mut()
-            .filter(|t| t.path.starts_with("temperature/"))
-        {
-            t.values.fill(f32::INFINITY);
-        }
-        agent.restore(tensors, agent.adam_steps()).unwrap();
+        infinite_temperature(&mut agent);
         let e = agent.update(&batch, &mut rng).unwrap_err();
         assert_eq!(e.tensor, "actor loss", "{rule}");
     }
@@ -560,14 +565,7 @@ fn bootstrapped_entropy_enters_the_critic_target() {
             .unwrap();
         assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
     }
-    let mut tensors = agent.snapshot();
-    for t in tensors
-        .iter_mut()
-        .filter(|t| t.path.starts_with("temperature/"))
-    {
-        t.values.fill(f32::INFINITY);
-    }
-    agent.restore(tensors, agent.adam_steps()).unwrap();
+    infinite_temperature(&mut agent);
     let e = agent.update(&batch, &mut rng).unwrap_err();
     assert_eq!(e.tensor, "critic loss");
 

@@ -741,6 +741,7 @@ mod tests {
     use super::*;
     use crate::train::{TrainArgs, compose};
     use clap::Parser;
+    use successrl_deep::config::Config;
     use successrl_deep::nets::MlpShape;
 
     fn args(configs: &str) -> LearnBench {
@@ -761,6 +762,22 @@ mod tests {
         .bench
     }
 
+    /// The config `train` composes from the command of configuration `config`'s first
+    /// TD run in `runs` (as `successrl train` would parse it).
+    fn composed(a: &LearnBench, runs: &[LearnRun], config: &str) -> Config {
+        let side = Side::Ours {
+            config: config.into(),
+            rule: "td".into(),
+        };
+        let run = runs.iter().find(|r| r.side == side).unwrap();
+        let cmd = ours_command(Path::new("successrl"), a, run, config, "td");
+        let words = cmd.get_args().map(|s| s.to_string_lossy().into_owned());
+        let parsed =
+            TrainArgs::try_parse_from(std::iter::once("train".to_string()).chain(words.skip(1)))
+                .unwrap();
+        compose(&parsed).map_err(|e| e.0).unwrap().config
+    }
+
     /// What each configuration trains: `sb3` is the preset (SB3's 256×2 plain networks),
     /// `paper` the paper's residual networks at 256×3; both keep the command's steps,
     /// evaluation schedule, learning starts and a replay as long as the run.
@@ -769,7 +786,6 @@ mod tests {
         let a = args("sb3,paper");
         let runs = plan(&a).unwrap();
         assert_eq!(runs.len(), 3 * 2, "3 seeds × 2 configurations");
-        let exe = Path::new("successrl");
         for (config, actor, critic) in [
             ("sb3", MlpShape::plain(256, 2), MlpShape::plain(256, 2)),
             (
@@ -778,26 +794,7 @@ mod tests {
                 MlpShape::residual(256, 3),
             ),
         ] {
-            let run = runs
-                .iter()
-                .find(|r| {
-                    r.side
-                        == Side::Ours {
-                            config: config.into(),
-                            rule: "td".into(),
-                        }
-                })
-                .unwrap();
-            let cmd = ours_command(exe, &a, run, config, "td");
-            let words: Vec<String> = cmd
-                .get_args()
-                .map(|s| s.to_string_lossy().into_owned())
-                .collect();
-            let parsed = TrainArgs::try_parse_from(
-                std::iter::once("train".to_string()).chain(words.into_iter().skip(1)),
-            )
-            .unwrap();
-            let c = compose(&parsed).map_err(|e| e.0).unwrap().config;
+            let c = composed(&a, &runs, config);
             assert_eq!((c.agent.actor, c.agent.critic), (actor, critic), "{config}");
             assert_eq!(c.agent.rule, "td");
             let t = &c.train;
@@ -824,7 +821,6 @@ mod tests {
         use successrl_deep::config::Aggregation::{Mean, Min};
         let a = args("sb3,min,soft,entropy-1,sac");
         let runs = plan(&a).unwrap();
-        let exe = Path::new("successrl");
         for (config, want) in [
             ("sb3", (Mean, false, -0.5)),
             ("min", (Min, false, -0.5)),
@@ -832,18 +828,7 @@ mod tests {
             ("entropy-1", (Mean, false, -1.0)),
             ("sac", (Min, true, -1.0)),
         ] {
-            let side = Side::Ours {
-                config: config.into(),
-                rule: "td".into(),
-            };
-            let run = runs.iter().find(|r| r.side == side).unwrap();
-            let cmd = ours_command(exe, &a, run, config, "td");
-            let words = cmd.get_args().map(|s| s.to_string_lossy().into_owned());
-            let parsed = TrainArgs::try_parse_from(
-                std::iter::once("train".to_string()).chain(words.skip(1)),
-            )
-            .unwrap();
-            let g = compose(&parsed).map_err(|e| e.0).unwrap().config.agent;
+            let g = composed(&a, &runs, config).agent;
             assert_eq!(
                 (
                     g.critic_aggregation,

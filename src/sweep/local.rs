@@ -116,7 +116,7 @@ pub(crate) fn run_queue<T: Sync>(
     }
 }
 
-pub(crate) enum Outcome {
+enum Outcome {
     Finished,
     /// Ended by a stop signal after its checkpoint.
     Stopped,
@@ -133,7 +133,7 @@ fn train_command(exe: &Path, run: &Run, state: State) -> Command {
 
 /// Runs `cmd` with its output appended to `dir/train.log`, passing a stop request on to
 /// it; a failure is the log's last `error:` line (or its last line) with the log's path.
-pub(crate) fn run_logged(mut cmd: Command, dir: &Path) -> Result<Outcome, String> {
+fn run_logged(mut cmd: Command, dir: &Path) -> Result<Outcome, String> {
     fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let log_path = dir.join("train.log");
     let log = fs::OpenOptions::new()

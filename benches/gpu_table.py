@@ -12,6 +12,8 @@ for f in sorted(glob.glob(d + "/*.txt")):
     r = {"mem": mem}
     m = re.search(r"^successrl\s+([\d.]+) updates/s\s+\((\d+) warm-up updates took ([\d.]+) s", t, re.M)
     if m: r.update(ups=float(m[1]), warm=float(m[3]))
+    m = re.search(r"^cold start\s+([\d.]+) s", t, re.M)
+    if m: r["cold"] = float(m[1])
     m = re.search(r"^population\s+([\d.]+) seed-updates/s\s+\((\d+) seeds", t, re.M)
     if m: r["seed_ups"], r["seeds"] = float(m[1]), int(m[2])
     m = re.search(r"^eager\s+([\d.]+) updates/s", t, re.M)
@@ -43,6 +45,7 @@ for k, v in rows.items():
 print()
 for (preset, rule), vs in sorted(by.items()):
     cells = ", ".join(f"{n} {v['ups']:.2f}" + (f" (eager {v['eager']:.2f})" if "eager" in v else "")
+                      + (f" (cold {v['cold']:.1f} s)" if v.get("cold") is not None else "")
                       + (f" ({v['seeds']} seeds: {v['seed_ups']:.2f} seed-updates/s)" if "seeds" in v else "")
                       for n, v in sorted(vs.items()))
     # A population's update trains several seeds: it is compared per seed in its own cell,

@@ -65,11 +65,14 @@ for preset in $presets; do
     bench=(bench update --rule "$rule" --bins $bins --preset "$preset" --warmup "$warmup")
     burn=("$bin" "${bench[@]}" --backend cuda --updates "$updates" --repeats "$repeats")
     fa=("${FA_BIN:-$bin}" "${bench[@]}" --backend cuda --updates "$updates" --repeats "$repeats")
+    # The graph-vs-eager check runs on fresh sessions of $CHECK_UPDATES updates (default
+    # 20): the eager path at D4RL and MT80 is too slow to repeat the timed run twice.
+    check=(--capture --check-updates "${CHECK_UPDATES:-20}")
     limit=${COMPILE_LIMIT:-240}
     for v in $variants; do
       name="$v-$preset-$rule"
       if [[ $v =~ ^(burn-(f32|bf16)-graph)-s([0-9]+)$ ]]; then
-        peak "$name" 300 "${burn[@]}" --precision "${BASH_REMATCH[2]}" --capture --seeds "${BASH_REMATCH[3]}"
+        peak "$name" 300 "${burn[@]}" --precision "${BASH_REMATCH[2]}" "${check[@]}" --seeds "${BASH_REMATCH[3]}"
         continue
       fi
       if [[ $v =~ ^pt-(eager|compile|mang|max|ro)((-graph|-bf16|-loop|-dev)*)$ ]]; then
@@ -91,13 +94,13 @@ for preset in $presets; do
       case $v in
         burn-f32) peak "$name" 150 "${burn[@]}" --precision f32 ;;
         burn-bf16) peak "$name" 150 "${burn[@]}" --precision bf16 ;;
-        burn-f32-graph) peak "$name" 200 "${burn[@]}" --precision f32 --capture ;;
-        burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 --capture ;;
+        burn-f32-graph) peak "$name" 200 "${burn[@]}" --precision f32 "${check[@]}" ;;
+        burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 "${check[@]}" ;;
         fa-f32) peak "$name" 300 "${fa[@]}" --precision f32 ;;
-        fa-f32-graph) peak "$name" 300 "${fa[@]}" --precision f32 --capture ;;
-        fa-bf16-graph) peak "$name" 300 "${fa[@]}" --precision bf16 --capture ;;
+        fa-f32-graph) peak "$name" 300 "${fa[@]}" --precision f32 "${check[@]}" ;;
+        fa-bf16-graph) peak "$name" 300 "${fa[@]}" --precision bf16 "${check[@]}" ;;
         fa-bf16-graph-full) CUBECL_AUTOTUNE_LEVEL=full CUBECL_AUTOTUNE_CACHE=false \
-          peak "$name" 400 "${fa[@]}" --precision bf16 --capture ;;
+          peak "$name" 400 "${fa[@]}" --precision bf16 "${check[@]}" ;;
         fa-bf16-tunelog)
           CUBECL_DEBUG_LOG="$out/$name.log" CUBECL_AUTOTUNE_CACHE=false \
             timed "$name" 300 "${fa[@]:0:${#fa[@]}-2}" --updates 2 --precision bf16

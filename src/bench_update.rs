@@ -64,9 +64,16 @@ pub struct UpdateBench {
     /// seed-updates/s.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     seeds: u64,
-    /// Untimed updates first (kernel compilation and autotuning on GPU).
+    /// Untimed updates first (kernel compilation and autotuning on GPU); the first is
+    /// also reported alone (the cold start). With --capture, at least the updates the
+    /// agent issues eagerly before it records, plus the recording.
     #[arg(long, default_value_t = 3)]
     warmup: usize,
+    /// With --capture: check the graph against the eager update on fresh sessions of
+    /// this many updates after the warm-up (default: the timed ones, all repeats), so a
+    /// slow eager path at a large preset need not repeat the whole timed run twice.
+    #[arg(long)]
+    check_updates: Option<usize>,
     /// Timed updates.
     #[arg(long, default_value_t = 20)]
     updates: usize,
@@ -96,6 +103,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
         ("--action-dim", args.action_dim),
         ("--seeds", args.seeds as usize),
         ("--torch-threads", args.torch_threads),
+        ("--check-updates", args.check_updates.unwrap_or(1)),
     ] {
         if v == 0 {
             return Err(CliError::new(format!("{flag} must be at least 1")));
@@ -146,8 +154,16 @@ pub fn run(args: &UpdateBench) -> CliResult {
     };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let seeds = args.seeds as usize;
+    // Timed updates must all be replays: the eager ones before the recording, and the
+    // recording itself, belong to the warm-up.
+    let warmup = match args.capture {
+        true => args
+            .warmup
+            .max(successrl_deep::capture::UPDATES_BEFORE_RECORDING + 1),
+        false => args.warmup,
+    };
     let mut run = Session::new(&config, &spec, &device, args.capture, seeds)?;
-    let (warmup_s, rates) = run.timed(args.warmup, args.updates, args.repeats)?;
+    let (cold_s, warmup_s, rates) = run.timed(warmup, args.updates, args.repeats)?;
     let ups = crate::bench::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
@@ -163,8 +179,15 @@ pub fn run(args: &UpdateBench) -> CliResult {
         a.n_step
     );
     println!(
-        "successrl  {ups:>10.2} updates/s  ({} warm-up updates took {warmup_s:.1} s)",
-        args.warmup
+        "successrl  {ups:>10.2} updates/s  ({warmup} warm-up updates took {warmup_s:.1} s{})",
+        match warmup > args.warmup {
+            true => format!("; --warmup {} raised for the recording", args.warmup),
+            false => String::new(),
+        }
+    );
+    println!(
+        "cold start {cold_s:>10.2} s  (the process's first update: kernel compilation, and \
+         autotuning where the build has it; cold only with an empty kernel cache)"
     );
     if rates.len() > 1 {
         let each: Vec<String> = rates.iter().map(|r| format!("{r:.2}")).collect();
@@ -199,25 +222,38 @@ pub fn run(args: &UpdateBench) -> CliResult {
         // (non-deterministic kernels; under Adam a near-zero gradient element moves ±lr
         // whatever its size, so max-element distances alone can mislead).
         // Each session is dropped after its snapshot (one extra agent on the device at a time).
+        // With --check-updates the graph side is a fresh, shorter session too.
+        let (updates, repeats) = match args.check_updates {
+            Some(n) => (n, 1),
+            None => (args.updates, args.repeats),
+        };
+        let graph = match args.check_updates {
+            None => run.agent.snapshot(),
+            Some(_) => {
+                drop(run);
+                let mut s = Session::new(&config, &spec, &device, true, seeds)?;
+                s.timed(warmup, updates, repeats)?;
+                s.agent.snapshot()
+            }
+        };
         let (start, eager_ups, eager) = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             let start = s.agent.snapshot();
-            let (_, rates) = s.timed(args.warmup, args.updates, args.repeats)?;
+            let (_, _, rates) = s.timed(warmup, updates, repeats)?;
             (start, crate::bench::median(rates), s.agent.snapshot())
         };
         let control = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
-            s.timed(args.warmup, args.updates, args.repeats)?;
+            s.timed(warmup, updates, repeats)?;
             s.agent.snapshot()
         };
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
-        let graph = run.agent.snapshot();
         let d = |a: &[NamedTensor], b: &[NamedTensor]| distances(a, b, &start);
         let ((max, rel), (cmax, crel)) = (d(&graph, &eager), d(&control, &eager));
         println!(
             "capture    after {} updates, graph vs eager: max |Δθ| {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ \
              {rel:.3e}; eager vs eager (control): {cmax:.3e}, {crel:.3e}; graph/eager {:.2}×",
-            args.warmup + args.updates * args.repeats,
+            warmup + updates * repeats,
             ups / eager_ups
         );
     }
@@ -267,16 +303,18 @@ impl Session {
         })
     }
 
-    /// `warmup` untimed updates, then `repeats` runs of `updates` timed ones: (warm-up
-    /// seconds, updates/s of each run).
+    /// `warmup` untimed updates, then `repeats` runs of `updates` timed ones: (seconds of
+    /// the first update, seconds of the whole warm-up, updates/s of each run).
     fn timed(
         &mut self,
         warmup: usize,
         updates: usize,
         repeats: usize,
-    ) -> Result<(f64, Vec<f64>), CliError> {
+    ) -> Result<(f64, f64, Vec<f64>), CliError> {
         let cold = Instant::now();
-        self.steps(warmup)?;
+        self.steps(warmup.min(1))?;
+        let cold_s = cold.elapsed().as_secs_f64();
+        self.steps(warmup.saturating_sub(1))?;
         let warmup_s = cold.elapsed().as_secs_f64();
         let mut rates = vec![];
         for _ in 0..repeats {
@@ -284,7 +322,7 @@ impl Session {
             self.steps(updates)?;
             rates.push(updates as f64 / start.elapsed().as_secs_f64());
         }
-        Ok((warmup_s, rates))
+        Ok((cold_s, warmup_s, rates))
     }
 
     fn steps(&mut self, n: usize) -> Result<(), CliError> {

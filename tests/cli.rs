@@ -612,6 +612,44 @@ fn bench_update_capture_compares_with_the_eager_update() {
     );
 }
 
+/// `bench update --capture` raises a warm-up too short for the recording (the timed
+/// updates are all replays), reports the first update apart (the cold start), and with
+/// `--check-updates` checks the graph on fresh sessions of that many updates.
+#[test]
+fn bench_update_capture_warms_up_for_the_recording_and_checks_a_short_run() {
+    let mut args = SMALL_CAPTURED_UPDATE.to_vec();
+    args.extend(["--check-updates", "3"]);
+    let out = successrl(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let before = successrl_deep::capture::UPDATES_BEFORE_RECORDING;
+    assert!(
+        text.contains(&format!("({} warm-up updates took", before + 1))
+            && text.contains("--warmup 4 raised for the recording"),
+        "{text}"
+    );
+    assert!(text.lines().any(|l| l.starts_with("cold start")), "{text}");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("capture"))
+        .unwrap_or_else(|| panic!("no capture line in {text}"));
+    assert!(
+        line.contains(&format!("after {} updates", before + 1 + 3)),
+        "{line}"
+    );
+    let zero = successrl(&[SMALL_CAPTURED_UPDATE.as_slice(), &["--check-updates", "0"]].concat());
+    assert!(!zero.status.success());
+    assert!(
+        String::from_utf8_lossy(&zero.stderr).contains("--check-updates must be at least 1"),
+        "{}",
+        String::from_utf8_lossy(&zero.stderr)
+    );
+}
+
 /// PyTorch from `.venv-sb3` (`make bench-sb3-setup`; `make test` makes it).
 const TORCH_PYTHON: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv-sb3/bin/python");
 

@@ -310,11 +310,11 @@ impl Agent {
         let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
             Capture::Off => self.queue(false),
             Capture::WarmingUp(done) => {
-                if done == 0 {
+                if done == crate::capture::TUNE_UPDATES {
                     crate::capture::prepare(&self.device);
                 }
                 let outputs = self.queue(true);
-                self.capture = match done + 1 == crate::capture::WARMUP_UPDATES {
+                self.capture = match done + 1 == crate::capture::UPDATES_BEFORE_RECORDING {
                     true => Capture::Record,
                     false => Capture::WarmingUp(done + 1),
                 };
@@ -942,8 +942,9 @@ enum Capture {
     /// Updates run as they are issued (`agent.capture_update = false`, a backend without
     /// graphs, or a recording that failed).
     Off,
-    /// Eager updates before recording, so the memory pools hold every buffer the update
-    /// needs (nothing may be allocated while recording).
+    /// Eager updates before recording (`n` done): the first tune the kernels, the later
+    /// ones fill the memory pools with every buffer the update needs (nothing may be
+    /// allocated while recording); see [`crate::capture::UPDATES_BEFORE_RECORDING`].
     WarmingUp(usize),
     /// The next update is recorded.
     Record,

@@ -14,12 +14,25 @@ use burn::tensor::Device;
 use burn_backend::{Backend, BackendGraph};
 use burn_dispatch::Dispatch;
 
-/// Eager updates before the recording: the first builds and autotunes every kernel, the
-/// later ones run the fused, steady-state path whose buffers the recording reuses (burn's
-/// own `capture` helper warms up 3 times for the same reason).
+/// Eager updates before the memory pools are set up for recording: the first compiles
+/// every kernel and, with burn-cuda's `autotune`, benchmarks every tune key (fused kernels'
+/// keys included). Benchmarking is refused while recording, so a key first met there fails
+/// the recording; and autotune's scratch buffers made here stay out of the recording's
+/// persistent pool (cubecl-runtime 0.11, `graph_prepare`: "prefer having kernels already
+/// autotuned before").
+pub const TUNE_UPDATES: usize = 2;
+
+/// Eager updates after [`prepare`] and before the recording: they run the fused,
+/// steady-state path whose buffers the recording reuses (burn's own `capture` helper
+/// warms up 3 times for the same reason).
 pub const WARMUP_UPDATES: usize = 3;
 
-/// Sets the device's memory pools up for a later recording (before the warm-up updates).
+/// Updates an agent with `agent.capture_update` issues eagerly before it records; the
+/// next one is recorded, and every later one replays the graph.
+pub const UPDATES_BEFORE_RECORDING: usize = TUNE_UPDATES + WARMUP_UPDATES;
+
+/// Sets the device's memory pools up for a later recording (after the tuning updates,
+/// before the warm-up updates).
 pub fn prepare(device: &Device) {
     // Only a backend with graphs does anything here; a failure shows up in `record`.
     let _ = Dispatch::graph_prepare(device.as_dispatch());

@@ -582,11 +582,14 @@ fn bootstrapped_entropy_enters_the_critic_target() {
 }
 
 /// `agent.capture_update` on a backend without graphs (the CPU): the recording is refused
-/// at the fourth update, the state from before the attempt is restored and the agent goes
+/// at the update after `capture::UPDATES_BEFORE_RECORDING` eager ones, the state from
+/// before the attempt is restored and the agent goes
 /// on eagerly — bit for bit the same parameters, Adam moments and step counts as an agent
 /// that never tried.
 #[test]
 fn capture_update_without_graph_support_changes_nothing() {
+    // The recording is tried, and one eager update follows the fallback.
+    const UPDATES: usize = successrl_deep::capture::UPDATES_BEFORE_RECORDING + 2;
     let mut rng = ChaCha8Rng::seed_from_u64(10);
     let replay = random_replay(300, &mut rng);
     let spec = Pendulum::new().spec().clone();
@@ -595,7 +598,7 @@ fn capture_update_without_graph_support_changes_nothing() {
         config.agent.capture_update = capture;
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let mut agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
-        for _ in 0..7 {
+        for _ in 0..UPDATES {
             let batch = replay.sample(32, 1, &mut rng);
             agent.update(&batch, &mut rng).unwrap();
         }
@@ -603,7 +606,7 @@ fn capture_update_without_graph_support_changes_nothing() {
     };
     let eager = run(false, &mut config);
     let captured = run(true, &mut config);
-    assert_eq!(eager.1, [7, 7, 7]);
+    assert_eq!(eager.1, [UPDATES as u64; 3]);
     assert!(eager == captured, "the fallback changed the update");
 }
 

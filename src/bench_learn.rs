@@ -98,8 +98,8 @@ remove the first three): the critics' next-state values are averaged, not \
 min-ed, in the target and in the actor's objective; the entropy is not bootstrapped into \
 the target; the entropy target is −0.5 per action dimension (SB3: −1); log σ is squashed \
 into [−5, 2] by tanh (SB3 clamps to [−20, 2]); the temperature's loss is α·(H − H̄) (SB3: \
-−log α·(log π + H̄)); rewards outside the task's estimated bounds would be clipped and \
-counted (column clipped, from metrics.csv); ours is one Rust process with the simulator \
+−log α·(log π + H̄)); rewards outside the task's estimated bounds are clipped and \
+counted (column clipped rewards: all seeds' training rewards, from metrics.csv; SB3 clips none); ours is one Rust process with the simulator \
 in a child process (the bridge), SB3 one Python process with the simulator in it.";
 
 /// Who trains a run.
@@ -545,8 +545,8 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
     );
     let mut md = format!(
         "| task | agent | seeds | return at {} steps, mean [95% CI] | mean vs SB3's CI | env \
-         steps/s, whole run | env steps/s, learning | vs SB3 (learning) |\n\
-         |---|---|---|---|---|---|---|---|\n",
+         steps/s, whole run | env steps/s, learning | vs SB3 (learning) | clipped rewards |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
         args.steps
     );
     let mut curves_csv = String::from("task,agent,seed,step,eval_return,wall_seconds\n");
@@ -602,7 +602,7 @@ fn report(args: &LearnBench, runs: &[LearnRun]) -> Result<(), String> {
             );
             let _ = writeln!(
                 md,
-                "| {task} | {label} | {} | {:.0} [{:.0}, {:.0}] | {verdict} | {whole:.1} | {r:.1} | {} |",
+                "| {task} | {label} | {} | {:.0} [{:.0}, {:.0}] | {verdict} | {whole:.1} | {r:.1} | {} | {clipped} |",
                 finals.len(),
                 i.mean,
                 i.lo,

@@ -86,6 +86,16 @@ fn both_sides_learn_in_the_same_units() {
     assert_eq!((table[0][7].as_str(), table[1][7].as_str()), (want, "–"));
     let sb3_speed: f64 = table[1][10].parse().unwrap();
     assert_eq!(sb3_speed, 1.0, "SB3 against itself");
+    // The Markdown table shows each row's clipped-reward count, as the CSV has it.
+    let md = std::fs::read_to_string(out.join("table.md")).unwrap();
+    for r in &table {
+        let count = format!("| {} |", r[11]);
+        assert!(
+            md.lines().any(|l| l.contains(&r[1]) && l.ends_with(&count)),
+            "{count} for {} in {md}",
+            r[1]
+        );
+    }
 
     // The same evaluation steps on both sides; wall seconds grow along each curve.
     let curves = rows(&out.join("curves.csv"));

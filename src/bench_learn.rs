@@ -99,8 +99,9 @@ min-ed, in the target and in the actor's objective; the entropy is not bootstrap
 the target; the entropy target is −0.5 per action dimension (SB3: −1); log σ is squashed \
 into [−5, 2] by tanh (SB3 clamps to [−20, 2]); the temperature's loss is α·(H − H̄) (SB3: \
 −log α·(log π + H̄)); rewards outside the task's estimated bounds are clipped and \
-counted (column clipped rewards: all seeds' training rewards, from metrics.csv; SB3 clips none); ours is one Rust process with the simulator \
-in a child process (the bridge), SB3 one Python process with the simulator in it.";
+counted (column clipped rewards: all seeds' training rewards, from metrics.csv; SB3 clips \
+none); ours is one Rust process with the simulator in a child process (the bridge), SB3 \
+one Python process with the simulator in it.";
 
 /// Who trains a run.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]

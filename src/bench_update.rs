@@ -223,17 +223,13 @@ pub fn run(args: &UpdateBench) -> CliResult {
         // whatever its size, so max-element distances alone can mislead).
         // Each session is dropped after its snapshot (one extra agent on the device at a time).
         // With --check-updates the graph side is a fresh, shorter session too.
-        let (updates, repeats) = match args.check_updates {
-            Some(n) => (n, 1),
-            None => (args.updates, args.repeats),
-        };
-        let graph = match args.check_updates {
-            None => run.agent.snapshot(),
-            Some(_) => {
+        let (graph, updates, repeats) = match args.check_updates {
+            None => (run.agent.snapshot(), args.updates, args.repeats),
+            Some(n) => {
                 drop(run);
                 let mut s = Session::new(&config, &spec, &device, true, seeds)?;
-                s.timed(warmup, updates, repeats)?;
-                s.agent.snapshot()
+                s.timed(warmup, n, 1)?;
+                (s.agent.snapshot(), n, 1)
             }
         };
         let (start, eager_ups, eager) = {

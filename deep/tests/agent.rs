@@ -583,9 +583,8 @@ fn bootstrapped_entropy_enters_the_critic_target() {
 
 /// `agent.capture_update` on a backend without graphs (the CPU): the recording is refused
 /// at the update after `capture::UPDATES_BEFORE_RECORDING` eager ones, the state from
-/// before the attempt is restored and the agent goes
-/// on eagerly — bit for bit the same parameters, Adam moments and step counts as an agent
-/// that never tried.
+/// before the attempt is restored and the agent goes on eagerly — bit for bit the same
+/// parameters, Adam moments and step counts as an agent that never tried.
 #[test]
 fn capture_update_without_graph_support_changes_nothing() {
     // The recording is tried, and one eager update follows the fallback.

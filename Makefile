@@ -119,14 +119,15 @@ $(SB3_PY): benches/requirements-sb3.txt
 
 bench-sb3-setup: $(SB3_PY)
 
-## The project's TD agent (SB3's settings) and SB3's SAC, 100k steps x 3 seeds on
-## HalfCheetah-v5 and Hopper-v5, two runs at a time, each on one core (SB3 with one
-## PyTorch thread); the finished runs are kept in figures/bench-learn/runs, so a second
-## call trains only the rest (BENCHMARKS.md). The speed comparison, each run alone on
+## The project's TD agent (SB3's settings, and the paper's residual LayerNorm networks)
+## and SB3's SAC, 100k steps x 3 seeds on HalfCheetah-v5 and Hopper-v5, two runs at a time,
+## each on one core (SB3 with one PyTorch thread); the finished runs are kept in
+## figures/bench-learn/runs, so a second call trains only the rest, and the table and
+## curves cover every configuration (BENCHMARKS.md). The speed comparison, each run alone on
 ## two cores: benches/learn_speed.sh.
 bench-learn: build setup $(SB3_PY)
 	./target/release/successrl bench learn --tasks halfcheetah,hopper --steps 100000 --seeds 3 \
-	  --rules td --configs sb3 --with sb3 --jobs 2 --python $(SB3_PY) \
+	  --rules td --configs sb3,paper --with sb3 --jobs 2 --python $(SB3_PY) \
 	  --runs figures/bench-learn/runs --out figures/bench-learn
 
 ## `make figures`: the tabular figures, the deep experiments and the report (Tables 4–6

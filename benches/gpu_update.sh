@@ -19,6 +19,10 @@
 #                                  alone vs PyTorch's (TF32 for f32); fa-matmul-f32|bf16
 #                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch; a suffix
 #                                  -mE batches E independent layers (matmul-f32-m4)
+#   burn-f32-graph-ln, burn-bf16-graph-ln  the graph variants with the fused LayerNorm
+#                                  kernels (SUCCESSRL_LAYER_NORM=fused)
+#   ln-check                       `successrl bench layer-norm`: one LayerNorm's forward and
+#                                  backward pass, fused against composed (differences, time)
 #   burn-f32-graph-sP, burn-bf16-graph-sP  population mode: P seeds in one agent
 #                                  (`bench update --seeds P`; prints seed-updates/s)
 #   eager, eager-graph             PyTorch eager TF32; and the whole update as one CUDA graph
@@ -96,6 +100,9 @@ for preset in $presets; do
         burn-bf16) peak "$name" 150 "${burn[@]}" --precision bf16 ;;
         burn-f32-graph) peak "$name" 200 "${burn[@]}" --precision f32 "${check[@]}" ;;
         burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 "${check[@]}" ;;
+        burn-f32-graph-ln | burn-bf16-graph-ln)
+          p=${v#burn-}; SUCCESSRL_LAYER_NORM=fused peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
+        ln-check) timed "$name" 120 "$bin" bench layer-norm --preset "$preset" --backend cuda ;;
         fa-f32) peak "$name" 300 "${fa[@]}" --precision f32 ;;
         fa-f32-graph) peak "$name" 300 "${fa[@]}" --precision f32 "${check[@]}" ;;
         fa-bf16-graph) peak "$name" 300 "${fa[@]}" --precision bf16 "${check[@]}" ;;

@@ -23,6 +23,9 @@ pub enum BenchCommand {
     Bridge(crate::bench_bridge::BridgeBench),
     /// A dense layer's three matrix products alone (TFLOP/s), against PyTorch's.
     Matmul(crate::bench_matmul::MatmulBench),
+    /// One LayerNorm's forward and backward pass: the fused CUDA kernels against the
+    /// composed form (largest differences, and the time of each).
+    LayerNorm(crate::bench_layer_norm::LayerNormBench),
     /// Batches per second drawn from a multitask dataset, and resident memory.
     Sample(crate::bench_sample::SampleBench),
     /// Learning curves and training speed on MuJoCo tasks, against Stable-Baselines3's SAC.
@@ -172,6 +175,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Update(args) => return crate::bench_update::run(args),
         BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
         BenchCommand::Matmul(args) => return crate::bench_matmul::run(args),
+        BenchCommand::LayerNorm(args) => return crate::bench_layer_norm::run(args),
         BenchCommand::Sample(args) => return crate::bench_sample::run(args),
         BenchCommand::Learn(args) => return crate::bench_learn::run(args),
     };

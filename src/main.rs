@@ -7,6 +7,7 @@ mod ablate;
 mod ablate_plots;
 mod bench;
 mod bench_bridge;
+mod bench_layer_norm;
 mod bench_learn;
 mod bench_matmul;
 mod bench_sample;
@@ -154,6 +155,17 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    // Which LayerNorm the networks run (the fused CUDA kernels or the composed form),
+    // for every command: an implementation choice, not a hyper-parameter.
+    if let Some(value) = std::env::var_os(successrl_deep::layer_norm::ENV) {
+        match successrl_deep::layer_norm::Implementation::parse(&value.to_string_lossy()) {
+            Ok(choice) => successrl_deep::layer_norm::select(choice),
+            Err(message) => {
+                eprintln!("error: {message}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     let result = match cli.command {
         Command::Solve { mdp, json } => solve::run(&mdp, json),
         Command::Verify { mdps, seed, json } => verify::run(mdps, seed, json),

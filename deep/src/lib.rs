@@ -6,7 +6,8 @@
 //! update of Appendix A.2; [`heads`] each rule as a critic head over [`targets`] and
 //! [`losses`], the tensor forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
-//! against them); [`actor`], [`critic`], [`nets`] the networks; [`params`] Adam, Polyak
+//! against them); [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the LayerNorm composed
+//! or as fused CUDA kernels); [`params`] Adam, Polyak
 //! averaging and parameter snapshots; [`capture`] recording the update as a device graph
 //! (with [`constants`], the device-resident constant rows it needs); [`matmul_probe`]
 //! timing the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
@@ -32,6 +33,7 @@ pub mod durable;
 pub mod env;
 pub mod export;
 pub mod heads;
+pub mod layer_norm;
 pub mod lock;
 pub mod losses;
 pub mod matmul_probe;

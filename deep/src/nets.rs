@@ -140,12 +140,10 @@ impl LayerNorm {
         Self { gamma, beta }
     }
 
+    /// By the implementation [`crate::layer_norm::select`] set (the composed form unless
+    /// the fused CUDA kernels were selected).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let mean = x.clone().mean_dim(2);
-        let centred = x - mean;
-        let var = centred.clone().square().mean_dim(2);
-        let normalised = centred / var.add_scalar(Self::EPSILON).sqrt();
-        normalised * self.gamma.val() + self.beta.val()
+        crate::layer_norm::forward(x, self.gamma.val(), self.beta.val(), Self::EPSILON)
     }
 }
 

@@ -1,0 +1,344 @@
+//! The fused LayerNorm on burn's CubeCL backend: one kernel for the forward pass and one for
+//! the input gradient, where the composed LayerNorm of [`super::composed`] launches about nine
+//! kernels forward and more backward, and burn 0.22 (without autotune) reduces each row with a
+//! single thread. Here one cube of [`BLOCK`] units normalises one row, with its two sums
+//! reduced in shared memory; the gain and offset gradients are column sums over the batch,
+//! which stay burn's `sum_dim`.
+//!
+//! The backward pass is the standard one for biased variance (Ba, Kiros and Hinton, 2016):
+//! with `x̂ = (x − μ)·r`, `r = 1/√(σ² + ε)` and `g = ∂L/∂y · γ`,
+//! `∂L/∂x = r·(g − mean(g) − x̂·mean(g·x̂))`, `∂L/∂γ = Σ_rows ∂L/∂y·x̂`, `∂L/∂β = Σ_rows ∂L/∂y`.
+
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Cube, backend_extension};
+use burn_backend::cubecl::dtype_to_storage_type;
+use burn_backend::{Shape, TensorMetadata};
+use burn_cubecl::ops::numeric::empty_device_dtype;
+use burn_cubecl::tensor::CubeTensor;
+use cubecl::prelude::*;
+
+/// Units per cube (one row each): a power of two for the tree reduction. 256 covers a
+/// 512-wide row in two elements a unit and a 2048-wide one in eight.
+const BLOCK: u32 = 256;
+
+/// The sum of `shared[0..CUBE_DIM]` (every unit of the cube calls it after writing its
+/// own entry; `CUBE_DIM` is a power of two). The tree leaves it in `shared[0]`.
+#[cube]
+fn block_sum<F: Float>(shared: &mut Shared<[F]>) -> F {
+    sync_cube();
+    let mut s = CUBE_DIM / 2;
+    while s > 0 {
+        if UNIT_POS < s {
+            let v = shared[(UNIT_POS + s) as usize];
+            shared[UNIT_POS as usize] += v;
+        }
+        sync_cube();
+        s /= 2;
+    }
+    shared[0]
+}
+
+/// One row of `x` `[E, B, W]` per cube: `y = (x − μ)/√(σ² + ε)·γ + β` with the member's `γ`,
+/// `β` `[E, 1, W]`, and the row's `μ` and `r = 1/√(σ² + ε)` into `mean`, `rstd` `[E, B, 1]`.
+#[cube(launch)]
+#[allow(clippy::too_many_arguments)]
+fn forward_kernel<F: Float>(
+    x: &Tensor<F>,
+    gamma: &Tensor<F>,
+    beta: &Tensor<F>,
+    y: &mut Tensor<F>,
+    mean: &mut Tensor<F>,
+    rstd: &mut Tensor<F>,
+    epsilon: f32,
+    #[comptime] block: u32,
+    #[define(F)] _dtype: ElemType,
+) {
+    let rows = x.shape(1);
+    let width = x.shape(2);
+    let row = CUBE_POS_X as usize;
+    let e = row / rows;
+    let b = row % rows;
+    let unit = UNIT_POS_X as usize;
+    let step = block as usize;
+    let xo = e * x.stride(0) + b * x.stride(1);
+    let yo = e * y.stride(0) + b * y.stride(1);
+    let ys = y.stride(2);
+    let mo = e * mean.stride(0) + b * mean.stride(1);
+    let ro = e * rstd.stride(0) + b * rstd.stride(1);
+    let go = e * gamma.stride(0);
+    let bo = e * beta.stride(0);
+    let mut shared = Shared::new_slice(block as usize);
+
+    let mut acc = F::new(0.0_f32);
+    let mut w = unit;
+    while w < width {
+        acc += x[xo + w * x.stride(2)];
+        w += step;
+    }
+    shared[unit] = acc;
+    let mu = block_sum::<F>(&mut shared) / F::cast_from(width as u32);
+    sync_cube();
+
+    let mut sq = F::new(0.0_f32);
+    let mut w = unit;
+    while w < width {
+        let c = x[xo + w * x.stride(2)] - mu;
+        sq += c * c;
+        w += step;
+    }
+    shared[unit] = sq;
+    let var = block_sum::<F>(&mut shared) / F::cast_from(width as u32);
+    let sd = (var + F::cast_from(epsilon)).sqrt();
+
+    let mut w = unit;
+    while w < width {
+        let c = x[xo + w * x.stride(2)] - mu;
+        y[yo + w * ys] = c / sd * gamma[go + w * gamma.stride(2)] + beta[bo + w * beta.stride(2)];
+        w += step;
+    }
+    if unit == 0 {
+        mean[mo] = mu;
+        rstd[ro] = F::new(1.0_f32) / sd;
+    }
+}
+
+/// One row per cube: the input gradient `dx` and `dy·x̂` (whose column sums are `∂L/∂γ`).
+#[cube(launch)]
+#[allow(clippy::too_many_arguments)]
+fn backward_kernel<F: Float>(
+    x: &Tensor<F>,
+    gamma: &Tensor<F>,
+    mean: &Tensor<F>,
+    rstd: &Tensor<F>,
+    dy: &Tensor<F>,
+    dx: &mut Tensor<F>,
+    dy_xhat: &mut Tensor<F>,
+    #[comptime] block: u32,
+    #[define(F)] _dtype: ElemType,
+) {
+    let rows = x.shape(1);
+    let width = x.shape(2);
+    let row = CUBE_POS_X as usize;
+    let e = row / rows;
+    let b = row % rows;
+    let unit = UNIT_POS_X as usize;
+    let step = block as usize;
+    let xo = e * x.stride(0) + b * x.stride(1);
+    let dyo = e * dy.stride(0) + b * dy.stride(1);
+    let dxo = e * dx.stride(0) + b * dx.stride(1);
+    let dxs = dx.stride(2);
+    let to = e * dy_xhat.stride(0) + b * dy_xhat.stride(1);
+    let ts = dy_xhat.stride(2);
+    let go = e * gamma.stride(0);
+    let mu = mean[e * mean.stride(0) + b * mean.stride(1)];
+    let r = rstd[e * rstd.stride(0) + b * rstd.stride(1)];
+    let mut sum_g = Shared::new_slice(block as usize);
+    let mut sum_gx = Shared::new_slice(block as usize);
+
+    let mut a = F::new(0.0_f32);
+    let mut c = F::new(0.0_f32);
+    let mut w = unit;
+    while w < width {
+        let xhat = (x[xo + w * x.stride(2)] - mu) * r;
+        let d = dy[dyo + w * dy.stride(2)];
+        let g = d * gamma[go + w * gamma.stride(2)];
+        a += g;
+        c += g * xhat;
+        dy_xhat[to + w * ts] = d * xhat;
+        w += step;
+    }
+    sum_g[unit] = a;
+    sum_gx[unit] = c;
+    let n = F::cast_from(width as u32);
+    let mean_g = block_sum::<F>(&mut sum_g) / n;
+    let mean_gx = block_sum::<F>(&mut sum_gx) / n;
+
+    let mut w = unit;
+    while w < width {
+        let xhat = (x[xo + w * x.stride(2)] - mu) * r;
+        let g = dy[dyo + w * dy.stride(2)] * gamma[go + w * gamma.stride(2)];
+        dx[dxo + w * dxs] = r * (g - mean_g - xhat * mean_gx);
+        w += step;
+    }
+}
+
+/// A new `[E, B, W]` (or `[E, B, 1]`) tensor on `like`'s device, of its dtype.
+fn empty_like(like: &CubeTensor, shape: Shape) -> CubeTensor {
+    empty_device_dtype(like.client.clone(), like.device.clone(), shape, like.dtype)
+}
+
+/// The forward and input-gradient kernels, on the concrete backend; [`FusedLayerNorm`] is
+/// their differentiable entry point.
+pub trait NormKernels: Backend {
+    /// `(y, μ, r)` for `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`; `μ`, `r` are `[E, B, 1]`.
+    fn norm_forward(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// `(∂L/∂x, ∂L/∂y·x̂)` from the forward pass's `x`, `γ`, `μ`, `r` and `∂L/∂y`.
+    fn norm_backward(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        mean: FloatTensor<Self>,
+        rstd: FloatTensor<Self>,
+        dy: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+}
+
+impl NormKernels for Cube {
+    fn norm_forward(
+        x: CubeTensor,
+        gamma: CubeTensor,
+        beta: CubeTensor,
+        epsilon: f32,
+    ) -> (CubeTensor, CubeTensor, CubeTensor) {
+        let [e, b, w] = x.shape().dims::<3>();
+        let y = empty_like(&x, Shape::new([e, b, w]));
+        let mean = empty_like(&x, Shape::new([e, b, 1]));
+        let rstd = empty_like(&x, Shape::new([e, b, 1]));
+        let dtype = dtype_to_storage_type(x.dtype);
+        let client = x.client.clone();
+        forward_kernel::launch(
+            &client,
+            CubeCount::Static((e * b) as u32, 1, 1),
+            CubeDim::new_1d(BLOCK),
+            x.into_tensor_arg(),
+            gamma.into_tensor_arg(),
+            beta.into_tensor_arg(),
+            y.clone().into_tensor_arg(),
+            mean.clone().into_tensor_arg(),
+            rstd.clone().into_tensor_arg(),
+            epsilon,
+            BLOCK,
+            dtype,
+        );
+        (y, mean, rstd)
+    }
+
+    fn norm_backward(
+        x: CubeTensor,
+        gamma: CubeTensor,
+        mean: CubeTensor,
+        rstd: CubeTensor,
+        dy: CubeTensor,
+    ) -> (CubeTensor, CubeTensor) {
+        let [e, b, w] = x.shape().dims::<3>();
+        let dx = empty_like(&x, Shape::new([e, b, w]));
+        let dy_xhat = empty_like(&x, Shape::new([e, b, w]));
+        let dtype = dtype_to_storage_type(x.dtype);
+        let client = x.client.clone();
+        backward_kernel::launch(
+            &client,
+            CubeCount::Static((e * b) as u32, 1, 1),
+            CubeDim::new_1d(BLOCK),
+            x.into_tensor_arg(),
+            gamma.into_tensor_arg(),
+            mean.into_tensor_arg(),
+            rstd.into_tensor_arg(),
+            dy.into_tensor_arg(),
+            dx.clone().into_tensor_arg(),
+            dy_xhat.clone().into_tensor_arg(),
+            BLOCK,
+            dtype,
+        );
+        (dx, dy_xhat)
+    }
+}
+
+/// The fused LayerNorm as a backend operation: burn's `Dispatch` routes a CubeCL tensor to
+/// [`Cube`] and a tracked one to the [`Autodiff`] implementation with its own backward pass.
+#[backend_extension(Cube, Autodiff)]
+pub trait FusedLayerNorm: Backend {
+    /// `(x − μ)/√(σ² + ε)·γ + β` over the last axis of `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`.
+    fn fused_layer_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> FloatTensor<Self>;
+}
+
+impl FusedLayerNorm for Cube {
+    fn fused_layer_norm(
+        x: CubeTensor,
+        gamma: CubeTensor,
+        beta: CubeTensor,
+        epsilon: f32,
+    ) -> CubeTensor {
+        Self::norm_forward(x, gamma, beta, epsilon).0
+    }
+}
+
+/// What the backward pass keeps: `x`, `γ`, `μ`, `r` (the forward kernel's outputs, so
+/// nothing is recomputed but `x̂`).
+type Saved<B> = (
+    FloatTensor<B>,
+    FloatTensor<B>,
+    FloatTensor<B>,
+    FloatTensor<B>,
+);
+
+#[derive(Debug)]
+struct FusedLayerNormBackward;
+
+impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
+    type State = Saved<B>;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [x_node, gamma_node, beta_node] = ops.parents;
+        let dy = grads.consume::<B>(&ops.node);
+        let (x, gamma, mean, rstd) = ops.state;
+        let (dx, dy_xhat) = B::norm_backward(x, gamma, mean, rstd, dy.clone());
+        if let Some(node) = gamma_node {
+            grads.register::<B>(node.id, B::float_sum_dim(dy_xhat, 1));
+        }
+        if let Some(node) = beta_node {
+            grads.register::<B>(node.id, B::float_sum_dim(dy, 1));
+        }
+        if let Some(node) = x_node {
+            grads.register::<B>(node.id, dx);
+        }
+    }
+}
+
+impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
+    fn fused_layer_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> FloatTensor<Self> {
+        // Compute-bound in checkpointing's sense: the state is kept, never recomputed.
+        match FusedLayerNormBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (xp, gp) = (x.primitive().clone(), gamma.primitive().clone());
+                let (y, mean, rstd) = B::norm_forward(
+                    x.into_primitive(),
+                    gamma.into_primitive(),
+                    beta.into_primitive(),
+                    epsilon,
+                );
+                prep.finish((xp, gp, mean, rstd), y)
+            }
+            OpsKind::UnTracked(prep) => {
+                let (y, _, _) = B::norm_forward(
+                    x.into_primitive(),
+                    gamma.into_primitive(),
+                    beta.into_primitive(),
+                    epsilon,
+                );
+                prep.finish(y)
+            }
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! LayerNorm over the last axis with per-member gain and offset, the one formula of the
+//! networks of Appendix A.2–A.3 ([`crate::nets::LayerNorm`]), in two implementations of
+//! the same arithmetic:
+//!
+//! - [`composed`]: burn's tensor operations, on every backend (the default);
+//! - fused (`cuda` builds): one CubeCL kernel forward and one backward per LayerNorm, for
+//!   the GPU's update, where the composed form is about twenty small kernels
+//!   (BENCHMARKS.md, "Where the time goes"). It sums in another order, so it agrees with
+//!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
+//!   times the two against each other.
+//!
+//! [`select`] picks the implementation for the process; the CLI reads it from the
+//! environment variable `SUCCESSRL_LAYER_NORM` (`composed` or `fused`).
+
+#[cfg(feature = "cuda")]
+mod cube;
+pub mod probe;
+
+use burn::tensor::Tensor;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The environment variable the CLI reads [`Implementation`] from.
+pub const ENV: &str = "SUCCESSRL_LAYER_NORM";
+
+/// How [`forward`] computes a LayerNorm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Implementation {
+    /// burn's tensor operations ([`composed`]), on every backend.
+    Composed,
+    /// The CubeCL kernels on `cuda` devices; [`composed`] on the others.
+    Fused,
+}
+
+impl Implementation {
+    /// The value of [`ENV`]: `composed` or `fused` (`fused` only in a `cuda` build).
+    pub fn parse(value: &str) -> Result<Self, String> {
+        match value {
+            "composed" => Ok(Self::Composed),
+            "fused" if cfg!(feature = "cuda") => Ok(Self::Fused),
+            "fused" => Err(format!(
+                "{ENV}=fused: the fused LayerNorm is a CUDA kernel; rebuild with `--features cuda`"
+            )),
+            other => Err(format!("{ENV}={other}: expected `composed` or `fused`")),
+        }
+    }
+}
+
+static FUSED: AtomicBool = AtomicBool::new(false);
+
+/// Sets the implementation [`forward`] uses from now on, in the whole process.
+pub fn select(implementation: Implementation) {
+    FUSED.store(implementation == Implementation::Fused, Ordering::Relaxed);
+}
+
+/// The implementation [`select`] last set ([`Implementation::Composed`] before).
+pub fn selected() -> Implementation {
+    match FUSED.load(Ordering::Relaxed) {
+        true => Implementation::Fused,
+        false => Implementation::Composed,
+    }
+}
+
+/// `(x − mean) / √(var + ε) · γ + β` over the last axis of `x` `[E, B, W]`, with `γ`, `β`
+/// `[E, 1, W]`, by the implementation [`select`] set.
+pub fn forward(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    #[cfg(feature = "cuda")]
+    if selected() == Implementation::Fused && fused_applies(&x) {
+        return fused(x, gamma, beta, epsilon);
+    }
+    composed(x, gamma, beta, epsilon)
+}
+
+/// The composed LayerNorm: biased variance, the operations, in order, of burn 0.22's
+/// default `layer_norm`, which is what its autodiff and burn-cuda run.
+pub fn composed(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    let mean = x.clone().mean_dim(2);
+    let centred = x - mean;
+    let var = centred.clone().square().mean_dim(2);
+    let normalised = centred / var.add_scalar(epsilon).sqrt();
+    normalised * gamma + beta
+}
+
+/// Whether the fused kernels can take `x`: an f32 tensor on a CubeCL device (tracked by
+/// autodiff or not).
+#[cfg(feature = "cuda")]
+pub fn fused_applies(x: &Tensor<3>) -> bool {
+    x.dtype() == burn::tensor::DType::F32
+        && matches!(
+            x.device().inner().as_dispatch(),
+            burn::backend::DispatchDevice::Cube(_)
+        )
+}
+
+/// The fused LayerNorm (see the module's documentation); `x` must satisfy
+/// [`fused_applies`].
+#[cfg(feature = "cuda")]
+pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    use burn::backend::Dispatch;
+    use cube::FusedLayerNorm;
+    let y = <Dispatch as FusedLayerNorm>::fused_layer_norm(
+        x.into_dispatch(),
+        gamma.into_dispatch(),
+        beta.into_dispatch(),
+        epsilon as f32,
+    );
+    Tensor::from_dispatch(y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_environment_value_is_checked() {
+        assert_eq!(
+            Implementation::parse("composed"),
+            Ok(Implementation::Composed)
+        );
+        let err = Implementation::parse("fast").unwrap_err();
+        assert!(err.contains("SUCCESSRL_LAYER_NORM=fast"), "{err}");
+        match cfg!(feature = "cuda") {
+            true => assert_eq!(Implementation::parse("fused"), Ok(Implementation::Fused)),
+            false => assert!(Implementation::parse("fused").unwrap_err().contains("cuda")),
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! `successrl bench layer-norm`: one LayerNorm's forward and backward pass alone, the
+//! fused CUDA kernels against the composed form on the same inputs: the largest
+//! differences of the output and the three gradients (the check), and each one's time (the
+//! benchmark), at a preset's shapes.
+
+use crate::error::{CliError, CliResult};
+use clap::Args;
+use std::process::ExitCode;
+use successrl_deep::config::Config;
+use successrl_deep::layer_norm::probe::{Comparison, fused_against_composed};
+
+#[derive(Args)]
+pub struct LayerNormBench {
+    /// Preset giving the shapes (rows = batch size, width = critic width, members = critics).
+    #[arg(long, default_value = "d4rl")]
+    preset: String,
+    /// Override the rows (batch size).
+    #[arg(long)]
+    rows: Option<usize>,
+    /// Override the width.
+    #[arg(long)]
+    width: Option<usize>,
+    /// Override the members (critics side by side).
+    #[arg(long)]
+    members: Option<usize>,
+    /// Backend: the fused kernels need cuda.
+    #[arg(long, default_value = "cuda")]
+    backend: String,
+    /// Untimed passes of each first (kernel compilation).
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Timed passes of each.
+    #[arg(long, default_value_t = 50)]
+    reps: usize,
+    /// Largest difference allowed, relative to the composed form's largest magnitude of
+    /// each quantity; exit 1 if any exceeds it.
+    #[arg(long, default_value_t = 1e-4)]
+    tolerance: f64,
+}
+
+pub fn run(args: &LayerNormBench) -> CliResult {
+    let config = Config::preset(&args.preset).map_err(CliError)?;
+    let rows = args.rows.unwrap_or(config.agent.batch_size);
+    let width = args.width.unwrap_or(config.agent.critic.width);
+    let members = args.members.unwrap_or(config.agent.critics);
+    if rows == 0 || width == 0 || members == 0 || args.reps == 0 {
+        return Err(CliError::new(
+            "--rows, --width, --members and --reps must be positive",
+        ));
+    }
+    if !(args.tolerance > 0.0) {
+        return Err(CliError::new(format!(
+            "--tolerance {} must be positive",
+            args.tolerance
+        )));
+    }
+    // x, y, R and the three inputs' gradients, f32, twice (both implementations).
+    successrl_tabular::memory::check(
+        &format!("--members {members} --rows {rows} --width {width}"),
+        successrl_tabular::memory::product(&[members, rows, width, 8, 4]),
+    )
+    .map_err(CliError)?;
+    let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
+    let c = fused_against_composed(members, rows, width, args.warmup, args.reps, &device)
+        .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
+    println!(
+        "layer-norm {} backend {}: {members} member(s), rows {rows}, width {width}, {} reps",
+        args.preset, args.backend, args.reps
+    );
+    let relative = c.relative();
+    for (i, name) in Comparison::QUANTITIES.iter().enumerate() {
+        println!(
+            "{name:<10} max |fused - composed| {:.3e}  relative {:.3e}",
+            c.max_difference[i], relative[i]
+        );
+    }
+    let [composed, fused] = c.seconds.map(|s| s * 1e6);
+    println!(
+        "forward+backward  composed {composed:.1} us  fused {fused:.1} us  speed-up {:.2}x",
+        composed / fused
+    );
+    match relative.iter().all(|r| *r <= args.tolerance) {
+        true => Ok(ExitCode::SUCCESS),
+        false => {
+            eprintln!(
+                "layer-norm: a difference exceeds --tolerance {}",
+                args.tolerance
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}

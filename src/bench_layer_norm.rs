@@ -48,7 +48,7 @@ pub fn run(args: &LayerNormBench) -> CliResult {
             "--rows, --width, --members and --reps must be positive",
         ));
     }
-    if !(args.tolerance > 0.0) {
+    if args.tolerance.is_nan() || args.tolerance <= 0.0 {
         return Err(CliError::new(format!(
             "--tolerance {} must be positive",
             args.tolerance

@@ -737,6 +737,31 @@ fn bench_update_seeds_times_a_population_update() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
 }
 
+/// `bench layer-norm` is a CUDA check: on the CPU backend it says so in one line (exit 2),
+/// and `SUCCESSRL_LAYER_NORM` refuses a value it does not know, for any command.
+#[test]
+fn bench_layer_norm_needs_cuda_and_the_implementation_variable_is_checked() {
+    let out = successrl(&["bench", "layer-norm", "--backend", "flex"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with("error: ") && err.contains("cuda"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(["tasks"])
+        .env("SUCCESSRL_LAYER_NORM", "quick")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("SUCCESSRL_LAYER_NORM=quick"), "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(["bench", "layer-norm", "--backend", "flex", "--rows", "0"])
+        .env("SUCCESSRL_LAYER_NORM", "composed")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rows"));
+}
+
 /// `bench matmul` on the CPU: the three products of a dense layer, each with a positive
 /// throughput, and a clear error for an empty shape.
 #[test]

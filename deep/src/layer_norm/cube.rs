@@ -16,6 +16,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Cube, backend_extension};
 use burn_backend::cubecl::dtype_to_storage_type;
 use burn_backend::{Shape, TensorMetadata};
+use burn_cubecl::kernel::untile;
 use burn_cubecl::ops::numeric::empty_device_dtype;
 use burn_cubecl::tensor::CubeTensor;
 use cubecl::prelude::*;
@@ -198,6 +199,8 @@ impl NormKernels for Cube {
         beta: CubeTensor,
         epsilon: f32,
     ) -> (CubeTensor, CubeTensor, CubeTensor) {
+        // The kernels read rows: a tensor stored in a matmul's tiles is laid out again.
+        let (x, gamma, beta) = (untile(x), untile(gamma), untile(beta));
         let [e, b, w] = x.shape().dims::<3>();
         let y = empty_like(&x, Shape::new([e, b, w]));
         let mean = empty_like(&x, Shape::new([e, b, 1]));
@@ -228,6 +231,7 @@ impl NormKernels for Cube {
         rstd: CubeTensor,
         dy: CubeTensor,
     ) -> (CubeTensor, CubeTensor) {
+        let (x, gamma, dy) = (untile(x), untile(gamma), untile(dy));
         let [e, b, w] = x.shape().dims::<3>();
         let dx = empty_like(&x, Shape::new([e, b, w]));
         let dy_xhat = empty_like(&x, Shape::new([e, b, w]));

@@ -64,7 +64,7 @@ pub fn selected() -> Implementation {
 /// `[E, 1, W]`, by the implementation [`select`] set.
 pub fn forward(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
     #[cfg(feature = "cuda")]
-    if selected() == Implementation::Fused && fused_applies(&x) {
+    if selected() == Implementation::Fused && fused_applies(&x, &gamma) {
         return fused(x, gamma, beta, epsilon);
     }
     composed(x, gamma, beta, epsilon)
@@ -80,18 +80,22 @@ pub fn composed(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -
     normalised * gamma + beta
 }
 
-/// Whether the fused kernels can take `x`: an f32 tensor on a CubeCL device (tracked by
-/// autodiff or not).
+/// Whether the fused kernels can take `x` with `γ`: a non-empty f32 tensor on a CubeCL
+/// device (tracked by autodiff or not) with one row of `γ` per member (the kernels do not
+/// broadcast `x` over members, as the composed form would).
 #[cfg(feature = "cuda")]
-pub fn fused_applies(x: &Tensor<3>) -> bool {
+pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>) -> bool {
+    let ([e, b, w], [ge, _, gw]) = (x.dims(), gamma.dims());
     x.dtype() == burn::tensor::DType::F32
+        && e * b * w > 0
+        && (e, w) == (ge, gw)
         && matches!(
             x.device().inner().as_dispatch(),
             burn::backend::DispatchDevice::Cube(_)
         )
 }
 
-/// The fused LayerNorm (see the module's documentation); `x` must satisfy
+/// The fused LayerNorm (see the module's documentation); `x` and `γ` must satisfy
 /// [`fused_applies`].
 #[cfg(feature = "cuda")]
 pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {

@@ -174,6 +174,10 @@ fn empty_like(like: &CubeTensor, shape: Shape) -> CubeTensor {
 /// The forward and input-gradient kernels, on the concrete backend; [`FusedLayerNorm`] is
 /// their differentiable entry point.
 pub trait NormKernels: Backend {
+    /// `t` laid out in rows (the kernels' layout): a tensor stored in a matrix product's
+    /// tiles is rewritten, any other returned as it is.
+    fn rows(t: FloatTensor<Self>) -> FloatTensor<Self>;
+
     /// `(y, μ, r)` for `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`; `μ`, `r` are `[E, B, 1]`.
     fn norm_forward(
         x: FloatTensor<Self>,
@@ -193,6 +197,10 @@ pub trait NormKernels: Backend {
 }
 
 impl NormKernels for Cube {
+    fn rows(t: CubeTensor) -> CubeTensor {
+        untile(t)
+    }
+
     fn norm_forward(
         x: CubeTensor,
         gamma: CubeTensor,
@@ -325,13 +333,10 @@ impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let (xp, gp) = (x.primitive().clone(), gamma.primitive().clone());
-                let (y, mean, rstd) = B::norm_forward(
-                    x.into_primitive(),
-                    gamma.into_primitive(),
-                    beta.into_primitive(),
-                    epsilon,
-                );
+                // Laid out as rows once, for the forward kernel and the saved state both.
+                let (xp, gp) = (B::rows(x.into_primitive()), B::rows(gamma.into_primitive()));
+                let (y, mean, rstd) =
+                    B::norm_forward(xp.clone(), gp.clone(), beta.into_primitive(), epsilon);
                 prep.finish((xp, gp, mean, rstd), y)
             }
             OpsKind::UnTracked(prep) => {

@@ -3,7 +3,7 @@
 //! the same arithmetic:
 //!
 //! - [`composed`]: burn's tensor operations, on every backend (the default);
-//! - fused (`cuda` builds): one CubeCL kernel forward and one backward per LayerNorm, for
+//! - fused (`cuda` builds without burn's `fusion`): one CubeCL kernel forward and one backward per LayerNorm, for
 //!   the GPU's update, where the composed form is about twenty small kernels
 //!   (BENCHMARKS.md, "Where the time goes"). It sums in another order, so it agrees with
 //!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
@@ -12,12 +12,16 @@
 //! [`select`] picks the implementation for the process; the CLI reads it from the
 //! environment variable `SUCCESSRL_LAYER_NORM` (`composed` or `fused`).
 
-#[cfg(feature = "cuda")]
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
 mod cube;
 pub mod probe;
 
 use burn::tensor::Tensor;
 use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Whether this build has the fused kernels: `cuda` without burn's operation fusion (which
+/// wraps the CubeCL backend in another type, for which they are not implemented).
+pub const FUSED_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")));
 
 /// The environment variable the CLI reads [`Implementation`] from.
 pub const ENV: &str = "SUCCESSRL_LAYER_NORM";
@@ -36,7 +40,11 @@ impl Implementation {
     pub fn parse(value: &str) -> Result<Self, String> {
         match value {
             "composed" => Ok(Self::Composed),
-            "fused" if cfg!(feature = "cuda") => Ok(Self::Fused),
+            "fused" if FUSED_BUILT => Ok(Self::Fused),
+            "fused" if cfg!(feature = "fusion") => Err(format!(
+                "{ENV}=fused: the fused LayerNorm kernels are not built with burn's operation \
+                 fusion (`--features fusion`); rebuild without it"
+            )),
             "fused" => Err(format!(
                 "{ENV}=fused: the fused LayerNorm is a CUDA kernel; rebuild with `--features cuda`"
             )),
@@ -63,8 +71,8 @@ pub fn selected() -> Implementation {
 /// `(x − mean) / √(var + ε) · γ + β` over the last axis of `x` `[E, B, W]`, with `γ`, `β`
 /// `[E, 1, W]`, by the implementation [`select`] set.
 pub fn forward(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
-    #[cfg(feature = "cuda")]
-    if selected() == Implementation::Fused && fused_applies(&x, &gamma) {
+    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
+    if selected() == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
         return fused(x, gamma, beta, epsilon);
     }
     composed(x, gamma, beta, epsilon)
@@ -80,24 +88,28 @@ pub fn composed(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -
     normalised * gamma + beta
 }
 
-/// Whether the fused kernels can take `x` with `γ`: a non-empty f32 tensor on a CubeCL
-/// device (tracked by autodiff or not) with one row of `γ` per member (the kernels do not
-/// broadcast `x` over members, as the composed form would).
-#[cfg(feature = "cuda")]
-pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>) -> bool {
-    let ([e, b, w], [ge, _, gw]) = (x.dims(), gamma.dims());
-    x.dtype() == burn::tensor::DType::F32
-        && e * b * w > 0
-        && (e, w) == (ge, gw)
+/// Whether the fused kernels can take `x` with `γ` and `β`: non-empty f32 tensors on a
+/// CubeCL device (tracked by autodiff or not), `γ` and `β` `[E, 1, W]` for `x` `[E, B, W]`
+/// (the kernels broadcast nothing, where the composed form would).
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool {
+    let [e, b, w] = x.dims();
+    let f32 = |t: &Tensor<3>| t.dtype() == burn::tensor::DType::F32;
+    e * b * w > 0
+        && gamma.dims() == [e, 1, w]
+        && beta.dims() == [e, 1, w]
+        && f32(x)
+        && f32(gamma)
+        && f32(beta)
         && matches!(
             x.device().inner().as_dispatch(),
             burn::backend::DispatchDevice::Cube(_)
         )
 }
 
-/// The fused LayerNorm (see the module's documentation); `x` and `γ` must satisfy
+/// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must satisfy
 /// [`fused_applies`].
-#[cfg(feature = "cuda")]
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
 pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
     use burn::backend::Dispatch;
     use cube::FusedLayerNorm;
@@ -122,9 +134,13 @@ mod tests {
         );
         let err = Implementation::parse("fast").unwrap_err();
         assert!(err.contains("SUCCESSRL_LAYER_NORM=fast"), "{err}");
-        match cfg!(feature = "cuda") {
+        match FUSED_BUILT {
             true => assert_eq!(Implementation::parse("fused"), Ok(Implementation::Fused)),
-            false => assert!(Implementation::parse("fused").unwrap_err().contains("cuda")),
+            false => assert!(
+                Implementation::parse("fused")
+                    .unwrap_err()
+                    .contains("rebuild")
+            ),
         }
     }
 }

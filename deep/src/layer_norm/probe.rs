@@ -104,12 +104,21 @@ pub fn compare(
     let mut max_difference = [0.0; 4];
     let mut max_reference = [0.0; 4];
     for i in 0..4 {
+        let name = Comparison::QUANTITIES[i];
+        if a[i].len() != b[i].len() {
+            return Err(format!(
+                "{name}: {} values against {}",
+                a[i].len(),
+                b[i].len()
+            ));
+        }
+        // `f64::max` would pass over a NaN: every value must be finite on both sides.
+        if a[i].iter().chain(&b[i]).any(|v| !v.is_finite()) {
+            return Err(format!("{name}: non-finite values"));
+        }
         for (u, v) in a[i].iter().zip(&b[i]) {
             max_difference[i] = f64::max(max_difference[i], (u - v).abs());
             max_reference[i] = f64::max(max_reference[i], u.abs());
-        }
-        if b[i].iter().any(|v| !v.is_finite()) {
-            return Err(format!("{}: non-finite values", Comparison::QUANTITIES[i]));
         }
     }
     let sync = || device.sync().map_err(|e| format!("device: {e:?}"));
@@ -142,7 +151,7 @@ pub fn fused_against_composed(
     reps: usize,
     device: &Device,
 ) -> Result<Comparison, String> {
-    #[cfg(feature = "cuda")]
+    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
     if matches!(
         device.clone().inner().as_dispatch(),
         burn::backend::DispatchDevice::Cube(_)

@@ -57,7 +57,7 @@ pub fn run(args: &LayerNormBench) -> CliResult {
     // x, y, R and the three inputs' gradients, f32, twice (both implementations).
     successrl_tabular::memory::check(
         &format!("--members {members} --rows {rows} --width {width}"),
-        successrl_tabular::memory::product(&[members, rows, width, 8, 4]),
+        successrl_tabular::memory::product(&[members, rows, width, 12, 4]),
     )
     .map_err(CliError)?;
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;

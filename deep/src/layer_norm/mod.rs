@@ -3,9 +3,9 @@
 //! the same arithmetic:
 //!
 //! - [`composed`]: burn's tensor operations, on every backend (the default);
-//! - fused (`cuda` builds without burn's `fusion`): one CubeCL kernel forward and one backward per LayerNorm, for
-//!   the GPU's update, where the composed form is about twenty small kernels
-//!   (BENCHMARKS.md, "Where the time goes"). It sums in another order, so it agrees with
+//! - fused (`cuda` builds without burn's `fusion`): one CubeCL kernel forward and one
+//!   backward per LayerNorm, for the GPU's update, where the composed form is about twenty
+//!   small kernels (BENCHMARKS.md, "Where the time goes"). It sums in another order, so it agrees with
 //!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
 //!   times the two against each other.
 //!
@@ -101,10 +101,17 @@ pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool
         && f32(x)
         && f32(gamma)
         && f32(beta)
-        && matches!(
-            x.device().inner().as_dispatch(),
-            burn::backend::DispatchDevice::Cube(_)
-        )
+        && on_cube(&x.device())
+}
+
+/// Whether `device` (or the device under its autodiff) is a CubeCL one, where the fused
+/// kernels run.
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+pub fn on_cube(device: &crate::backend::Device) -> bool {
+    matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Cube(_)
+    )
 }
 
 /// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must satisfy

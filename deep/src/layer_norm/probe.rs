@@ -152,10 +152,7 @@ pub fn fused_against_composed(
     device: &Device,
 ) -> Result<Comparison, String> {
     #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-    if matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Cube(_)
-    ) {
+    if super::on_cube(device) {
         return compare(
             super::composed,
             super::fused,

@@ -1,5 +1,5 @@
-//! `successrl bench layer-norm`: one LayerNorm's forward and backward pass alone, the
-//! fused CUDA kernels against the composed form on the same inputs: the largest
+//! `successrl bench layer-norm`: one LayerNorm's forward and backward pass alone (and one
+//! of `ReLU(LN(x))`), the fused CUDA kernels against the composed form on the same inputs: the largest
 //! differences of the output and the three gradients (the check), and each one's time (the
 //! benchmark), at a preset's shapes.
 
@@ -61,25 +61,30 @@ pub fn run(args: &LayerNormBench) -> CliResult {
     )
     .map_err(CliError)?;
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
-    let c = fused_against_composed(members, rows, width, args.warmup, args.reps, &device)
-        .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
     println!(
         "layer-norm {} backend {}: {members} member(s), rows {rows}, width {width}, {} reps",
         args.preset, args.backend, args.reps
     );
-    let relative = c.relative();
-    for (i, name) in Comparison::QUANTITIES.iter().enumerate() {
+    // The LayerNorm alone and with the ReLU after it (the networks' `LN → ReLU`).
+    let mut within = true;
+    for (relu, form) in [(false, "LN"), (true, "ReLU(LN)")] {
+        let c = fused_against_composed(relu, members, rows, width, args.warmup, args.reps, &device)
+            .map_err(|e| CliError::new(format!("backend {}: {form}: {e}", args.backend)))?;
+        let relative = c.relative();
+        for (i, name) in Comparison::QUANTITIES.iter().enumerate() {
+            println!(
+                "{form:<8} {name:<10} max |fused - composed| {:.3e}  relative {:.3e}",
+                c.max_difference[i], relative[i]
+            );
+        }
+        let [composed, fused] = c.seconds.map(|s| s * 1e6);
         println!(
-            "{name:<10} max |fused - composed| {:.3e}  relative {:.3e}",
-            c.max_difference[i], relative[i]
+            "{form:<8} forward+backward  composed {composed:.1} us  fused {fused:.1} us  speed-up {:.2}x",
+            composed / fused
         );
+        within &= relative.iter().all(|r| *r <= args.tolerance);
     }
-    let [composed, fused] = c.seconds.map(|s| s * 1e6);
-    println!(
-        "forward+backward  composed {composed:.1} us  fused {fused:.1} us  speed-up {:.2}x",
-        composed / fused
-    );
-    match relative.iter().all(|r| *r <= args.tolerance) {
+    match within {
         true => Ok(ExitCode::SUCCESS),
         false => {
             eprintln!(

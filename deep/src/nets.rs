@@ -145,6 +145,11 @@ impl LayerNorm {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         crate::layer_norm::forward(x, self.gamma.val(), self.beta.val(), Self::EPSILON)
     }
+
+    /// `ReLU(self.forward(x))`, in the same kernels when the fused ones are selected.
+    pub fn forward_relu(&self, x: Tensor<3>) -> Tensor<3> {
+        crate::layer_norm::forward_relu(x, self.gamma.val(), self.beta.val(), Self::EPSILON)
+    }
 }
 
 /// One residual block `x + LN(Dense(ReLU(LN(Dense(x)))))` (BRC's BroNet block).
@@ -175,7 +180,7 @@ impl ResidualBlock {
     }
 
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let h = relu(self.first_norm.forward(self.first.forward(x.clone())));
+        let h = self.first_norm.forward_relu(self.first.forward(x.clone()));
         x + self.second_norm.forward(self.second.forward(h))
     }
 }
@@ -374,10 +379,10 @@ impl Mlp {
     /// `[E, B, in] → [E, B, out]`: member `e` on rows `x[e]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let h = self.input.forward(x);
-        let mut h = relu(match &self.input_norm {
-            Some(norm) => norm.forward(h),
-            None => h,
-        });
+        let mut h = match &self.input_norm {
+            Some(norm) => norm.forward_relu(h),
+            None => relu(h),
+        };
         for block in &self.blocks {
             h = block.forward(h);
         }

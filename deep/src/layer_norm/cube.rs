@@ -43,7 +43,8 @@ fn block_sum<F: Float>(shared: &mut Shared<[F]>) -> F {
 }
 
 /// One row of `x` `[E, B, W]` per cube: `y = (x − μ)/√(σ² + ε)·γ + β` with the member's `γ`,
-/// `β` `[E, 1, W]`, and the row's `μ` and `r = 1/√(σ² + ε)` into `mean`, `rstd` `[E, B, 1]`.
+/// `β` `[E, 1, W]` (then `ReLU(y)` if `relu`), and the row's `μ` and `r = 1/√(σ² + ε)` into
+/// `mean`, `rstd` `[E, B, 1]`.
 #[cube(launch)]
 #[allow(clippy::too_many_arguments)]
 fn forward_kernel<F: Float>(
@@ -55,6 +56,7 @@ fn forward_kernel<F: Float>(
     rstd: &mut Tensor<F>,
     epsilon: f32,
     #[comptime] block: u32,
+    #[comptime] relu: bool,
     #[define(F)] _dtype: ElemType,
 ) {
     let rows = x.shape(1);
@@ -97,7 +99,13 @@ fn forward_kernel<F: Float>(
     let mut w = unit;
     while w < width {
         let c = x[xo + w * x.stride(2)] - mu;
-        y[yo + w * ys] = c / sd * gamma[go + w * gamma.stride(2)] + beta[bo + w * beta.stride(2)];
+        let v = c / sd * gamma[go + w * gamma.stride(2)] + beta[bo + w * beta.stride(2)];
+        // burn's ReLU: `mask_fill(v <= 0, 0)`, so a NaN passes as it does there.
+        if relu {
+            y[yo + w * ys] = select(v <= F::new(0.0_f32), F::new(0.0_f32), v);
+        } else {
+            y[yo + w * ys] = v;
+        }
         w += step;
     }
     if unit == 0 {
@@ -107,6 +115,9 @@ fn forward_kernel<F: Float>(
 }
 
 /// One row per cube: the input gradient `dx` and `dy·x̂` (whose column sums are `∂L/∂γ`).
+/// With `relu`, `dy` is first masked where the forward output `y` is `≤ 0` (burn's
+/// `relu_backward`), and the masked `dy` (whose column sums are `∂L/∂β`) goes to `dy_relu`;
+/// without it, `y` and `dy_relu` are not read or written.
 #[cube(launch)]
 #[allow(clippy::too_many_arguments)]
 fn backward_kernel<F: Float>(
@@ -115,9 +126,12 @@ fn backward_kernel<F: Float>(
     mean: &Tensor<F>,
     rstd: &Tensor<F>,
     dy: &Tensor<F>,
+    y: &Tensor<F>,
     dx: &mut Tensor<F>,
     dy_xhat: &mut Tensor<F>,
+    dy_relu: &mut Tensor<F>,
     #[comptime] block: u32,
+    #[comptime] relu: bool,
     #[define(F)] _dtype: ElemType,
 ) {
     let rows = x.shape(1);
@@ -129,6 +143,9 @@ fn backward_kernel<F: Float>(
     let step = block as usize;
     let xo = e * x.stride(0) + b * x.stride(1);
     let dyo = e * dy.stride(0) + b * dy.stride(1);
+    let yo = e * y.stride(0) + b * y.stride(1);
+    let dro = e * dy_relu.stride(0) + b * dy_relu.stride(1);
+    let drs = dy_relu.stride(2);
     let dxo = e * dx.stride(0) + b * dx.stride(1);
     let dxs = dx.stride(2);
     let to = e * dy_xhat.stride(0) + b * dy_xhat.stride(1);
@@ -144,7 +161,10 @@ fn backward_kernel<F: Float>(
     let mut w = unit;
     while w < width {
         let xhat = (x[xo + w * x.stride(2)] - mu) * r;
-        let d = dy[dyo + w * dy.stride(2)];
+        let d = masked_gradient::<F>(dy, dyo + w * dy.stride(2), y, yo + w * y.stride(2), relu);
+        if relu {
+            dy_relu[dro + w * drs] = d;
+        }
         let g = d * gamma[go + w * gamma.stride(2)];
         a += g;
         c += g * xhat;
@@ -160,9 +180,27 @@ fn backward_kernel<F: Float>(
     let mut w = unit;
     while w < width {
         let xhat = (x[xo + w * x.stride(2)] - mu) * r;
-        let g = dy[dyo + w * dy.stride(2)] * gamma[go + w * gamma.stride(2)];
+        let d = masked_gradient::<F>(dy, dyo + w * dy.stride(2), y, yo + w * y.stride(2), relu);
+        let g = d * gamma[go + w * gamma.stride(2)];
         dx[dxo + w * dxs] = r * (g - mean_g - xhat * mean_gx);
         w += step;
+    }
+}
+
+/// `dy[i]`, or with `relu` zero where `y[j] ≤ 0`.
+#[cube]
+fn masked_gradient<F: Float>(
+    dy: &Tensor<F>,
+    i: usize,
+    y: &Tensor<F>,
+    j: usize,
+    #[comptime] relu: bool,
+) -> F {
+    let d = dy[i];
+    if relu {
+        select(y[j] <= F::new(0.0_f32), F::new(0.0_f32), d)
+    } else {
+        d
     }
 }
 
@@ -178,22 +216,27 @@ pub trait NormKernels: Backend {
     /// tiles is rewritten, any other returned as it is.
     fn rows(t: FloatTensor<Self>) -> FloatTensor<Self>;
 
-    /// `(y, μ, r)` for `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`; `μ`, `r` are `[E, B, 1]`.
+    /// `(y, μ, r)` for `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`; `μ`, `r` are `[E, B, 1]`;
+    /// `y` is `ReLU(LN(x))` if `relu`.
     fn norm_forward(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         beta: FloatTensor<Self>,
         epsilon: f32,
+        relu: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
-    /// `(∂L/∂x, ∂L/∂y·x̂)` from the forward pass's `x`, `γ`, `μ`, `r` and `∂L/∂y`.
+    /// `(∂L/∂x, ∂L/∂y·x̂, ∂L/∂(γx̂ + β))` from the forward pass's `x`, `γ`, `μ`, `r` and
+    /// `∂L/∂y`, with the forward output `y` when it was `ReLU(LN(x))` (the third is then
+    /// `∂L/∂y` masked by the ReLU; without `y` it is `∂L/∂y` itself).
     fn norm_backward(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         mean: FloatTensor<Self>,
         rstd: FloatTensor<Self>,
         dy: FloatTensor<Self>,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+        relu_output: Option<FloatTensor<Self>>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 }
 
 impl NormKernels for Cube {
@@ -206,6 +249,7 @@ impl NormKernels for Cube {
         gamma: CubeTensor,
         beta: CubeTensor,
         epsilon: f32,
+        relu: bool,
     ) -> (CubeTensor, CubeTensor, CubeTensor) {
         // The kernels read rows: a tensor stored in a matmul's tiles is laid out again.
         let (x, gamma, beta) = (untile(x), untile(gamma), untile(beta));
@@ -227,6 +271,7 @@ impl NormKernels for Cube {
             rstd.clone().into_tensor_arg(),
             epsilon,
             BLOCK,
+            relu,
             dtype,
         );
         (y, mean, rstd)
@@ -238,11 +283,19 @@ impl NormKernels for Cube {
         mean: CubeTensor,
         rstd: CubeTensor,
         dy: CubeTensor,
-    ) -> (CubeTensor, CubeTensor) {
+        relu_output: Option<CubeTensor>,
+    ) -> (CubeTensor, CubeTensor, CubeTensor) {
         let (x, gamma, dy) = (untile(x), untile(gamma), untile(dy));
         let [e, b, w] = x.shape().dims::<3>();
         let dx = empty_like(&x, Shape::new([e, b, w]));
         let dy_xhat = empty_like(&x, Shape::new([e, b, w]));
+        let relu = relu_output.is_some();
+        // Without the ReLU the kernel neither reads `y` nor writes the masked gradient
+        // (compiled out): `dy` stands in for the one, a one-element buffer for the other.
+        let (y, dy_relu) = match relu_output {
+            Some(y) => (untile(y), empty_like(&x, Shape::new([e, b, w]))),
+            None => (dy.clone(), empty_like(&x, Shape::new([1, 1, 1]))),
+        };
         let dtype = dtype_to_storage_type(x.dtype);
         let client = x.client.clone();
         backward_kernel::launch(
@@ -253,13 +306,16 @@ impl NormKernels for Cube {
             gamma.into_tensor_arg(),
             mean.into_tensor_arg(),
             rstd.into_tensor_arg(),
-            dy.into_tensor_arg(),
+            dy.clone().into_tensor_arg(),
+            y.into_tensor_arg(),
             dx.clone().into_tensor_arg(),
             dy_xhat.clone().into_tensor_arg(),
+            dy_relu.clone().into_tensor_arg(),
             BLOCK,
+            relu,
             dtype,
         );
-        (dx, dy_xhat)
+        (dx, dy_xhat, if relu { dy_relu } else { dy })
     }
 }
 
@@ -267,12 +323,14 @@ impl NormKernels for Cube {
 /// [`Cube`] and a tracked one to the [`Autodiff`] implementation with its own backward pass.
 #[backend_extension(Cube, Autodiff)]
 pub trait FusedLayerNorm: Backend {
-    /// `(x − μ)/√(σ² + ε)·γ + β` over the last axis of `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`.
+    /// `(x − μ)/√(σ² + ε)·γ + β` over the last axis of `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`,
+    /// then its ReLU if `relu` (one kernel for both).
     fn fused_layer_norm(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         beta: FloatTensor<Self>,
         epsilon: f32,
+        relu: bool,
     ) -> FloatTensor<Self>;
 }
 
@@ -282,18 +340,21 @@ impl FusedLayerNorm for Cube {
         gamma: CubeTensor,
         beta: CubeTensor,
         epsilon: f32,
+        relu: bool,
     ) -> CubeTensor {
-        Self::norm_forward(x, gamma, beta, epsilon).0
+        Self::norm_forward(x, gamma, beta, epsilon, relu).0
     }
 }
 
 /// What the backward pass keeps: `x`, `γ`, `μ`, `r` (the forward kernel's outputs, so
-/// nothing is recomputed but `x̂`).
+/// nothing is recomputed but `x̂`), and the output `y` when it went through the ReLU (its
+/// mask).
 type Saved<B> = (
     FloatTensor<B>,
     FloatTensor<B>,
     FloatTensor<B>,
     FloatTensor<B>,
+    Option<FloatTensor<B>>,
 );
 
 #[derive(Debug)]
@@ -305,13 +366,13 @@ impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [x_node, gamma_node, beta_node] = ops.parents;
         let dy = grads.consume::<B>(&ops.node);
-        let (x, gamma, mean, rstd) = ops.state;
-        let (dx, dy_xhat) = B::norm_backward(x, gamma, mean, rstd, dy.clone());
+        let (x, gamma, mean, rstd, relu_output) = ops.state;
+        let (dx, dy_xhat, d_beta) = B::norm_backward(x, gamma, mean, rstd, dy, relu_output);
         if let Some(node) = gamma_node {
             grads.register::<B>(node.id, B::float_sum_dim(dy_xhat, 1));
         }
         if let Some(node) = beta_node {
-            grads.register::<B>(node.id, B::float_sum_dim(dy, 1));
+            grads.register::<B>(node.id, B::float_sum_dim(d_beta, 1));
         }
         if let Some(node) = x_node {
             grads.register::<B>(node.id, dx);
@@ -325,6 +386,7 @@ impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
         gamma: FloatTensor<Self>,
         beta: FloatTensor<Self>,
         epsilon: f32,
+        relu: bool,
     ) -> FloatTensor<Self> {
         // Compute-bound in checkpointing's sense: the state is kept, never recomputed.
         match FusedLayerNormBackward
@@ -336,8 +398,9 @@ impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
                 // Laid out as rows once, for the forward kernel and the saved state both.
                 let (xp, gp) = (B::rows(x.into_primitive()), B::rows(gamma.into_primitive()));
                 let (y, mean, rstd) =
-                    B::norm_forward(xp.clone(), gp.clone(), beta.into_primitive(), epsilon);
-                prep.finish((xp, gp, mean, rstd), y)
+                    B::norm_forward(xp.clone(), gp.clone(), beta.into_primitive(), epsilon, relu);
+                let relu_output = relu.then(|| y.clone());
+                prep.finish((xp, gp, mean, rstd, relu_output), y)
             }
             OpsKind::UnTracked(prep) => {
                 let (y, _, _) = B::norm_forward(
@@ -345,6 +408,7 @@ impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
                     gamma.into_primitive(),
                     beta.into_primitive(),
                     epsilon,
+                    relu,
                 );
                 prep.finish(y)
             }

@@ -4,8 +4,9 @@
 //!
 //! - [`composed`]: burn's tensor operations, on every backend (the default);
 //! - fused (`cuda` builds without burn's `fusion`): one CubeCL kernel forward and one
-//!   backward per LayerNorm, for the GPU's update, where the composed form is about twenty
-//!   small kernels (BENCHMARKS.md, "Where the time goes"). It sums in another order, so it agrees with
+//!   backward per LayerNorm (and the ReLU after it, [`forward_relu`]), for the GPU's
+//!   update, where the composed form is about twenty small kernels (BENCHMARKS.md, "Where
+//!   the time goes"). It sums in another order, so it agrees with
 //!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
 //!   times the two against each other.
 //!
@@ -78,6 +79,16 @@ pub fn forward(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) ->
     composed(x, gamma, beta, epsilon)
 }
 
+/// `ReLU(LayerNorm(x))`, the networks' `LN → ReLU` ([`forward`], then burn's `relu`), by
+/// the implementation [`select`] set: the fused kernels apply the ReLU in the same pass.
+pub fn forward_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
+    if selected() == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
+        return fused_relu(x, gamma, beta, epsilon);
+    }
+    composed_relu(x, gamma, beta, epsilon)
+}
+
 /// The composed LayerNorm: biased variance, the operations, in order, of burn 0.22's
 /// default `layer_norm`, which is what its autodiff and burn-cuda run.
 pub fn composed(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
@@ -86,6 +97,11 @@ pub fn composed(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -
     let var = centred.clone().square().mean_dim(2);
     let normalised = centred / var.add_scalar(epsilon).sqrt();
     normalised * gamma + beta
+}
+
+/// burn's `relu` of [`composed`].
+pub fn composed_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    burn::tensor::activation::relu(composed(x, gamma, beta, epsilon))
 }
 
 /// Whether the fused kernels can take `x` with `γ` and `β`: non-empty f32 tensors on a
@@ -118,6 +134,23 @@ pub fn on_cube(device: &crate::backend::Device) -> bool {
 /// [`fused_applies`].
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    fused_kernels(x, gamma, beta, epsilon, false)
+}
+
+/// [`fused`] with the ReLU in the same kernels: [`composed_relu`]'s arithmetic.
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+pub fn fused_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    fused_kernels(x, gamma, beta, epsilon, true)
+}
+
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+fn fused_kernels(
+    x: Tensor<3>,
+    gamma: Tensor<3>,
+    beta: Tensor<3>,
+    epsilon: f64,
+    relu: bool,
+) -> Tensor<3> {
     use burn::backend::Dispatch;
     use cube::FusedLayerNorm;
     let y = <Dispatch as FusedLayerNorm>::fused_layer_norm(
@@ -125,6 +158,7 @@ pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> T
         gamma.into_dispatch(),
         beta.into_dispatch(),
         epsilon as f32,
+        relu,
     );
     Tensor::from_dispatch(y)
 }

@@ -142,8 +142,12 @@ pub fn compare(
     })
 }
 
-/// [`compare`] of the composed LayerNorm with the fused one, on a `cuda` device.
+/// [`compare`] of the composed LayerNorm with the fused one, on a `cuda` device; with
+/// `relu`, of `ReLU(LN(x))` (the composed form then burn's `relu`, against the fused
+/// kernels with their ReLU).
+#[allow(clippy::too_many_arguments)]
 pub fn fused_against_composed(
+    relu: bool,
     members: usize,
     rows: usize,
     width: usize,
@@ -153,18 +157,15 @@ pub fn fused_against_composed(
 ) -> Result<Comparison, String> {
     #[cfg(all(feature = "cuda", not(feature = "fusion")))]
     if super::on_cube(device) {
+        let (reference, candidate): (Norm, Norm) = match relu {
+            false => (super::composed, super::fused),
+            true => (super::composed_relu, super::fused_relu),
+        };
         return compare(
-            super::composed,
-            super::fused,
-            members,
-            rows,
-            width,
-            warmup,
-            reps,
-            device,
+            reference, candidate, members, rows, width, warmup, reps, device,
         );
     }
-    let _ = (members, rows, width, warmup, reps, device);
+    let _ = (relu, members, rows, width, warmup, reps, device);
     Err("the fused LayerNorm runs on the cuda backend only (`--backend cuda` of a `--features cuda` build)".into())
 }
 
@@ -193,7 +194,9 @@ mod tests {
 
     #[test]
     fn the_fused_comparison_refuses_a_cpu_device() {
-        let err = fused_against_composed(1, 4, 8, 0, 1, &Device::flex()).unwrap_err();
-        assert!(err.contains("cuda"), "{err}");
+        for relu in [false, true] {
+            let err = fused_against_composed(relu, 1, 4, 8, 0, 1, &Device::flex()).unwrap_err();
+            assert!(err.contains("cuda"), "{err}");
+        }
     }
 }

@@ -20,7 +20,9 @@
 #                                  from $FA_BIN, tch-matmul-f32|bf16 on LibTorch; a suffix
 #                                  -mE batches E independent layers (matmul-f32-m4)
 #   burn-f32-graph-ln, burn-bf16-graph-ln  the graph variants with the fused LayerNorm
-#                                  kernels (SUCCESSRL_LAYER_NORM=fused)
+#                                  kernels (SUCCESSRL_LAYER_NORM=fused, the default of cuda
+#                                  builds since 2026-12-24); -composed instead of -ln: the
+#                                  composed LayerNorm (the default of earlier builds)
 #   ln-check                       `successrl bench layer-norm`: one LayerNorm's forward and
 #                                  backward pass, fused against composed (differences, time)
 #   burn-f32-graph-sP, burn-bf16-graph-sP  population mode: P seeds in one agent
@@ -102,6 +104,8 @@ for preset in $presets; do
         burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 "${check[@]}" ;;
         burn-f32-graph-ln | burn-bf16-graph-ln)
           p=${v#burn-}; SUCCESSRL_LAYER_NORM=fused peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
+        burn-f32-graph-composed | burn-bf16-graph-composed)
+          p=${v#burn-}; SUCCESSRL_LAYER_NORM=composed peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
         ln-check) timed "$name" 120 "$bin" bench layer-norm --preset "$preset" --backend cuda ;;
         fa-f32) peak "$name" 300 "${fa[@]}" --precision f32 ;;
         fa-f32-graph) peak "$name" 300 "${fa[@]}" --precision f32 "${check[@]}" ;;

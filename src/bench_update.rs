@@ -167,11 +167,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
     let ups = crate::bench::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
-        "rule {} preset {} backend {} ({} matmuls): batch {}, critics {}x{}, actor {}, n-step {}",
+        "rule {} preset {} backend {} ({} matmuls, {} LayerNorm): batch {}, critics {}x{}, actor {}, n-step {}",
         a.rule,
         args.preset,
         args.backend,
         args.precision,
+        successrl_deep::layer_norm::in_effect(&device).name(),
         a.batch_size,
         a.critics,
         shape(a.critic),

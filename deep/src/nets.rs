@@ -140,8 +140,8 @@ impl LayerNorm {
         Self { gamma, beta }
     }
 
-    /// By the implementation [`crate::layer_norm::select`] set (the composed form unless
-    /// the fused CUDA kernels were selected).
+    /// By the implementation [`crate::layer_norm::select`] set (the fused kernels on CUDA
+    /// devices of a `cuda` build, the composed form elsewhere, unless another was selected).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         crate::layer_norm::forward(x, self.gamma.val(), self.beta.val(), Self::EPSILON)
     }

@@ -2,11 +2,13 @@
 //! networks of Appendix A.2–A.3 ([`crate::nets::LayerNorm`]), in two implementations of
 //! the same arithmetic:
 //!
-//! - [`composed`]: burn's tensor operations, on every backend (the default);
-//! - fused (`cuda` builds without burn's `fusion`): one CubeCL kernel forward and one
-//!   backward per LayerNorm (and the ReLU after it, [`forward_relu`]), for the GPU's
-//!   update, where the composed form is about twenty small kernels (BENCHMARKS.md, "Where
-//!   the time goes"). It sums in another order, so it agrees with
+//! - [`composed`]: burn's tensor operations, on every backend (the default of builds
+//!   without the fused kernels, and of every non-CUDA device);
+//! - fused (`cuda` builds without burn's `fusion`, where it is the default on CUDA
+//!   devices): one CubeCL kernel forward and one backward per LayerNorm (and the ReLU
+//!   after it, [`forward_relu`]), where the composed form is about twenty small kernels
+//!   (BENCHMARKS.md, "Where the time goes"); it makes the GPU's update 1.3–1.7× faster
+//!   (BENCHMARKS.md, "Lever 3 measured"). It sums in another order, so it agrees with
 //!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
 //!   times the two against each other.
 //!
@@ -27,7 +29,8 @@ pub const FUSED_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")
 /// The environment variable the CLI reads [`Implementation`] from.
 pub const ENV: &str = "SUCCESSRL_LAYER_NORM";
 
-/// How [`forward`] computes a LayerNorm.
+/// How [`forward`] computes a LayerNorm ([`Implementation::Fused`] by default where
+/// [`FUSED_BUILT`], else [`Implementation::Composed`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Implementation {
     /// burn's tensor operations ([`composed`]), on every backend.
@@ -54,14 +57,36 @@ impl Implementation {
     }
 }
 
-static FUSED: AtomicBool = AtomicBool::new(false);
+impl Implementation {
+    /// The value [`Implementation::parse`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Composed => "composed",
+            Self::Fused => "fused",
+        }
+    }
+}
+
+/// The implementation [`forward`] runs on `device` for f32 tensors: the selected one, or
+/// the composed form where the fused kernels do not run (every non-CUDA device).
+pub fn in_effect(device: &crate::backend::Device) -> Implementation {
+    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
+    if selected() == Implementation::Fused && on_cube(device) {
+        return Implementation::Fused;
+    }
+    let _ = device;
+    Implementation::Composed
+}
+
+static FUSED: AtomicBool = AtomicBool::new(FUSED_BUILT);
 
 /// Sets the implementation [`forward`] uses from now on, in the whole process.
 pub fn select(implementation: Implementation) {
     FUSED.store(implementation == Implementation::Fused, Ordering::Relaxed);
 }
 
-/// The implementation [`select`] last set ([`Implementation::Composed`] before).
+/// The implementation [`select`] last set (before: fused where [`FUSED_BUILT`], else
+/// composed).
 pub fn selected() -> Implementation {
     match FUSED.load(Ordering::Relaxed) {
         true => Implementation::Fused,
@@ -166,6 +191,25 @@ fn fused_kernels(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Nothing in the tests calls [`select`], so this is the build's default.
+    #[test]
+    fn fused_is_the_default_where_it_is_built() {
+        let expected = match FUSED_BUILT {
+            true => Implementation::Fused,
+            false => Implementation::Composed,
+        };
+        assert_eq!(selected(), expected);
+        // The CPU backend runs the composed form whatever is selected.
+        let cpu = crate::backend::Device::flex();
+        assert_eq!(in_effect(&cpu), Implementation::Composed);
+        for choice in [Implementation::Composed, Implementation::Fused] {
+            assert_eq!(
+                Implementation::parse(choice.name()).is_ok(),
+                choice == Implementation::Composed || FUSED_BUILT
+            );
+        }
+    }
 
     #[test]
     fn the_environment_value_is_checked() {

@@ -8,6 +8,9 @@
 //! The backward pass is the standard one for biased variance (Ba, Kiros and Hinton, 2016):
 //! with `x̂ = (x − μ)·r`, `r = 1/√(σ² + ε)` and `g = ∂L/∂y · γ`,
 //! `∂L/∂x = r·(g − mean(g) − x̂·mean(g·x̂))`, `∂L/∂γ = Σ_rows ∂L/∂y·x̂`, `∂L/∂β = Σ_rows ∂L/∂y`.
+//! With the networks' ReLU after the LayerNorm in the same kernels, `∂L/∂y` is first zeroed
+//! where the output is `≤ 0`, as burn's `relu_backward` does: that removes the ReLU's two
+//! kernels forward and two backward.
 
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;

@@ -1,7 +1,7 @@
 //! `successrl bench layer-norm`: one LayerNorm's forward and backward pass alone (and one
-//! of `ReLU(LN(x))`), the fused CUDA kernels against the composed form on the same inputs: the largest
-//! differences of the output and the three gradients (the check), and each one's time (the
-//! benchmark), at a preset's shapes.
+//! of `ReLU(LN(x))`), the fused CUDA kernels against the composed form on the same inputs:
+//! the largest differences of the output and the three gradients (the check), and each
+//! one's time (the benchmark), at a preset's shapes.
 
 use crate::error::{CliError, CliResult};
 use clap::Args;

@@ -55,9 +55,7 @@ impl Implementation {
             other => Err(format!("{ENV}={other}: expected `composed` or `fused`")),
         }
     }
-}
 
-impl Implementation {
     /// The value [`Implementation::parse`] reads.
     pub fn name(self) -> &'static str {
         match self {
@@ -97,21 +95,32 @@ pub fn selected() -> Implementation {
 /// `(x − mean) / √(var + ε) · γ + β` over the last axis of `x` `[E, B, W]`, with `γ`, `β`
 /// `[E, 1, W]`, by the implementation [`select`] set.
 pub fn forward(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
-    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-    if selected() == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
-        return fused(x, gamma, beta, epsilon);
-    }
-    composed(x, gamma, beta, epsilon)
+    normalise(x, gamma, beta, epsilon, false)
 }
 
 /// `ReLU(LayerNorm(x))`, the networks' `LN → ReLU` ([`forward`], then burn's `relu`), by
 /// the implementation [`select`] set: the fused kernels apply the ReLU in the same pass.
 pub fn forward_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
+    normalise(x, gamma, beta, epsilon, true)
+}
+
+/// [`forward`], then the ReLU if `relu`: the fused kernels where they are in effect on
+/// `x`'s device and take these tensors, else the composed form.
+fn normalise(
+    x: Tensor<3>,
+    gamma: Tensor<3>,
+    beta: Tensor<3>,
+    epsilon: f64,
+    relu: bool,
+) -> Tensor<3> {
     #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-    if selected() == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
-        return fused_relu(x, gamma, beta, epsilon);
+    if in_effect(&x.device()) == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
+        return fused_kernels(x, gamma, beta, epsilon, relu);
     }
-    composed_relu(x, gamma, beta, epsilon)
+    match relu {
+        false => composed(x, gamma, beta, epsilon),
+        true => composed_relu(x, gamma, beta, epsilon),
+    }
 }
 
 /// The composed LayerNorm: biased variance, the operations, in order, of burn 0.22's
@@ -129,8 +138,8 @@ pub fn composed_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f
     burn::tensor::activation::relu(composed(x, gamma, beta, epsilon))
 }
 
-/// Whether the fused kernels can take `x` with `γ` and `β`: non-empty f32 tensors on a
-/// CubeCL device (tracked by autodiff or not), `γ` and `β` `[E, 1, W]` for `x` `[E, B, W]`
+/// Whether the fused kernels can take `x` with `γ` and `β` (on a CubeCL device, tracked by
+/// autodiff or not): non-empty f32 tensors, `γ` and `β` `[E, 1, W]` for `x` `[E, B, W]`
 /// (the kernels broadcast nothing, where the composed form would).
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool {
@@ -142,7 +151,6 @@ pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool
         && f32(x)
         && f32(gamma)
         && f32(beta)
-        && on_cube(&x.device())
 }
 
 /// Whether `device` (or the device under its autodiff) is a CubeCL one, where the fused
@@ -155,8 +163,8 @@ pub fn on_cube(device: &crate::backend::Device) -> bool {
     )
 }
 
-/// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must satisfy
-/// [`fused_applies`].
+/// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must be on a
+/// CubeCL device ([`on_cube`]) and satisfy [`fused_applies`].
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
     fused_kernels(x, gamma, beta, epsilon, false)

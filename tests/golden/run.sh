@@ -28,6 +28,8 @@ digest() {
   case "$name" in
     metrics.csv) sed -E 's/,[^,]*$//' "$file" ;;
     metrics.jsonl) sed -E 's/,?"wall_seconds":[^,}]*//' "$file" ;;
+    # The offline data's path is the scratch directory's.
+    config.toml) sed "s|$work|WORK|g" "$file" ;;
     *) cat "$file" ;;
   esac | sha256sum | cut -c1-16 | sed "s|^|$name |"
 }
@@ -58,6 +60,8 @@ case_run() {
   --episode 100 --out "$work/synth" >/dev/null 2>&1 || { echo "synth failed" >&2; exit 1; }
 
 for rule in $rules; do
+  # β-KL targets are 1-step (Appendix A.4); MT80's preset is 4-step.
+  nstep=(); [ "$rule" = psplus-beta ] && nstep=(--set agent.n_step=1)
   case_run "pendulum-$rule" --rule "$rule" --env pendulum --seed 1 --steps 400 "${small[@]}" \
     --set train.random_steps=100 --set train.eval_every=200 --set train.checkpoint_every=200 \
     --set train.calibration_episodes=1
@@ -66,7 +70,7 @@ for rule in $rules; do
     --set train.checkpoint_every=150 --set train.calibration_episodes=1
   case_run "mt80-$rule" --rule "$rule" --preset mt80 --suite mt80 \
     --tasks walker-stand,pendulum-swingup,mw-reach,cup-catch --offline-data "$work/mt80" \
-    --seed 3 --steps 60 "${small[@]}" --set agent.matmul_precision=f32 \
+    --seed 3 --steps 60 "${small[@]}" "${nstep[@]}" --set agent.matmul_precision=f32 \
     --set train.eval_every=60 --set train.checkpoint_every=30 --set train.eval_envs=4 \
     --set train.clip_rewards=true
   case_run "rlpd-$rule" --rule "$rule" --suite mt80 --task pendulum-swingup \

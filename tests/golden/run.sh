@@ -83,3 +83,24 @@ case_run "offline-online-td" --rule td --suite mt80 --task pendulum-swingup \
   --set train.protocol=offline-online --set train.offline_steps=100 \
   --set train.offline_ratio=0.5 --set train.random_steps=0 --set train.eval_every=100 \
   --set train.checkpoint_every=100
+
+# Run directories of the previous layout (tests/golden/old-layout, written by the code the
+# digests were recorded from, with 8-wide networks) resumed to where that code's whole
+# runs ended: the resumed weights and metrics must be the whole runs'.
+old="$here/old-layout"
+resume_old() {
+  local name=$1
+  shift
+  local out="$work/old-$name"
+  cp -r "$old/$name" "$out"
+  if ! err=$("$bin" train --resume --out "$out" "$@" 2>&1 >/dev/null); then
+    echo "old-$name error: $(printf '%s' "$err" | grep -m1 '^error:' | sed "s|$work|WORK|g")"
+    return
+  fi
+  for f in metrics.csv tasks.csv checkpoint/tensors.bin; do
+    [ -f "$out/$f" ] && digest "$f" "$out/$f" | sed "s|^|old-$name |"
+  done
+}
+resume_old single --steps 300
+resume_old multitask --steps 300
+resume_old mt80 --steps 60 --offline-data "$old/data"

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use successrl_deep::dataset::Dataset;
-use successrl_deep::multitask::TaskSet;
+use successrl_deep::task_set::TaskSet;
 use successrl_deep::replay;
 
 #[derive(Args)]

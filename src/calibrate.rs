@@ -75,7 +75,7 @@ pub fn run(args: &CalibrateArgs) -> CliResult {
             args.run.display()
         )));
     }
-    let loaded = calibration::load(&args.run, &device).map_err(CliError)?;
+    let loaded = successrl_deep::run::trained::load(&args.run, &device).map_err(CliError)?;
     let out = args
         .out
         .clone()

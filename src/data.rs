@@ -155,7 +155,7 @@ fn free_disk_bytes(path: &Path) -> Option<u64> {
 }
 
 fn run_synth(a: &SynthArgs) -> CliResult {
-    let set = successrl_deep::multitask::TaskSet::parse(&a.suite, &a.tasks).map_err(CliError)?;
+    let set = successrl_deep::task_set::TaskSet::parse(&a.suite, &a.tasks).map_err(CliError)?;
     let all = suites::suite(&a.suite).map_err(CliError)?;
     let pad = all[0].pad.ok_or_else(|| {
         CliError::new(format!(

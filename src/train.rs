@@ -10,9 +10,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::{EnvOptions, suites};
-use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
+use successrl_deep::task_set::TaskSet;
 use successrl_deep::stop_request;
-use successrl_deep::train::{Progress, RunOptions, RunSpec, Video, run_with};
+use successrl_deep::train::{MultitaskSpec, Progress, RunOptions, RunSpec, Video, run_tasks, run_with};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
 /// parsing them.
@@ -165,7 +165,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     let total = config.train.total_steps;
     let t = &config.train;
     let warmup_only =
-        matches!(t.protocol.as_str(), "online" | "rlpd") && t.total_steps <= t.random_steps;
+        matches!(t.protocol, config::Protocol::Online | config::Protocol::Rlpd) && t.total_steps <= t.random_steps;
     let warmup = t.random_steps;
     let missing = first_missing(&out);
     // Off a terminal (nohup, a scheduler, CI) a bar draws nothing and would hide the
@@ -216,7 +216,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
                 device,
                 stop_after,
             };
-            multitask::run(&spec, args.resume, &mut show)
+            run_tasks(&spec, args.resume, &mut show)
         }
         None => {
             let spec = RunSpec {
@@ -630,7 +630,7 @@ fn expand_data_path(config: &mut Config, args: &TrainArgs) -> Result<(), CliErro
     let Some(path) = &config.train.offline_data else {
         return Ok(());
     };
-    if !path.contains('{') || config.train.protocol == "online" {
+    if !path.contains('{') || config.train.protocol == config::Protocol::Online {
         return Ok(());
     }
     let mut expanded = path.clone();

@@ -13,23 +13,17 @@
 //! truncated tail's `γ^{T−t}`-weighted critic error, which every row reports. The estimate
 //! needs no state snapshots, so it works on the simulator bridge, which cannot restore one.
 //!
-//! [`load`] reads a run's latest checkpoint (single-task or multitask), [`calibrate`]
+//! [`crate::run::trained::load`] reads a run's latest checkpoint (single-task or
+//! multitask), [`calibrate`]
 //! rolls the policy out and [`summarise`]s the rows: bias, RMSE, a reliability diagram
 //! ([`reliability`]) and its expected calibration error.
 
 use crate::agent::Agent;
-use crate::checkpoint::{self, read_tensors};
 use crate::env::{self, EnvOptions, Environment};
-use crate::heads::Rule;
-use crate::multitask::TaskSet;
-use crate::run_dir::{read_config, read_state};
-use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::fs;
-use std::path::Path;
 use successrl_tabular::reward_range::RewardRange;
 use successrl_tabular::targets::psplus_target;
 
@@ -247,12 +241,14 @@ pub struct TaskEnv {
 #[derive(Clone, Copy, Debug)]
 pub struct Own {
     pub range: RewardRange,
-    /// The critic learned the task in its own bounds ([`TaskSet::reward_map`]): its
+    /// The critic learned the task in its own bounds
+    /// ([`crate::task_set::TaskSet::reward_map`]): its
     /// predictions are already there.
     pub learned: bool,
 }
 
-/// A run's trained agent and what it acts on.
+/// A run's trained agent and what it acts on (read from a run directory by
+/// [`crate::run::trained::load`]).
 pub struct Loaded {
     pub agent: Agent,
     pub env: String,
@@ -261,86 +257,6 @@ pub struct Loaded {
     pub obs_width: usize,
     /// In task-index order.
     pub tasks: Vec<TaskEnv>,
-}
-
-/// The latest checkpoint of the run in `run_dir`: a single-task run (any environment,
-/// through [`crate::train::load_agent`]) or a multitask one (run.json names its tasks).
-pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
-    let none = || format!("{}: no checkpoint (not a training run?)", run_dir.display());
-    let dir = checkpoint::find(run_dir)?.ok_or_else(none)?;
-    let state = read_state(&dir)?;
-    let path = run_dir.join("run.json");
-    let text = fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let run: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    if run["env"] != state.env.as_str() {
-        return Err(format!(
-            "{}: names env {}, but the checkpoint in {} is of {}",
-            path.display(),
-            run["env"],
-            dir.display(),
-            state.env
-        ));
-    }
-    let Some(names) = run.get("tasks") else {
-        let (agent, env_name) = crate::train::load_agent(run_dir, device)?;
-        let options = crate::train::run_env_options(run_dir)?;
-        let spec = env::describe_with(&env_name, &options)?;
-        return Ok(Loaded {
-            agent,
-            step: state.step,
-            obs_width: spec.obs_dim,
-            tasks: vec![TaskEnv {
-                name: env_name.clone(),
-                options,
-                action_dim: spec.action_dim,
-                own: None,
-            }],
-            env: env_name,
-        });
-    };
-    let named = |e: String| format!("{}: tasks: {e}", path.display());
-    let names: Vec<String> =
-        serde_json::from_value(names.clone()).map_err(|e| named(e.to_string()))?;
-    let suite = state
-        .env
-        .split_once('/')
-        .map_or(state.env.as_str(), |(s, _)| s);
-    let set = TaskSet::parse(suite, &names.join(",")).map_err(named)?;
-    let (cfg, _) = read_config(run_dir)?;
-    let spec = set.agent_spec();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = Agent::new(&cfg.agent, &spec, &set.action_dims(), device, &mut rng)?;
-    let tensors = dir.join("tensors.bin");
-    agent
-        .restore(read_tensors(&tensors)?, state.adam_steps)
-        .map_err(|e| format!("{}: {e}", tensors.display()))?;
-    let tasks = task_envs(&set, &agent.head.rule, cfg.train.protocol == "online");
-    Ok(Loaded {
-        agent,
-        env: state.env,
-        step: state.step,
-        obs_width: spec.obs_dim,
-        tasks,
-    })
-}
-
-/// The tasks of a multitask run to roll out. The online loop poses each task in its own
-/// bounds ([`TaskSet::reward_map`]); offline (MT80) every task is in the set's.
-pub fn task_envs(set: &TaskSet, rule: &Rule, online: bool) -> Vec<TaskEnv> {
-    set.tasks
-        .iter()
-        .enumerate()
-        .map(|(k, t)| TaskEnv {
-            name: t.env_name(),
-            options: EnvOptions::default(),
-            action_dim: t.action_dim,
-            own: online.then(|| Own {
-                range: t.reward,
-                learned: set.reward_map(rule, k).is_some(),
-            }),
-        })
-        .collect()
 }
 
 /// Rolls `options.episodes` episodes of every task of `loaded` and summarises them;
@@ -537,52 +453,6 @@ fn rollout(
     Ok((rows, record))
 }
 
-/// The calibration over training: one row per evaluation and task (`all`: pooled), from
-/// `train.calibration_episodes` stochastic-actor episodes per task after each evaluation.
-pub const OVER_TRAINING: &str = "calibration.csv";
-const OVER_TRAINING_HEADER: &str = "step,task,rows,bias,rmse,ece,mean_prediction,mean_target";
-
-/// Appends `c`'s rows to the run's [`OVER_TRAINING`].
-pub fn append_over_training(out: &Path, c: &Calibration) -> Result<(), String> {
-    let mut text = String::new();
-    let all = std::iter::once(("all", &c.overall));
-    let tasks = c.tasks.iter().map(String::as_str).zip(&c.per_task);
-    let parts: Vec<_> = match c.tasks.len() {
-        1 => all.collect(),
-        _ => all.chain(tasks).collect(),
-    };
-    for (task, s) in parts {
-        text.push_str(&format!(
-            "{},{task},{},{},{},{},{},{}\n",
-            c.step, s.rows, s.bias, s.rmse, s.ece, s.mean_prediction, s.mean_target
-        ));
-    }
-    crate::run_dir::append_rows(&out.join(OVER_TRAINING), Some(OVER_TRAINING_HEADER), &text)
-}
-
-/// After an evaluation: with `train.calibration_episodes` > 0, calibrates the live agent
-/// ([`over_training_options`]) and appends the rows to the run's [`OVER_TRAINING`]; an
-/// error stops the run.
-pub(crate) fn after_evaluation(
-    agent: &Agent,
-    what: &Rollouts,
-    t: &crate::config::TrainConfig,
-    seed: u64,
-    eval: usize,
-    out: &Path,
-) -> Result<(), String> {
-    if t.calibration_episodes == 0 {
-        return Ok(());
-    }
-    let options = over_training_options(t, seed, eval);
-    calibrate_agent(agent, what, &options, &mut |_, _| {})
-        .and_then(|c| append_over_training(out, &c))
-        .map_err(|e| {
-            let msg = format!("stopped calibrating at step {}: {e}", what.step);
-            crate::run_dir::stop(out, &msg)
-        })
-}
-
 /// The measurement after an evaluation: `train.calibration_episodes` episodes per task of
 /// the stochastic actor, every step recorded, seeded by the run seed and the evaluation.
 pub fn over_training_options(t: &crate::config::TrainConfig, seed: u64, eval: usize) -> Options {
@@ -682,6 +552,7 @@ struct Cluster {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::tensor::Device;
     use rand::Rng;
 
     const EPS: f64 = 1e-12;

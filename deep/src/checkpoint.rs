@@ -12,15 +12,14 @@
 
 use crate::durable::{self, FileWriter, Manifest, Site};
 use crate::params::NamedTensor;
-use crate::replay::Replay;
+use crate::binfile::{Reader, put_f32s, put_u64};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::fs;
-use std::io::{self, BufReader, Read, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 const TENSORS_MAGIC: &[u8; 8] = b"SRLTNS01";
-const REPLAY_MAGIC: &[u8; 8] = b"SRLRPL01";
 
 /// The generator's position: seed, stream and word position (ChaCha8).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -116,108 +115,6 @@ pub fn read_tensors(path: &Path) -> Result<Vec<NamedTensor>, String> {
     }
     r.end()?;
     Ok(out)
-}
-
-impl Replay {
-    /// Writes the buffer (`checkpoint/replay.bin`; offline data has its own format,
-    /// [`crate::dataset`]).
-    pub fn write_to(&self, w: &mut impl Write) -> io::Result<()> {
-        w.write_all(REPLAY_MAGIC)?;
-        for v in [
-            self.obs_dim,
-            self.action_dim,
-            self.capacity,
-            self.head,
-            self.len,
-        ] {
-            put_u64(w, v as u64)?;
-        }
-        for column in [&self.obs, &self.action, &self.reward, &self.next_obs] {
-            put_f32s(w, column)?;
-        }
-        for flags in [&self.terminated, &self.episode_end] {
-            let bytes: Vec<u8> = flags.iter().map(|&b| b as u8).collect();
-            put_u64(w, bytes.len() as u64)?;
-            w.write_all(&bytes)?;
-        }
-        put_u64(w, self.task.len() as u64)?;
-        for &t in &self.task {
-            w.write_all(&t.to_le_bytes())?;
-        }
-        Ok(())
-    }
-
-    /// Reads [`Replay::write_to`] output, checking every length and value.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let mut r = Reader::open(path, REPLAY_MAGIC)?;
-        let mut dims = [0usize; 5];
-        for (d, what) in dims
-            .iter_mut()
-            .zip(["obs_dim", "action_dim", "capacity", "head", "len"])
-        {
-            *d = r.u64(what)? as usize;
-        }
-        let [obs_dim, action_dim, capacity, head, len] = dims;
-        if capacity == 0 || len > capacity || head >= capacity {
-            return Err(r.err(format!(
-                "len {len}, head {head} and capacity {capacity} disagree"
-            )));
-        }
-        let mut replay = Replay::new(obs_dim, action_dim, capacity);
-        replay.head = head;
-        replay.len = len;
-        replay.obs = r.f32s("column obs")?;
-        replay.action = r.f32s("column action")?;
-        replay.reward = r.f32s("column reward")?;
-        replay.next_obs = r.f32s("column next_obs")?;
-        for (flags, what) in [
-            (&mut replay.terminated, "column terminated"),
-            (&mut replay.episode_end, "column episode_end"),
-        ] {
-            let n = r.u64(what)?;
-            *flags = r.bytes(n, what)?.into_iter().map(|b| b != 0).collect();
-        }
-        let n = r.u64("column task")?;
-        let bytes = r.bytes(n.saturating_mul(4), "column task")?;
-        replay.task = bytes
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        r.end()?;
-        let checks = [
-            ("obs", replay.obs.len(), len.checked_mul(obs_dim)),
-            ("action", replay.action.len(), len.checked_mul(action_dim)),
-            ("reward", replay.reward.len(), Some(len)),
-            ("next_obs", replay.next_obs.len(), len.checked_mul(obs_dim)),
-            ("terminated", replay.terminated.len(), Some(len)),
-            ("episode_end", replay.episode_end.len(), Some(len)),
-            ("task", replay.task.len(), Some(len)),
-        ];
-        for (column, got, want) in checks {
-            if Some(got) != want {
-                return Err(r.err(format!(
-                    "column {column} has {got} values, {len} transitions need {}",
-                    want.map_or("more than memory holds".into(), |w| w.to_string())
-                )));
-            }
-        }
-        let columns = [
-            ("reward", &replay.reward, 1),
-            ("obs", &replay.obs, obs_dim),
-            ("next_obs", &replay.next_obs, obs_dim),
-            ("action", &replay.action, action_dim),
-        ];
-        for (column, values, width) in columns {
-            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-                return Err(r.err(format!(
-                    "transition {} has a non-finite {column} ({})",
-                    i / width.max(1),
-                    values[i]
-                )));
-            }
-        }
-        Ok(replay)
-    }
 }
 
 /// The checkpoint directory of a run.
@@ -356,102 +253,4 @@ pub fn find(out: &Path) -> Result<Option<PathBuf>, String> {
         }
     }
     first_err.map_or(Ok(None), Err)
-}
-
-/// A checkpoint file read with its remaining length known, so that no length field can
-/// ask for more than the file holds.
-struct Reader {
-    r: BufReader<fs::File>,
-    left: u64,
-    path: PathBuf,
-}
-
-impl Reader {
-    fn open(path: &Path, magic: &[u8; 8]) -> Result<Self, String> {
-        let file = fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let left = file
-            .metadata()
-            .map_err(|e| format!("{}: {e}", path.display()))?
-            .len();
-        let mut r = Self {
-            r: BufReader::new(file),
-            left,
-            path: path.to_path_buf(),
-        };
-        let got = r
-            .bytes(8, "magic")
-            .map_err(|_| r.err("not a successrl file (shorter than its magic)".into()))?;
-        if got != magic {
-            return Err(r.err(format!(
-                "not a successrl {} file",
-                String::from_utf8_lossy(&magic[3..6])
-            )));
-        }
-        Ok(r)
-    }
-
-    fn err(&self, e: String) -> String {
-        format!("{}: {e}", self.path.display())
-    }
-
-    /// `count` items of at least `size` bytes must fit in what is left.
-    fn fits(&self, count: u64, size: u64, what: &str) -> Result<(), String> {
-        match count.checked_mul(size) {
-            Some(n) if n <= self.left => Ok(()),
-            _ => Err(self.err(format!(
-                "{what} {count} needs {} bytes or more, the file has {} left (damaged)",
-                count.saturating_mul(size),
-                self.left
-            ))),
-        }
-    }
-
-    fn bytes(&mut self, n: u64, what: &str) -> Result<Vec<u8>, String> {
-        if n > self.left {
-            return Err(self.err(format!(
-                "{what}: {n} bytes asked, the file has {} left (truncated or damaged)",
-                self.left
-            )));
-        }
-        let mut buf = vec![0; n as usize];
-        self.r
-            .read_exact(&mut buf)
-            .map_err(|e| self.err(format!("{what}: {e}")))?;
-        self.left -= n;
-        Ok(buf)
-    }
-
-    fn u64(&mut self, what: &str) -> Result<u64, String> {
-        let b = self.bytes(8, what)?;
-        Ok(u64::from_le_bytes(b.try_into().expect("8 bytes")))
-    }
-
-    fn f32s(&mut self, what: &str) -> Result<Vec<f32>, String> {
-        let n = self.u64(what)?;
-        self.fits(n, 4, &format!("{what}: length"))?;
-        Ok(self
-            .bytes(n * 4, what)?
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
-    }
-
-    fn end(&self) -> Result<(), String> {
-        if self.left != 0 {
-            return Err(self.err(format!("{} bytes after the last item", self.left)));
-        }
-        Ok(())
-    }
-}
-
-fn put_u64(w: &mut impl Write, v: u64) -> io::Result<()> {
-    w.write_all(&v.to_le_bytes())
-}
-
-fn put_f32s(w: &mut impl Write, v: &[f32]) -> io::Result<()> {
-    put_u64(w, v.len() as u64)?;
-    for x in v {
-        w.write_all(&x.to_le_bytes())?;
-    }
-    Ok(())
 }

@@ -66,7 +66,95 @@ pub struct AgentConfig {
     /// backend; ignored by backends without graphs; see [`crate::capture`]).
     #[serde(default)]
     pub capture_update: bool,
+    /// A multitask agent's success construction (Definition 4.3): `per-task` (each task in
+    /// its own reward bounds, its rewards carried into the set's range for the Ps⁺ rules)
+    /// or `union` (one construction over the union of the tasks' ranges); see
+    /// [`crate::task_set::TaskSet::reward_map`]. Absent: `union` for the offline protocol
+    /// (MT80) and `per-task` otherwise; a new multitask run records the choice in its
+    /// `config.toml`. Single-task runs have one task's bounds either way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task_bounds: Option<TaskBounds>,
 }
+
+/// `agent.task_bounds`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskBounds {
+    /// Each task's success construction in its own `[−R₋, R₊]`.
+    PerTask,
+    /// One construction over the union of the set's ranges.
+    Union,
+}
+
+/// `train.protocol`: the batches each phase of a run draws (Appendix A.1), as the phases
+/// of the loop's schedule (`run::schedule`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", try_from = "String")]
+pub enum Protocol {
+    /// Online replay only.
+    Online,
+    /// Every batch `offline_ratio` offline, the rest online (Ball et al. 2023).
+    Rlpd,
+    /// Offline batches for `offline_steps`, then online fine-tuning.
+    OfflineOnline,
+    /// The offline data only, no environment steps.
+    Offline,
+}
+
+/// `train.task_sampling`: how a multitask batch draws the offline data's rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", try_from = "String")]
+pub enum TaskSampling {
+    /// Uniform over the set's transitions (as TD-MPC2 samples its MT80 buffer).
+    #[default]
+    Uniform,
+    /// A task uniformly, then one of its transitions.
+    Stratified,
+}
+
+/// A choice key's values, its name and the one-line error for any other value.
+macro_rules! choice {
+    ($ty:ty, $key:literal, [$($variant:ident = $name:literal),+]) => {
+        impl $ty {
+            /// The value as the config spells it.
+            pub fn name(self) -> &'static str {
+                match self { $(Self::$variant => $name),+ }
+            }
+        }
+        impl std::str::FromStr for $ty {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($name => Ok(Self::$variant),)+
+                    other => Err(format!(
+                        "`{other}`: expected {} (the values of {})",
+                        [$($name),+].join(", "),
+                        $key
+                    )),
+                }
+            }
+        }
+        impl TryFrom<String> for $ty {
+            type Error = String;
+            fn try_from(s: String) -> Result<Self, String> {
+                s.parse()
+            }
+        }
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+        impl PartialEq<&str> for $ty {
+            fn eq(&self, other: &&str) -> bool {
+                self.name() == *other
+            }
+        }
+    };
+}
+
+choice!(Protocol, "train.protocol", [Online = "online", Rlpd = "rlpd", OfflineOnline = "offline-online", Offline = "offline"]);
+choice!(TaskSampling, "train.task_sampling", [Uniform = "uniform", Stratified = "stratified"]);
 
 impl AgentConfig {
     /// The first key whose value here differs from `other`'s: the key, this value, and
@@ -153,7 +241,7 @@ pub struct TrainConfig {
     /// `online` (replay only), `rlpd` (every batch half offline, half online),
     /// `offline-online` (offline batches for `offline_steps`, then online replay) or
     /// `offline` (no environment steps).
-    pub protocol: String,
+    pub protocol: Protocol,
     /// Gradient steps in all (one environment step per gradient step when online).
     pub total_steps: usize,
     /// Offline-only gradient steps before going online (`offline-online`).
@@ -173,8 +261,8 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Multitask batches: `uniform` over the set's transitions (as TD-MPC2 samples its
     /// MT80 buffer) or `stratified` (a task uniformly, then one of its transitions).
-    #[serde(default = "uniform")]
-    pub task_sampling: String,
+    #[serde(default)]
+    pub task_sampling: TaskSampling,
     /// A training reward outside the task's `[−R₋, R₊]` stops the run, naming the step;
     /// `true` clips it into the range instead and counts it (`clipped_rewards`).
     pub clip_rewards: bool,
@@ -229,10 +317,6 @@ fn yes() -> bool {
 
 fn one() -> f64 {
     1.0
-}
-
-fn uniform() -> String {
-    "uniform".into()
 }
 
 /// The shipped presets (`configs/deep/*.toml`).
@@ -349,7 +433,7 @@ impl Config {
             ));
         }
         // The offline protocol never fills the replay (its capacity may be a placeholder).
-        let replay = t.protocol != "offline";
+        let replay = t.protocol != Protocol::Offline;
         if replay && a.n_step >= t.replay_capacity {
             return Err(format!(
                 "agent.n_step = {} must be below train.replay_capacity = {}",
@@ -362,7 +446,7 @@ impl Config {
                 t.replay_capacity, a.batch_size
             ));
         }
-        if t.protocol == "offline-online" && t.offline_steps > t.total_steps {
+        if t.protocol == Protocol::OfflineOnline && t.offline_steps > t.total_steps {
             return Err(format!(
                 "train.offline_steps = {} exceeds train.total_steps = {}",
                 t.offline_steps, t.total_steps
@@ -387,22 +471,10 @@ impl Config {
                 "agent.value_support [{lo}, {hi}] must be finite with lo < hi"
             ));
         }
-        if !["online", "rlpd", "offline-online", "offline"].contains(&t.protocol.as_str()) {
-            return Err(format!(
-                "train.protocol `{}`: expected online, rlpd, offline-online or offline",
-                t.protocol
-            ));
-        }
-        if t.protocol != "online" && t.offline_data.is_none() {
+        if t.protocol != Protocol::Online && t.offline_data.is_none() {
             return Err(format!(
                 "train.protocol `{}` needs train.offline_data",
                 t.protocol
-            ));
-        }
-        if !["uniform", "stratified"].contains(&t.task_sampling.as_str()) {
-            return Err(format!(
-                "train.task_sampling `{}`: expected uniform or stratified",
-                t.task_sampling
             ));
         }
         if !(0.0..=1.0).contains(&t.offline_ratio) {

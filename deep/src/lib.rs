@@ -2,26 +2,34 @@
 //! paper's Appendix A with every value-learning rule, on one code path for every backend
 //! (burn 0.22 keeps the backend in the [`burn::tensor::Device`]).
 //!
-//! Architecture, top down: [`train`] is the training loop (read it first); [`agent`] the
-//! update of Appendix A.2; [`heads`] each rule as a critic head over [`targets`] and
+//! Where to start reading: [`train`], the one training loop over a task set (a single
+//! task is a set of one), top to bottom; the parts it calls are the modules of [`run`]
+//! (the protocol's phases and batch sources, acting in the simulators, evaluation and the
+//! measurements after it, the run directory's lifecycle). Then [`agent`], the update of
+//! Appendix A.2, and [`heads`], each rule as a critic head over [`targets`] and
 //! [`losses`], the tensor forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
-//! against them); [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the LayerNorm composed
-//! or as fused CUDA kernels); [`params`] Adam, Polyak
-//! averaging and parameter snapshots; [`capture`] recording the update as a device graph
-//! (with [`constants`], the device-resident constant rows it needs); [`matmul_probe`]
-//! timing the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
+//! against them).
+//!
+//! The building blocks: [`task_set`] the tasks one agent trains on and their reward
+//! bounds; [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the
+//! LayerNorm composed or as fused CUDA kernels); [`params`] Adam, Polyak averaging and
+//! parameter snapshots; [`capture`] recording the update as a device graph (with
+//! [`constants`], the device-resident constant rows it needs); [`matmul_probe`] timing
+//! the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
 //! offline datasets and their importers; [`env`](mod@env) the environment interface;
 //! [`config`] the hyper-parameters; [`checkpoint`] save and resume, over [`durable`]
-//! (atomic replacement, checksums, fault injection), [`export`] the actor as safetensors;
-//! `run_dir` a run directory's files, [`sinks`] the metrics' TensorBoard and W&B copies;
-//! [`lock`] one writer per run directory; [`stop_request`] checkpoint-and-exit on SIGTERM,
-//! SIGUSR1 and SIGINT; [`platform`] what a CPU run's bytes depend on; [`calibration`] a
-//! trained critic's success predictions against Monte Carlo targets of its own rollouts.
+//! (atomic replacement, checksums, fault injection), [`export`] the actor as
+//! safetensors; [`sinks`] the metrics' TensorBoard and W&B copies; [`lock`] one writer
+//! per run directory; [`stop_request`] checkpoint-and-exit on SIGTERM, SIGUSR1 and
+//! SIGINT; [`seeds`] every seed a run derives; [`platform`] what a CPU run's bytes
+//! depend on; [`calibration`] a trained critic's success predictions against Monte Carlo
+//! targets of its own rollouts.
 
 pub mod actor;
 pub mod agent;
 pub mod backend;
+mod binfile;
 pub mod calibration;
 pub mod capture;
 pub mod checkpoint;
@@ -37,15 +45,16 @@ pub mod layer_norm;
 pub mod lock;
 pub mod losses;
 pub mod matmul_probe;
-pub mod multitask;
 pub mod nets;
 pub mod noise;
 pub mod params;
 pub mod platform;
 pub mod replay;
-mod run_dir;
+pub mod run;
+pub mod seeds;
 pub mod sinks;
 pub mod special;
 pub mod stop_request;
 pub mod targets;
+pub mod task_set;
 pub mod train;

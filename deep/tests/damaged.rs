@@ -258,7 +258,7 @@ fn damaged_or_empty_datasets_are_refused_naming_the_file() {
     let err = Dataset::open(&empty).err().unwrap();
     assert_names(&err, &empty.join("meta.json"), &["holds no transitions"]);
     let mut s = spec(&tmp.path().join("offline"));
-    s.config.train.protocol = "offline".into();
+    s.config.train.protocol = "offline".parse().unwrap();
     s.config.train.offline_data = Some(empty.display().to_string());
     let err = run(&s, false, &mut |_| {}).unwrap_err();
     assert_names(&err, &empty.join("meta.json"), &["holds no transitions"]);

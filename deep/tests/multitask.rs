@@ -12,7 +12,8 @@ use successrl_deep::backend::Device;
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::dataset::synthetic;
 use successrl_deep::env::suites;
-use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
+use successrl_deep::task_set::TaskSet;
+use successrl_deep::train::{MultitaskSpec, run_tasks};
 use successrl_deep::nets::MlpShape;
 
 const SET: &str = "cartpole-balance,cheetah-run,mw-reach,mw-button-press";
@@ -68,7 +69,7 @@ fn one_agent_trains_on_four_tasks_and_scores_them_like_tdmpc2() {
     for rule in ["psplus", "c51"] {
         c.agent.rule = rule.into();
         let out = tmp.path().join(rule);
-        let summary = multitask::run(&spec(c.clone(), &out, None), false, &mut |_| {}).unwrap();
+        let summary = run_tasks(&spec(c.clone(), &out, None), false, &mut |_| {}).unwrap();
         assert_eq!(summary.steps, 120);
         let per_task = csv_rows(&out.join("tasks.csv"));
         assert_eq!(per_task.len(), 4, "{rule}: one row per task");
@@ -110,15 +111,15 @@ fn a_killed_multitask_run_resumes_bit_identically() {
     let data = tmp.path().join("data");
     write_dataset(&data);
     let mut c = config(&data);
-    c.train.task_sampling = "stratified".into();
+    c.train.task_sampling = "stratified".parse().unwrap();
     let (whole, parts) = (tmp.path().join("whole"), tmp.path().join("parts"));
-    multitask::run(&spec(c.clone(), &whole, None), false, &mut |_| {}).unwrap();
-    multitask::run(&spec(c.clone(), &parts, Some(60)), false, &mut |_| {}).unwrap();
+    run_tasks(&spec(c.clone(), &whole, None), false, &mut |_| {}).unwrap();
+    run_tasks(&spec(c.clone(), &parts, Some(60)), false, &mut |_| {}).unwrap();
     assert!(
         !parts.join("metrics.csv").exists(),
         "stopped before its evaluation"
     );
-    multitask::run(&spec(c, &parts, None), true, &mut |_| {}).unwrap();
+    run_tasks(&spec(c, &parts, None), true, &mut |_| {}).unwrap();
     let tensors = |dir: &Path| std::fs::read(dir.join("checkpoint/tensors.bin")).unwrap();
     assert!(tensors(&whole) == tensors(&parts), "final weights differ");
     assert_eq!(
@@ -156,11 +157,12 @@ fn bad_task_sets_and_data_are_one_line_errors() {
     // A task of the set that the data does not hold.
     let mut s = spec(config(&data), &tmp.path().join("a"), None);
     s.set = TaskSet::parse("mt80", "cheetah-run,mw-push").unwrap();
-    let e = multitask::run(&s, false, &mut |_| {}).unwrap_err();
+    let e = run_tasks(&s, false, &mut |_| {}).unwrap_err();
     assert!(e.contains("data") && e.contains("no transitions"), "{e}");
-    // Not offline.
+    // An online phase takes the same rows from every task's replay.
     let mut c = config(&data);
-    c.train.protocol = "online".into();
-    let e = multitask::run(&spec(c, &tmp.path().join("b"), None), false, &mut |_| {}).unwrap_err();
-    assert!(e.contains("offline"), "{e}");
+    c.train.protocol = "online".parse().unwrap();
+    c.agent.batch_size = 66;
+    let e = run_tasks(&spec(c, &tmp.path().join("b"), None), false, &mut |_| {}).unwrap_err();
+    assert!(e.contains("multiple of 4"), "{e}");
 }

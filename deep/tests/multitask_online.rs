@@ -10,7 +10,8 @@ use successrl_deep::backend::Device;
 use successrl_deep::calibration;
 use successrl_deep::config::Config;
 use successrl_deep::env::pendulum::WORST_REWARD;
-use successrl_deep::multitask::{self, MultitaskSpec, TaskSet};
+use successrl_deep::task_set::TaskSet;
+use successrl_deep::train::{MultitaskSpec, run_tasks};
 use successrl_deep::replay::Replay;
 
 /// The same pendulum at rewards × 0.01 and × 100: only the scale differs.
@@ -52,7 +53,7 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
     let mut shares = Vec::new();
     for rule in ["td", "psplus"] {
         let out = tmp.path().join(rule);
-        let summary = multitask::run(&spec(config(rule), &out, None), false, &mut |_| {}).unwrap();
+        let summary = run_tasks(&spec(config(rule), &out, None), false, &mut |_| {}).unwrap();
         assert_eq!(summary.steps, 240);
 
         // Scores: each task's mean per-step success probability × 100 (Definition 4.3 in
@@ -91,7 +92,7 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
         // Calibration reads every task in its own bounds: the × 0.01 task's targets are
         // its own success probabilities (in the set's bounds they would all be > 0.9999),
         // and so are the predictions, which TD's critic gives in V (Theorem 4.4).
-        let loaded = calibration::load(&out, &Device::flex()).unwrap();
+        let loaded = successrl_deep::run::trained::load(&out, &Device::flex()).unwrap();
         let own: Vec<_> = loaded.tasks.iter().map(|t| t.own.unwrap()).collect();
         assert_eq!(own[0].learned, rule == "psplus", "{rule}");
         assert!((own[0].range.lo + 0.01 * WORST_REWARD).abs() < 1e-12);
@@ -141,11 +142,11 @@ fn a_killed_online_multitask_run_resumes_bit_identically() {
     let tmp = tempfile::tempdir().unwrap();
     let (whole, parts) = (tmp.path().join("whole"), tmp.path().join("parts"));
     let c = config("psplus");
-    multitask::run(&spec(c.clone(), &whole, None), false, &mut |_| {}).unwrap();
+    run_tasks(&spec(c.clone(), &whole, None), false, &mut |_| {}).unwrap();
     // Stopped mid-episode (step 170 of a 200-step episode), after one evaluation: the
     // stop checkpoints where it is.
-    multitask::run(&spec(c.clone(), &parts, Some(170)), false, &mut |_| {}).unwrap();
-    multitask::run(&spec(c, &parts, None), true, &mut |_| {}).unwrap();
+    run_tasks(&spec(c.clone(), &parts, Some(170)), false, &mut |_| {}).unwrap();
+    run_tasks(&spec(c, &parts, None), true, &mut |_| {}).unwrap();
     let read = |dir: &Path, f: &str| std::fs::read(dir.join(f)).unwrap();
     for f in [
         "checkpoint/tensors.bin",
@@ -174,6 +175,6 @@ fn bad_native_sets_and_batches_are_one_line_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let mut c = config("td");
     c.agent.batch_size = 33;
-    let e = multitask::run(&spec(c, &tmp.path().join("a"), None), false, &mut |_| {}).unwrap_err();
+    let e = run_tasks(&spec(c, &tmp.path().join("a"), None), false, &mut |_| {}).unwrap_err();
     assert!(e.contains("multiple of 2") && !e.contains('\n'), "{e}");
 }

@@ -170,7 +170,7 @@ fn offline_protocols_train_from_a_dataset() {
     for (protocol, online_steps) in [("rlpd", 200), ("offline-online", 100), ("offline", 0)] {
         let out = dir.path().join(protocol);
         let mut s = spec("c51", 200, &out);
-        s.config.train.protocol = protocol.into();
+        s.config.train.protocol = protocol.parse().unwrap();
         s.config.train.offline_data = Some(data.display().to_string());
         s.config.train.offline_ratio = if protocol == "rlpd" { 0.5 } else { 0.0 };
         s.config.train.offline_steps = 100;
@@ -197,7 +197,7 @@ fn offline_protocols_train_from_a_dataset() {
         assert_eq!(phases, want, "{protocol}");
     }
     let mut bad = spec("td", 100, &dir.path().join("bad"));
-    bad.config.train.protocol = "rlpd".into();
+    bad.config.train.protocol = "rlpd".parse().unwrap();
     bad.config.train.offline_data = Some(dir.path().join("missing").display().to_string());
     let err = run(&bad, false, &mut |_| {}).unwrap_err();
     assert!(
@@ -304,7 +304,7 @@ fn calibration_over_training_matches_calibrate_on_the_checkpoint() {
     s.config.train.calibration_episodes = 1;
     s.config.train.calibration_max_tail_weight = 0.5;
     run(&s, false, &mut |_| {}).unwrap();
-    let text = fs::read_to_string(whole.join(calibration::OVER_TRAINING)).unwrap();
+    let text = fs::read_to_string(whole.join(successrl_deep::run::files::CALIBRATION)).unwrap();
     let rows: Vec<Vec<&str>> = text
         .lines()
         .skip(1)
@@ -317,7 +317,7 @@ fn calibration_over_training_matches_calibrate_on_the_checkpoint() {
         "one pooled row per evaluation"
     );
 
-    let loaded = calibration::load(&whole, &Device::flex()).unwrap();
+    let loaded = successrl_deep::run::trained::load(&whole, &Device::flex()).unwrap();
     assert_eq!(loaded.step, 300);
     let options = calibration::over_training_options(&s.config.train, 3, 2);
     let c = calibration::calibrate(&loaded, &options, &mut |_, _| {}).unwrap();
@@ -338,7 +338,7 @@ fn calibration_over_training_matches_calibrate_on_the_checkpoint() {
     first.stop_after = None;
     run(&first, true, &mut |_| {}).unwrap();
     assert_eq!(
-        fs::read_to_string(parts.join(calibration::OVER_TRAINING)).unwrap(),
+        fs::read_to_string(parts.join(successrl_deep::run::files::CALIBRATION)).unwrap(),
         text
     );
 }

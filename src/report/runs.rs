@@ -258,7 +258,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     match &run.tasks {
         Some(tasks) => {
             let suite = run.env.split_once('/').map_or(run.env.as_str(), |(s, _)| s);
-            successrl_deep::multitask::TaskSet::parse(suite, &tasks.join(",")).map(|_| ())
+            successrl_deep::task_set::TaskSet::parse(suite, &tasks.join(",")).map(|_| ())
         }
         // An own environment (`gymnasium:ID`) is described with run.json's options.
         None => successrl_deep::train::run_env_options(dir)
@@ -296,7 +296,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
     let (task_scores, task_returns) = match &run.tasks {
         Some(_) => {
             let rows = last_rows(&step_rows(
-                &at(successrl_deep::multitask::TASK_METRICS),
+                &at(successrl_deep::run::files::TASK_METRICS),
                 &[5, 2],
             )?);
             let column = |k: usize| rows.iter().map(|(t, v)| (t.clone(), v[k])).collect();
@@ -304,7 +304,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         }
         None => (None, None),
     };
-    let shares = at(successrl_deep::multitask::GRADIENT_METRICS);
+    let shares = at(successrl_deep::run::files::GRADIENT_METRICS);
     let gradient_shares = match shares.is_file() {
         true => Some(
             last_rows(&step_rows(&shares, &[3])?)
@@ -314,7 +314,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         ),
         false => None,
     };
-    let over = at(successrl_deep::calibration::OVER_TRAINING);
+    let over = at(successrl_deep::run::files::CALIBRATION);
     // step, task, bias, ECE of each evaluation (`all`: pooled).
     let calibrated = match over.is_file() {
         true => step_rows(&over, &[3, 5])?,

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use successrl_deep::agent::RULES;
 use successrl_deep::config::toml_error;
 use successrl_deep::env::suites;
-use successrl_deep::multitask::TaskSet;
+use successrl_deep::task_set::TaskSet;
 
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
 /// directory).

@@ -127,7 +127,7 @@ pub fn run(
     let (mut steps, mut total_return) = (0, 0.0);
     let mut seen = Trace::default();
     for e in 0..req.episodes {
-        let mut obs = env.reset(crate::train::episode_seed(req.seed, e as u64))?;
+        let mut obs = env.reset(crate::seeds::episode_seed(req.seed, e as u64))?;
         let mut ep = Served {
             observations: obs.clone(),
             ..Served::default()

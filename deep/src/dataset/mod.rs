@@ -108,6 +108,9 @@ pub struct Dataset {
     /// ([`Dataset::clip_rewards`]); the files are not touched.
     reward_clip: Option<Vec<RewardRange>>,
     clipped_rewards: u64,
+    /// Served rewards are carried from their task's range into the agent's, one map per
+    /// task slot ([`Dataset::map_rewards`]).
+    reward_map: Option<Vec<Option<(RewardRange, RewardRange)>>>,
     /// A multitask view ([`Dataset::select_tasks`]).
     task_set: Option<TaskSet>,
 }
@@ -193,6 +196,7 @@ impl Dataset {
             selection: None,
             selected_task: None,
             reward_clip: None,
+            reward_map: None,
             clipped_rewards: 0,
             task_set: None,
             dir: dir.to_path_buf(),
@@ -349,6 +353,38 @@ impl Dataset {
             self.start_at(set, rng.random_range(lo..hi))
         });
         crate::replay::sample_at(self, starts, n)
+    }
+
+    /// `rows` segments of task `k` of the set alone (its position in
+    /// [`Dataset::select_tasks`]'s set), uniform over its transitions; a single-task view
+    /// samples all of its own.
+    pub fn sample_task(&self, k: u32, rows: usize, n: usize, rng: &mut impl rand::Rng) -> Batch {
+        let Some(set) = self.task_set.as_ref() else {
+            return crate::replay::sample(self, rows, n, rng);
+        };
+        let range = set.by_task[k as usize].clone();
+        let (lo, hi) = (set.cum[range.start], set.cum[range.end]);
+        let starts = (0..rows).map(|_| self.start_at(set, rng.random_range(lo..hi)));
+        crate::replay::sample_at(self, starts, n)
+    }
+
+    /// Per stored task slot, whether any of its transitions is terminal.
+    pub fn terminal_tasks(&self) -> Vec<bool> {
+        let mut any = vec![false; self.meta.tasks.max(1)];
+        let tasks = self.task_of();
+        for (e, w) in self.episode_starts().windows(2).enumerate() {
+            if (w[0]..w[1]).any(|i| self.flags[i as usize] & TERMINATED != 0) {
+                any[tasks[e] as usize] = true;
+            }
+        }
+        any
+    }
+
+    /// Serves each task slot's rewards through its map `(own, shared)`
+    /// ([`RewardRange::map_into`], after any clip): the same map an online run applies
+    /// before it stores a reward. The files are not touched.
+    pub fn map_rewards(&mut self, maps: Vec<Option<(RewardRange, RewardRange)>>) {
+        self.reward_map = maps.iter().any(Option::is_some).then_some(maps);
     }
 
     /// The transition that is the `k`-th of the set's episodes.
@@ -559,13 +595,20 @@ impl Segments for Dataset {
     }
     fn reward(&self, i: usize) -> f32 {
         let r = self.rewards()[i];
-        let range = match self.reward_clip.as_deref() {
-            None => return r as f32,
+        let slot = || self.task_of()[self.episode(i)] as usize;
+        let r = match self.reward_clip.as_deref() {
+            None => r,
             // Single-task data needs no lookup of the episode's task.
-            Some([one]) => one,
-            Some(slots) => &slots[self.task_of()[self.episode(i)] as usize],
+            Some([one]) => r.clamp(one.lo, one.hi),
+            Some(slots) => {
+                let range = &slots[slot()];
+                r.clamp(range.lo, range.hi)
+            }
         };
-        r.clamp(range.lo, range.hi) as f32
+        match self.reward_map.as_deref().and_then(|maps| maps[slot()]) {
+            Some((own, shared)) => own.map_into(&shared, r) as f32,
+            None => r as f32,
+        }
     }
     fn next_obs(&self, i: usize) -> &[f32] {
         self.obs_row(i + self.episode(i) + 1)

@@ -431,7 +431,7 @@ fn a_run_checks_offline_rewards_against_the_task_range() {
         config.agent.actor = MlpShape::residual(8, 2);
         config.agent.critic = MlpShape::residual(8, 2);
         let t = &mut config.train;
-        t.protocol = "offline".into();
+        t.protocol = "offline".parse().unwrap();
         t.offline_data = Some(dir.display().to_string());
         t.clip_rewards = clip;
         (t.total_steps, t.eval_every, t.eval_episodes) = (4, 4, 1);

@@ -14,7 +14,7 @@ pub mod wandb;
 
 use crate::config::Config;
 use crate::env::bridge::BridgeOptions;
-use crate::train::EvalRow;
+use crate::run::metrics::EvalRow;
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
@@ -142,7 +142,7 @@ fn open_wandb(
         (Some(_), Ok(id)) if !id.trim().is_empty() => id.trim().to_string(),
         _ => {
             let id = format!("{:016x}", rand::random::<u64>());
-            crate::run_dir::replace(&id_path, id.as_bytes())?;
+            crate::run::dir::replace(&id_path, id.as_bytes())?;
             id
         }
     };
@@ -195,7 +195,7 @@ mod tests {
             wall_seconds: 13.0,
         };
         let names: Vec<&str> = columns(&row).iter().map(|(c, _)| *c).collect();
-        let header: Vec<&str> = crate::run_dir::CSV_HEADER.split(',').skip(1).collect();
+        let header: Vec<&str> = crate::run::metrics::CSV_HEADER.split(',').skip(1).collect();
         assert_eq!(names, header);
         assert_eq!(columns(&row)[0].1, 0.0, "offline");
         assert_eq!(columns(&row)[12].1, 12.0);

@@ -5,6 +5,8 @@
 
 use rand::Rng;
 
+mod file;
+
 /// One stored transition.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition<'a> {

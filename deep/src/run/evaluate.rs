@@ -1,0 +1,170 @@
+//! Evaluation with the deterministic actor `tanh μ(s)`: `eval_episodes` episodes of every
+//! task of the set, seeded apart from training so evaluating never moves the training
+//! generator. The simulators are started once and kept for the whole run: a set of one
+//! shares its episodes among `eval_envs` simulators of its task, a larger set has one
+//! simulator per task and steps `eval_envs` of them at a time. Episode `e` always has the
+//! same reset seed, so a result does not depend on how many simulators share the work.
+
+use super::metrics::TaskEval;
+use crate::agent::Agent;
+use crate::config::TrainConfig;
+use crate::env::bridge::Render;
+use crate::env::{self, Environment};
+use crate::seeds::eval_seed;
+use crate::task_set::{TaskSet, task_score};
+
+/// The evaluation simulators of a run, each with the task it runs.
+pub(crate) struct Evaluator {
+    sims: Vec<(usize, Box<dyn Environment>)>,
+    episodes: usize,
+    at_once: usize,
+}
+
+impl Evaluator {
+    /// Starts the simulators; with `render`, the first one records (it runs each
+    /// evaluation's first episode of a set of one).
+    pub(crate) fn new(
+        set: &TaskSet,
+        t: &TrainConfig,
+        render: Option<&Render>,
+    ) -> Result<Self, String> {
+        let episodes = t.eval_episodes.max(1);
+        let sims = match set.is_single() {
+            true => {
+                let (name, options) = set.env_of(0);
+                (0..t.eval_envs.min(episodes).max(1))
+                    .map(|k| {
+                        let render = render.filter(|_| k == 0);
+                        Ok((0, env::make_rendering(&name, options, render)?))
+                    })
+                    .collect::<Result<Vec<_>, String>>()?
+            }
+            false => (0..set.len())
+                .map(|k| {
+                    let (name, options) = set.env_of(k);
+                    Ok((k, env::make_with(&name, options)?))
+                })
+                .collect::<Result<Vec<_>, String>>()?,
+        };
+        Ok(Self {
+            sims,
+            episodes,
+            at_once: t.eval_envs.max(1),
+        })
+    }
+
+    /// Records the next evaluation's first episode to `path` ([`Environment::record_next_episode`]).
+    pub(crate) fn record_next_episode(&mut self, path: &std::path::Path) -> Result<(), String> {
+        self.sims[0].1.record_next_episode(path)
+    }
+
+    /// Evaluation `index` of every task; observations are zero-padded to the agent's width
+    /// and only a task's own action dimensions reach its simulator.
+    pub(crate) fn run(
+        &mut self,
+        agent: &Agent,
+        set: &TaskSet,
+        seed: u64,
+        index: usize,
+    ) -> Result<Vec<TaskEval>, String> {
+        let (width, episodes) = (set.agent_spec().obs_dim, self.episodes);
+        let tasks = set.len();
+        let mut returns = vec![vec![0.0; episodes]; tasks];
+        let mut successes = vec![vec![false; episodes]; tasks];
+        let per_chunk = match set.is_single() {
+            true => self.sims.len(),
+            false => self.at_once,
+        };
+        for chunk in self.sims.chunks_mut(per_chunk) {
+            let task_of: Vec<usize> = chunk.iter().map(|(k, _)| *k).collect();
+            // Simulator `i` runs the next episode of its task; slot `task · episodes + e`.
+            let mut handed = vec![0; tasks];
+            let next = |i: usize| {
+                let k = task_of[i];
+                let e = handed[k];
+                handed[k] += 1;
+                (e < episodes).then(|| (k * episodes + e, eval_seed(seed, index, episodes, e)))
+            };
+            let act = |i: usize, obs: &[f32]| {
+                let k = task_of[i];
+                let mut padded = obs.to_vec();
+                padded.resize(width, 0.0);
+                let mut action = agent.act_deterministic(&padded, k as u32);
+                action.truncate(set.spec(k).action_dim);
+                action
+            };
+            let mut envs: Vec<&mut Box<dyn Environment>> =
+                chunk.iter_mut().map(|(_, env)| env).collect();
+            for (slot, ret, success) in lockstep_episodes(&mut envs, next, act)? {
+                returns[slot / episodes][slot % episodes] = ret;
+                successes[slot / episodes][slot % episodes] = success;
+            }
+        }
+        Ok(set
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(k, task)| {
+                let n = episodes as f64;
+                let mean = returns[k].iter().sum::<f64>() / n;
+                let std = (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+                let success = if set.spec(k).reports_success {
+                    successes[k].iter().filter(|s| **s).count() as f64 / n
+                } else {
+                    f64::NAN
+                };
+                TaskEval {
+                    task: task.name.clone(),
+                    mean_return: mean,
+                    return_std: std,
+                    success,
+                    score: task_score(task, mean, if success.is_nan() { 0.0 } else { success }),
+                }
+            })
+            .collect())
+    }
+}
+
+/// Steps `envs` in lockstep — every running one is sent its action before any is read,
+/// so simulators in child processes step at the same time — each running the episodes
+/// `next(k)` hands environment `k` (an episode's slot and reset seed) until it hands none,
+/// acting with `act(k, obs)`. Returns every episode's slot, return and success.
+pub(crate) fn lockstep_episodes(
+    envs: &mut [&mut Box<dyn Environment>],
+    mut next: impl FnMut(usize) -> Option<(usize, u64)>,
+    act: impl Fn(usize, &[f32]) -> Vec<f32>,
+) -> Result<Vec<(usize, f64, bool)>, String> {
+    let mut done = Vec::new();
+    // Per environment: the running episode's slot, return so far and observation.
+    let mut running: Vec<Option<(usize, f64, Vec<f32>)>> = Vec::with_capacity(envs.len());
+    for (k, env) in envs.iter_mut().enumerate() {
+        running.push(match next(k) {
+            Some((slot, reset)) => Some((slot, 0.0, env.reset(reset)?)),
+            None => None,
+        });
+    }
+    while running.iter().any(Option::is_some) {
+        for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
+            if let Some((_, _, obs)) = slot {
+                env.send(&act(k, obs))?;
+            }
+        }
+        for (k, (env, slot)) in envs.iter_mut().zip(running.iter_mut()).enumerate() {
+            let Some((episode, ret, obs)) = slot else {
+                continue;
+            };
+            let s = env.receive()?;
+            *ret += s.reward;
+            if s.terminated || s.truncated {
+                done.push((*episode, *ret, s.success));
+                *slot = match next(k) {
+                    Some((e, reset)) => Some((e, 0.0, env.reset(reset)?)),
+                    None => None,
+                };
+            } else {
+                *obs = s.obs;
+            }
+        }
+    }
+    Ok(done)
+}

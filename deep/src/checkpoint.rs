@@ -2,8 +2,9 @@
 //! target critics, Adam moments, temperatures, the replay buffer, the generator state and
 //! the environment's mid-episode state.
 //!
-//! A checkpoint is a directory: `tensors.bin`, `replay.bin`, `state.json` and
-//! `manifest.json` (each file's size and CRC-32, written last). [`save`] writes it into
+//! A checkpoint is a directory: `tensors.bin`, `state.json`, the replays of a run that
+//! collects (`replay.bin`, …) and `manifest.json` (each file's size and CRC-32, written
+//! last). [`save`] writes it into
 //! `checkpoint.tmp`, fsyncs it, and swaps it in by renames so that at every instant one
 //! complete checkpoint is on disk, as `checkpoint` or, mid-swap, `checkpoint.old`; the
 //! old one is removed only once the new one is in place. `checkpoint.tmp` never counts:
@@ -206,7 +207,9 @@ pub fn verify(dir: &Path, checksums: bool) -> Result<(), String> {
     })?;
     let manifest: Manifest =
         serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    for name in ["tensors.bin", "replay.bin", "state.json"] {
+    // Every run has these; a run that collects also has its replays, which its resume
+    // reads (an offline run has none).
+    for name in ["tensors.bin", "state.json"] {
         if !manifest.contains_key(name) {
             return Err(format!("{}: does not list {name}", path.display()));
         }

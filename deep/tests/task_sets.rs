@@ -36,7 +36,7 @@ fn config(rule: &str, protocol: &str, data: &Path) -> Config {
     t.protocol = protocol.parse().unwrap();
     t.offline_data = Some(data.display().to_string());
     t.offline_ratio = 0.5;
-    t.offline_steps = 60;
+    t.offline_steps = 80;
     t.total_steps = 160;
     t.random_steps = 20;
     t.eval_every = 80;

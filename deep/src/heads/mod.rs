@@ -4,14 +4,23 @@
 //! (from [`crate::losses`]). The rule itself, its name and supports are
 //! [`successrl_tabular::learners::rule::Rule`]: one definition for the tabular and the
 //! deep learners.
+//!
+//! [`Head`] dispatches to one file per rule, as [`successrl_tabular::targets`] does:
+//! `td.rs`, `psplus.rs` (Ps⁺ and Ps⁺ (log)), `hl_gauss.rs`, `c51.rs`, `two_hot.rs` and
+//! `beta_kl.rs`, each holding the rule's readouts, next-state quantity, target and loss;
+//! `readout.rs` holds the readouts they share.
+
+mod beta_kl;
+mod c51;
+mod hl_gauss;
+mod psplus;
+mod readout;
+mod td;
+mod two_hot;
 
 use crate::config::Aggregation;
-use crate::losses::{bce_with_logit, beta_kl, cross_entropy_logits, mse};
-use crate::targets::{
-    beta_target, c51_n_step, hl_gauss_project, psplus_n_step, td_n_step, two_hot,
-};
 use burn::tensor::Tensor;
-use burn::tensor::activation::{log_sigmoid, sigmoid, softmax, softplus};
+pub use readout::beta_params;
 pub use successrl_tabular::learners::rule::{BETA_PARAM_MIN, Ctx, Rule};
 
 /// A batch of `n`-step segments (layout in [`crate::targets`]).
@@ -76,32 +85,24 @@ impl Head {
     /// `P̂(s⁺|s, a)` per row.
     pub fn success(&self, out: Tensor<2>) -> Tensor<1> {
         match self.rule {
-            Rule::PsPlus | Rule::PsPlusLog => sigmoid(column(out)),
-            Rule::BetaKl { .. } => {
-                let (a, b) = beta_params(out);
-                a.clone() / (a + b)
-            }
-            _ => affine(self.value(out), |v| {
-                self.ctx.range.value_to_success(v, self.ctx.gamma)
-            }),
+            Rule::Td => td::success(out, self.ctx),
+            Rule::PsPlus | Rule::PsPlusLog => psplus::success(out),
+            Rule::BetaKl { .. } => beta_kl::success(out),
+            Rule::HlGauss { support, .. } => hl_gauss::success(out, support, self.ctx),
+            Rule::C51 { support } => c51::success(out, support, self.ctx),
+            Rule::TwoHot { support } => two_hot::success(out, support, self.ctx),
         }
     }
 
     /// `V̂(s, a)` per row (Theorem 4.4 inverted for the success critics).
     pub fn value(&self, out: Tensor<2>) -> Tensor<1> {
         match self.rule {
-            Rule::Td => column(out),
-            Rule::PsPlus | Rule::PsPlusLog | Rule::BetaKl { .. } => {
-                affine(self.success(out), |p| {
-                    self.ctx.range.success_to_value(p, self.ctx.gamma)
-                })
-            }
-            Rule::HlGauss { support, .. } => {
-                expectation(out, (0..support.bins).map(|k| support.centre(k)))
-            }
-            Rule::C51 { support } | Rule::TwoHot { support } => {
-                expectation(out, (0..support.atoms).map(|k| support.atom(k)))
-            }
+            Rule::Td => td::value(out),
+            Rule::PsPlus | Rule::PsPlusLog => psplus::value(out, self.ctx),
+            Rule::BetaKl { .. } => beta_kl::value(out, self.ctx),
+            Rule::HlGauss { support, .. } => hl_gauss::value(out, support),
+            Rule::C51 { support } => c51::value(out, support),
+            Rule::TwoHot { support } => two_hot::value(out, support),
         }
     }
 
@@ -109,30 +110,24 @@ impl Head {
     /// Beta mean (β-KL), the value (TD and the categorical rules).
     pub fn actor_readout(&self, out: Tensor<2>) -> Tensor<1> {
         match self.rule {
-            Rule::PsPlus | Rule::BetaKl { .. } => self.success(out),
-            Rule::PsPlusLog => log_sigmoid(column(out)),
-            _ => self.value(out),
+            Rule::PsPlus => psplus::success(out),
+            Rule::PsPlusLog => psplus::log_success(out),
+            Rule::BetaKl { .. } => beta_kl::success(out),
+            Rule::Td | Rule::HlGauss { .. } | Rule::C51 { .. } | Rule::TwoHot { .. } => {
+                self.value(out)
+            }
         }
     }
 
     /// One member's next-state quantity from its outputs at `(s', a')`.
     pub fn next(&self, out: Tensor<2>) -> Next {
         match self.rule {
-            // Two-hot bootstraps from the expected value, as HL-Gauss: it encodes a
-            // scalar TD target (the lossless-binning control of Section 5.4).
-            Rule::Td | Rule::HlGauss { .. } | Rule::TwoHot { .. } => Next::Scalar(self.value(out)),
-            Rule::PsPlus | Rule::PsPlusLog => Next::Scalar(self.success(out)),
-            Rule::C51 { .. } => Next::Probs(softmax(out, 1)),
-            Rule::BetaKl { .. } => {
-                let (a, b) = beta_params(out);
-                let total = a.clone() + b.clone();
-                let mean = a.clone() / total.clone();
-                let var = a * b / (total.clone().square() * total.add_scalar(1.0));
-                Next::Moments {
-                    second: var + mean.clone().square(),
-                    mean,
-                }
-            }
+            Rule::Td => td::next(out),
+            Rule::PsPlus | Rule::PsPlusLog => psplus::next(out),
+            Rule::HlGauss { support, .. } => hl_gauss::next(out, support),
+            Rule::C51 { .. } => c51::next(out),
+            Rule::TwoHot { support } => two_hot::next(out, support),
+            Rule::BetaKl { .. } => beta_kl::next(out),
         }
     }
 
@@ -205,37 +200,18 @@ impl Head {
     /// The rule's target for `segments` bootstrapping from the aggregated `next`.
     pub fn target(&self, seg: &Segments, next: Next) -> Target {
         let Ctx { gamma, range } = self.ctx;
-        let (rewards, mask, terminal) =
-            (seg.rewards.clone(), seg.mask.clone(), seg.terminal.clone());
         match (self.rule, next) {
-            (Rule::Td, Next::Scalar(v)) => {
-                Target::Scalar(td_n_step(rewards, mask, terminal, v, gamma))
-            }
+            (Rule::Td, Next::Scalar(v)) => td::target(seg, v, gamma),
             (Rule::PsPlus | Rule::PsPlusLog, Next::Scalar(p)) => {
-                Target::Scalar(psplus_n_step(rewards, mask, terminal, p, gamma, range))
+                psplus::target(seg, p, gamma, range)
             }
-            (Rule::HlGauss { support, sigma }, Next::Scalar(v)) => Target::Probs(hl_gauss_project(
-                td_n_step(rewards, mask, terminal, v, gamma),
-                support,
-                sigma,
-            )),
-            (Rule::TwoHot { support }, Next::Scalar(v)) => Target::Probs(two_hot(
-                td_n_step(rewards, mask, terminal, v, gamma),
-                support,
-            )),
-            (Rule::C51 { support }, Next::Probs(p)) => {
-                Target::Probs(c51_n_step(rewards, mask, terminal, p, gamma, support))
+            (Rule::HlGauss { support, sigma }, Next::Scalar(v)) => {
+                hl_gauss::target(seg, v, gamma, support, sigma)
             }
+            (Rule::TwoHot { support }, Next::Scalar(v)) => two_hot::target(seg, v, gamma, support),
+            (Rule::C51 { support }, Next::Probs(p)) => c51::target(seg, p, gamma, support),
             (Rule::BetaKl { nu_floor }, Next::Moments { mean, second }) => {
-                // Appendix A.4: β-KL targets are 1-step (checked when the agent is built).
-                let reward = rewards.narrow(1, 0, 1).squeeze_dim::<1>(1);
-                let var = (second - mean.clone().square()).clamp_min(0.0);
-                let t = beta_target(reward, terminal, mean, var, gamma, range, nu_floor);
-                Target::Beta {
-                    at_floor: t.nu.lower_equal_elem(nu_floor).float(),
-                    alpha: t.alpha,
-                    beta: t.beta,
-                }
+                beta_kl::target(seg, mean, second, gamma, range, nu_floor)
             }
             _ => unreachable!("each rule aggregates its own kind of next quantity"),
         }
@@ -244,38 +220,17 @@ impl Head {
     /// Per-row loss of raw outputs against a (constant) target.
     pub fn loss(&self, out: Tensor<2>, target: &Target) -> Tensor<1> {
         match (self.rule, target) {
-            (Rule::Td, Target::Scalar(y)) => mse(column(out), y.clone().detach()),
-            (Rule::PsPlus | Rule::PsPlusLog, Target::Scalar(y)) => {
-                bce_with_logit(column(out), y.clone().detach())
-            }
-            (_, Target::Probs(t)) => cross_entropy_logits(out, t.clone().detach()),
+            (Rule::Td, Target::Scalar(y)) => td::loss(out, y),
+            (Rule::PsPlus | Rule::PsPlusLog, Target::Scalar(y)) => psplus::loss(out, y),
+            (Rule::HlGauss { .. }, Target::Probs(t)) => hl_gauss::loss(out, t),
+            (Rule::C51 { .. }, Target::Probs(t)) => c51::loss(out, t),
+            (Rule::TwoHot { .. }, Target::Probs(t)) => two_hot::loss(out, t),
             (Rule::BetaKl { .. }, Target::Beta { alpha, beta, .. }) => {
-                let (a, b) = beta_params(out);
-                // As the scalar rule: a target with m* ∈ {0, 1} has α* or β* = 0 where
-                // the KL is undefined; clamp it like the online parameters.
-                beta_kl(
-                    alpha.clone().clamp_min(BETA_PARAM_MIN),
-                    beta.clone().clamp_min(BETA_PARAM_MIN),
-                    a,
-                    b,
-                )
+                beta_kl::loss(out, alpha, beta)
             }
             _ => unreachable!("each rule builds its own kind of target"),
         }
     }
-}
-
-/// `(α, β) = max(softplus(x), 1e-3)` per channel (Appendix A.4).
-pub fn beta_params(out: Tensor<2>) -> (Tensor<1>, Tensor<1>) {
-    let p = softplus(out, 1.0).clamp_min(BETA_PARAM_MIN);
-    (
-        p.clone().narrow(1, 0, 1).squeeze_dim::<1>(1),
-        p.narrow(1, 1, 1).squeeze_dim::<1>(1),
-    )
-}
-
-fn column(out: Tensor<2>) -> Tensor<1> {
-    out.narrow(1, 0, 1).squeeze_dim::<1>(1)
 }
 
 /// Per-row mean or minimum of the members' scalars (target values or actor readouts).
@@ -292,20 +247,4 @@ pub fn combine(members: impl Iterator<Item = Tensor<1>>, how: Aggregation) -> Te
         Aggregation::Mean => folded.div_scalar(n as f64),
         Aggregation::Min => folded,
     }
-}
-
-/// Applies the affine scalar map `f` (one of the Theorem 4.4 maps) elementwise, so the
-/// tensor form cannot drift from the scalar definition.
-fn affine(x: Tensor<1>, f: impl Fn(f64) -> f64) -> Tensor<1> {
-    let (at0, at1) = (f(0.0), f(1.0));
-    x.mul_scalar(at1 - at0).add_scalar(at0)
-}
-
-/// `Σ_k softmax(z)_k c_k` per row.
-fn expectation(logits: Tensor<2>, centres: impl Iterator<Item = f64>) -> Tensor<1> {
-    let c = crate::constants::row(centres, &logits.device());
-    let k = c.dims()[1];
-    softmax(logits, 1)
-        .matmul(c.reshape([k, 1]))
-        .squeeze_dim::<1>(1)
 }

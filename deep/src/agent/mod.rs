@@ -1,0 +1,733 @@
+//! The SAC-style agent of Appendix A.2: critics trained by the rule's loss on targets from
+//! Polyak-averaged target critics (mean over the ensemble, entropy not bootstrapped), a
+//! tanh-Gaussian actor ascending the rule's readout at a reparameterised sample, and a
+//! dual temperature per task driving the entropy toward −0.5 per action dimension.
+//! `agent.critic_aggregation = "min"` and `agent.bootstrap_entropy` turn it into SAC's
+//! own update (Haarnoja et al. 2018) for comparisons with other implementations.
+
+mod update;
+
+use crate::actor::Actor;
+use crate::config::AgentConfig;
+use crate::critic::{Critic, TaskEmbedding};
+use crate::env::EnvSpec;
+use crate::heads::{Ctx, Head, Rule, Segments};
+use crate::noise::{normal_tensor, normal_values};
+use crate::params::{Adam, NamedTensor, first_non_finite, load, overwrite, snapshot};
+use crate::replay::Batch;
+use burn::module::{Module, Param};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::Rng;
+use std::borrow::Cow;
+use successrl_tabular::targets::{BinSupport, CategoricalSupport};
+use update::Outputs;
+
+/// The trained critics with the (optional) task embedding they share with the actor.
+#[derive(Module, Debug)]
+pub struct Online {
+    pub critic: Critic,
+    pub embedding: Option<TaskEmbedding>,
+}
+
+/// `log α` per task.
+#[derive(Module, Debug)]
+pub struct Temperature {
+    pub log_alpha: Param<Tensor<1>>,
+}
+
+/// A failed update: a loss or gradient that is not finite, named.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NonFinite {
+    pub rule: &'static str,
+    pub tensor: String,
+}
+
+impl std::fmt::Display for NonFinite {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "rule {}: non-finite {}", self.rule, self.tensor)
+    }
+}
+
+/// Scalars of one update, for the metrics.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    /// Mean `α` over the batch's tasks.
+    pub temperature: f64,
+    /// Batch estimate of the policy entropy `−E log π`.
+    pub entropy: f64,
+    /// Mean `V̂(s, a)` read from the critics at the batch.
+    pub value: f64,
+    pub critic_grad_norm: f64,
+    /// β-KL: share of targets whose ν* sat at the floor (else 0).
+    pub floor_fraction: f64,
+}
+
+/// Everything an agent learns, with its optimisers; or, as a population, everything
+/// `seeds` independent agents learn, each seed's networks a block of one batched network
+/// (population mode: one update trains every seed).
+pub struct Agent {
+    pub head: Head,
+    pub config: AgentConfig,
+    pub actor: Actor,
+    pub online: Online,
+    pub target: Critic,
+    pub temperature: Temperature,
+    pub actor_opt: Adam,
+    pub critic_opt: Adam,
+    pub temperature_opt: Adam,
+    /// Target entropy per task (−0.5 × that task's action dimension).
+    pub target_entropy: Vec<f64>,
+    /// The padded action width every task acts in.
+    pub action_dim: usize,
+    /// Per task, 1 on its own action dimensions and 0 on the padding (`[tasks · A]`);
+    /// `None` when every task uses all `A` dimensions (single-task agents).
+    pub action_masks: Option<Vec<f32>>,
+    /// Independent agents in this one (1 unless built by [`Agent::population`]).
+    pub seeds: usize,
+    /// The plain device (batches, target critic) and its autodiff twin (parameters).
+    pub device: Device,
+    pub train_device: Device,
+    inputs: Inputs,
+    capture: Capture,
+}
+
+/// The value-learning rules a deep agent trains with (`agent.rule`), in the paper's order;
+/// two-hot, the lossless-binning control of Section 5.4, beside the binned rules.
+pub const RULES: [&str; 7] = [
+    "td",
+    "hl-gauss",
+    "c51",
+    "two-hot",
+    "psplus",
+    "psplus-log",
+    "psplus-beta",
+];
+
+/// The rule of `config` on an environment with `spec` (supports from the reward range).
+pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String> {
+    let ctx = Ctx {
+        gamma: config.gamma,
+        range: spec.reward_range,
+    };
+    let [lo, hi] = config.value_support.unwrap_or([
+        ctx.range.lo / (1.0 - ctx.gamma),
+        ctx.range.hi / (1.0 - ctx.gamma),
+    ]);
+    let bad = |e: String| format!("agent.value_support: {e}");
+    let rule = match config.rule.as_str() {
+        "td" => Rule::Td,
+        "psplus" => Rule::PsPlus,
+        "psplus-log" => Rule::PsPlusLog,
+        "hl-gauss" => {
+            let support = BinSupport::new(lo, hi, config.bins).map_err(|e| bad(e.to_string()))?;
+            let sigma = support
+                .sigma(config.hl_gauss_sigma_ratio)
+                .map_err(|e| bad(e.to_string()))?;
+            Rule::HlGauss { support, sigma }
+        }
+        "c51" => Rule::C51 {
+            support: CategoricalSupport::new(lo, hi, config.bins)
+                .map_err(|e| bad(e.to_string()))?,
+        },
+        // The atoms span HL-Gauss's range: the same [lo, hi], `bins` points on it.
+        "two-hot" => Rule::TwoHot {
+            support: CategoricalSupport::new(lo, hi, config.bins)
+                .map_err(|e| bad(e.to_string()))?,
+        },
+        "psplus-beta" => Rule::BetaKl {
+            nu_floor: config.nu_floor,
+        },
+        other => {
+            return Err(format!("unknown rule `{other}` ({})", RULES.join(", ")));
+        }
+    };
+    let head = Head::new(rule, ctx);
+    head.check_aggregation(config.critic_aggregation)?;
+    if config.bootstrap_entropy {
+        head.check_entropy_bootstrap()?;
+    }
+    Ok(head)
+}
+
+impl Agent {
+    /// A fresh agent for `tasks` tasks with the given per-task action dimensions (one task:
+    /// no embedding), all weights drawn from `rng`.
+    pub fn new(
+        config: &AgentConfig,
+        spec: &EnvSpec,
+        task_action_dims: &[usize],
+        device: &Device,
+        rng: &mut impl Rng,
+    ) -> Result<Self, String> {
+        Self::population(
+            config,
+            spec,
+            task_action_dims,
+            device,
+            std::slice::from_mut(rng),
+        )
+    }
+
+    /// A population of `rngs.len()` independent agents, seed `g` initialised from
+    /// `rngs[g]` exactly as [`Agent::new`] would (so seed `g` is the agent a separate run
+    /// with that generator would train), updated together by [`Agent::update_population`].
+    pub fn population<R: Rng>(
+        config: &AgentConfig,
+        spec: &EnvSpec,
+        task_action_dims: &[usize],
+        device: &Device,
+        rngs: &mut [R],
+    ) -> Result<Self, String> {
+        let head = resolve_rule(config, spec)?;
+        let seeds = rngs.len();
+        if seeds == 0 {
+            return Err("a population needs at least one seed".into());
+        }
+        let train_device = device.clone().autodiff();
+        let tasks = task_action_dims.len();
+        let embed = if tasks > 1 {
+            config.task_embedding_dim
+        } else {
+            0
+        };
+        let (obs, act) = (spec.obs_dim + embed, spec.action_dim);
+        let precision = config.matmul_precision.precision()?;
+        let (mut actors, mut critics, mut embeddings) = (vec![], vec![], vec![]);
+        for rng in rngs.iter_mut() {
+            actors.push(Actor::new(
+                obs,
+                act,
+                config.actor,
+                precision,
+                rng,
+                &train_device,
+            ));
+            critics.push(Critic::new(
+                obs + act,
+                head.outputs(),
+                config.critics,
+                config.critic,
+                precision,
+                rng,
+                &train_device,
+            ));
+            if tasks > 1 {
+                embeddings.push(TaskEmbedding::new(tasks, embed, rng, &train_device));
+            }
+        }
+        // One seed keeps its modules as drawn (no copy), so an agent is unchanged.
+        let (actor, critic, embedding) = match seeds {
+            1 => (actors.remove(0), critics.remove(0), embeddings.pop()),
+            _ => (
+                Actor::stack(actors),
+                Critic::stack(critics),
+                (tasks > 1).then(|| TaskEmbedding::stack(embeddings)),
+            ),
+        };
+        if let Some(&d) = task_action_dims.iter().find(|&&d| d == 0 || d > act) {
+            return Err(format!(
+                "a task's action dimension {d} must be in 1..={act} (the padded width)"
+            ));
+        }
+        let action_masks = task_action_dims.iter().any(|&d| d < act).then(|| {
+            task_action_dims
+                .iter()
+                .flat_map(|&d| (0..act).map(move |i| if i < d { 1.0 } else { 0.0 }))
+                .collect()
+        });
+        let log_alpha = config.init_temperature.ln() as f32;
+        let temperature = Temperature {
+            log_alpha: Param::from_data(
+                TensorData::new(vec![log_alpha; seeds * tasks], [seeds * tasks]),
+                &train_device,
+            ),
+        };
+        let adam = Adam::with_eps(config.adam_eps).grouped(seeds);
+        Ok(Self {
+            head,
+            target: critic.valid(),
+            online: Online { critic, embedding },
+            actor,
+            temperature,
+            actor_opt: adam.clone(),
+            critic_opt: adam.clone(),
+            temperature_opt: adam,
+            target_entropy: task_action_dims
+                .iter()
+                .map(|&d| config.target_entropy_per_dim * d as f64)
+                .collect(),
+            action_dim: act,
+            action_masks,
+            seeds,
+            config: config.clone(),
+            device: device.clone(),
+            train_device,
+            inputs: Inputs::default(),
+            capture: Capture::initial(config),
+        })
+    }
+
+    /// Network inputs `[B, obs (+ embedding)]`; the embedding enters the actor detached.
+    fn inputs(&self, obs: Tensor<2>, tasks: &Tensor<1, Int>, trainable: bool) -> Tensor<2> {
+        match &self.online.embedding {
+            None => obs,
+            Some(e) => {
+                let e = e.lookup(tasks.clone());
+                let e = if trainable { e } else { e.inner() };
+                Tensor::cat(vec![obs, e], 1)
+            }
+        }
+    }
+
+    /// Deterministic actions `tanh(μ(s))` `[rows × A]` for observations `[rows × O]` (a
+    /// one-seed agent; a population does not act).
+    pub fn act_deterministic(&self, obs: &[f32], task: u32) -> Vec<f32> {
+        let x = self.observation_tensor(obs, task);
+        let mask = self.task_mask(task);
+        to_vec(self.actor.valid().mode(x, mask.as_ref()))
+    }
+
+    /// A stochastic action for one observation (exploration), noise from `rng` (a
+    /// one-seed agent).
+    pub fn act(&self, obs: &[f32], task: u32, rng: &mut impl Rng) -> Vec<f32> {
+        let x = self.observation_tensor(obs, task);
+        let noise = normal_tensor(1, self.action_dim, rng, &self.device);
+        let mask = self.task_mask(task);
+        to_vec(self.actor.valid().sample(x, noise, mask.as_ref()).action)
+    }
+
+    /// The online critics' success probability `P̂(s⁺|s, a)` at each row of `obs`
+    /// `[rows × O]` and `actions` `[rows × A]` of `task` (a one-seed agent): each member's
+    /// [`Head::success`] (Theorem 4.4 for the value critics), averaged over the ensemble as
+    /// the targets average it (Appendix A.2; for every rule the mean of the members'
+    /// success equals the success readout of their aggregated next-state quantity).
+    /// Padded action dimensions reach the critic as zeros, as in the update.
+    pub fn critic_success(&self, obs: &[f32], actions: &[f32], task: u32) -> Vec<f64> {
+        assert_eq!(self.seeds, 1, "a population of agents has no single critic");
+        let a = self.action_dim;
+        let rows = actions.len() / a;
+        assert_eq!(
+            actions.len(),
+            rows * a,
+            "actions are rows of the action width"
+        );
+        if rows == 0 {
+            return Vec::new();
+        }
+        let x = Tensor::<2>::from_data(
+            TensorData::new(obs.to_vec(), [rows, obs.len() / rows]),
+            &self.device,
+        );
+        let tasks = Tensor::<1, Int>::from_data(
+            TensorData::new(vec![task as i64; rows], [rows]),
+            &self.device,
+        );
+        let x = self.inputs(x, &tasks, false).inner();
+        let mut action =
+            Tensor::<2>::from_data(TensorData::new(actions.to_vec(), [rows, a]), &self.device);
+        if let Some(mask) = self.task_mask(task) {
+            action = action * mask.repeat_dim(0, rows);
+        }
+        let members = self.online.critic.valid().forward(x, action);
+        let n = members.len() as f64;
+        let mean = members
+            .into_iter()
+            .map(|out| self.head.success(out))
+            .reduce(|a, b| a + b)
+            .expect("an ensemble has members")
+            .div_scalar(n);
+        mean.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("float tensors read back as f32")
+            .into_iter()
+            .map(f64::from)
+            .collect()
+    }
+
+    /// `[1, A]`: the action mask of `task`, if the agent has masks.
+    fn task_mask(&self, task: u32) -> Option<Tensor<2>> {
+        let a = self.action_dim;
+        self.action_masks.as_ref().map(|m| {
+            let t = task as usize;
+            Tensor::from_data(
+                TensorData::new(m[t * a..(t + 1) * a].to_vec(), [1, a]),
+                &self.device,
+            )
+        })
+    }
+
+    fn observation_tensor(&self, obs: &[f32], task: u32) -> Tensor<2> {
+        // Training loops act with one-seed agents; a population (so far) only updates.
+        assert_eq!(self.seeds, 1, "a population of agents has no single action");
+        let rows = 1;
+        let x = Tensor::<2>::from_data(
+            TensorData::new(obs.to_vec(), [rows, obs.len()]),
+            &self.device,
+        );
+        let tasks =
+            Tensor::<1, Int>::from_data(TensorData::new(vec![task as i64], [rows]), &self.device);
+        self.inputs(x, &tasks, false).inner()
+    }
+}
+
+fn to_vec(t: Tensor<2>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("float tensors read back as f32")
+}
+
+/// Where an agent is in recording its update as a graph.
+enum Capture {
+    /// Updates run as they are issued (`agent.capture_update = false`, a backend without
+    /// graphs, or a recording that failed).
+    Off,
+    /// Eager updates before recording (`n` done): the first tune the kernels, the later
+    /// ones fill the memory pools with every buffer the update needs (nothing may be
+    /// allocated while recording); see [`crate::capture::UPDATES_BEFORE_RECORDING`].
+    WarmingUp(usize),
+    /// The next update is recorded.
+    Record,
+    /// The recorded update, replayed from now on.
+    Recorded(Box<crate::capture::Recorded<Outputs>>),
+}
+
+impl Capture {
+    fn initial(config: &AgentConfig) -> Self {
+        match config.capture_update {
+            true => Capture::WarmingUp(0),
+            false => Capture::Off,
+        }
+    }
+}
+
+impl Agent {
+    /// Records the update (its inputs already written) as a graph and runs it; on a
+    /// backend without graphs, or a recording that fails (named on stderr once), restores
+    /// the state from before the attempt and goes on without.
+    fn record(&mut self) -> Outputs {
+        let before = self.snapshot();
+        let steps = self.adam_steps();
+        let device = self.device.clone();
+        match crate::capture::record(&device, || self.queue(true)) {
+            Ok((graph, outputs)) => {
+                self.replay(Box::new(crate::capture::Recorded { graph, outputs }))
+            }
+            Err(reason) => {
+                if let Some(reason) = reason {
+                    eprintln!("warning: update graph not recorded, updating without: {reason}");
+                }
+                self.restore(before, steps)
+                    .expect("a snapshot restores into its own agent");
+                self.capture = Capture::Off;
+                self.queue(false)
+            }
+        }
+    }
+
+    /// Runs the recorded update and keeps it for the next one.
+    fn replay(&mut self, recorded: Box<crate::capture::Recorded<Outputs>>) -> Outputs {
+        recorded.replay(&self.device);
+        let outputs = recorded.outputs.clone();
+        self.capture = Capture::Recorded(recorded);
+        outputs
+    }
+}
+
+/// Runs `f` on the module in `slot` by value and puts the result back: a module that only
+/// `f` holds has its parameters updated in their own buffers (a clone still alive would
+/// force a copy), which a recorded update graph needs.
+fn by_value<M, R>(slot: &mut M, f: impl FnOnce(M) -> (M, R)) -> R {
+    // A panic inside `f` would leave `slot` moved out: abort rather than unwind past it.
+    struct AbortOnUnwind;
+    impl Drop for AbortOnUnwind {
+        fn drop(&mut self) {
+            std::process::abort();
+        }
+    }
+    let guard = AbortOnUnwind;
+    // SAFETY: the value read out of `slot` is written back before `slot` is used again;
+    // if `f` unwinds, the guard aborts the process before anything can observe `slot`.
+    let out = unsafe {
+        let (module, out) = f(std::ptr::read(slot));
+        std::ptr::write(slot, module);
+        out
+    };
+    std::mem::forget(guard);
+    out
+}
+
+/// The host-made tensors of an update, written into the same device buffers every step
+/// (a recorded update graph reads them there; see [`crate::params::overwrite`]).
+#[derive(Default)]
+struct Inputs {
+    /// Batch rows of the buffers.
+    rows: usize,
+    obs: Option<Tensor<2>>,
+    action: Option<Tensor<2>>,
+    next_obs: Option<Tensor<2>>,
+    rewards: Option<Tensor<2>>,
+    mask: Option<Tensor<2>>,
+    terminal: Option<Tensor<1>>,
+    task: Option<Tensor<1, Int>>,
+    target_entropy: Option<Tensor<1>>,
+    next_noise: Option<Tensor<2>>,
+    noise: Option<Tensor<2>>,
+    /// Per-row action masks (multitask agents with padded actions only).
+    action_mask: Option<Tensor<2>>,
+}
+
+/// [`Inputs`] as the update reads them.
+struct BatchTensors {
+    obs: Tensor<2>,
+    action: Tensor<2>,
+    next_obs: Tensor<2>,
+    task: Tensor<1, Int>,
+    segments: Segments,
+    target_entropy: Tensor<1>,
+    next_noise: Tensor<2>,
+    noise: Tensor<2>,
+    action_mask: Option<Tensor<2>>,
+}
+
+impl Inputs {
+    fn tensors(&self) -> BatchTensors {
+        fn get<T: Clone>(t: &Option<T>) -> T {
+            t.clone().expect("Agent::feed runs first")
+        }
+        BatchTensors {
+            obs: get(&self.obs),
+            action: get(&self.action),
+            next_obs: get(&self.next_obs),
+            task: get(&self.task),
+            segments: Segments {
+                rewards: get(&self.rewards),
+                mask: get(&self.mask),
+                terminal: get(&self.terminal),
+            },
+            target_entropy: get(&self.target_entropy),
+            next_noise: get(&self.next_noise),
+            noise: get(&self.noise),
+            action_mask: self.action_mask.clone(),
+        }
+    }
+}
+
+impl Agent {
+    /// Writes the update's host-made inputs: the batch, the noise of the two actor samples
+    /// and the rows' target entropies. A population's
+    /// seeds are blocks of rows, their tasks numbered `seed·tasks + task` (the rows of
+    /// the stacked temperatures and embeddings).
+    fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
+        let dev = self.device.clone();
+        let tasks = self.target_entropy.len() as u32;
+        for (g, b) in batches.iter().enumerate() {
+            assert_eq!(b.rows, batches[0].rows, "the seeds' batches share a size");
+            if let Some(t) = b.task.iter().find(|&&t| t >= tasks) {
+                panic!("batch of seed {g}: task {t} out of range (the agent has {tasks} tasks)");
+            }
+        }
+        let batch = joined(batches, tasks);
+        let rows = batch.rows;
+        // A recorded graph reads buffers of the shapes it was recorded with: a batch of
+        // another size makes new buffers, so the update warms up and records again.
+        if self.inputs.rows != rows && !matches!(self.capture, Capture::Off) {
+            self.capture = Capture::initial(&self.config);
+        }
+        self.inputs.rows = rows;
+        let i = &mut self.inputs;
+        let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
+        overwrite(&mut i.obs, mat(&batch.obs), &dev);
+        overwrite(&mut i.action, mat(&batch.action), &dev);
+        overwrite(&mut i.next_obs, mat(&batch.next_obs), &dev);
+        overwrite(&mut i.rewards, mat(&batch.rewards), &dev);
+        overwrite(&mut i.mask, mat(&batch.mask), &dev);
+        overwrite(
+            &mut i.terminal,
+            TensorData::new(batch.terminal.clone(), [rows]),
+            &dev,
+        );
+        let task: Vec<i64> = batch.task.iter().map(|&t| t as i64).collect();
+        overwrite(&mut i.task, TensorData::new(task, [rows]), &dev);
+        let entropy: Vec<f32> = batch
+            .task
+            .iter()
+            .map(|&t| self.target_entropy[(t % tasks) as usize] as f32)
+            .collect();
+        overwrite(
+            &mut i.target_entropy,
+            TensorData::new(entropy, [rows]),
+            &dev,
+        );
+        if let Some(masks) = &self.action_masks {
+            let a = self.action_dim;
+            let per_row: Vec<f32> = batch
+                .task
+                .iter()
+                .flat_map(|&t| {
+                    let t = (t % tasks) as usize;
+                    masks[t * a..(t + 1) * a].iter().copied()
+                })
+                .collect();
+            overwrite(
+                &mut i.action_mask,
+                TensorData::new(per_row, [rows, a]),
+                &dev,
+            );
+        }
+        // Drawn in the order the update uses them: next-state actions, then the actor's,
+        // each seed from its own generator.
+        let (per_seed, a) = (rows / self.seeds, self.action_dim);
+        let (mut next_noise, mut noise) = (Vec::new(), Vec::new());
+        for rng in rngs.iter_mut() {
+            next_noise.extend(normal_values(per_seed * a, rng));
+            noise.extend(normal_values(per_seed * a, rng));
+        }
+        overwrite(
+            &mut i.next_noise,
+            TensorData::new(next_noise, [rows, a]),
+            &dev,
+        );
+        overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
+    }
+}
+
+/// Per-seed means `[G]` of rows `[G·B]` (seed `g` the `g`-th block); one seed: the mean.
+fn seed_means(rows: Tensor<1>, seeds: usize) -> Tensor<1> {
+    match seeds {
+        1 => rows.mean(),
+        g => {
+            let n = rows.dims()[0];
+            rows.reshape([g, n / g]).mean_dim(1).reshape([g])
+        }
+    }
+}
+
+/// The population's objective: the sum of the seeds' losses `[G]` (one seed: its loss).
+fn total(per_seed: Tensor<1>) -> Tensor<1> {
+    match per_seed.dims()[0] {
+        1 => per_seed,
+        _ => per_seed.sum(),
+    }
+}
+
+/// The seeds' batches as one (`tasks` tasks per seed): one seed's batch as it is; several
+/// seeds' rows in one batch, tasks renumbered.
+fn joined(batches: &[Batch], tasks: u32) -> Cow<'_, Batch> {
+    match batches {
+        [one] => Cow::Borrowed(one),
+        _ => Cow::Owned(
+            batches
+                .iter()
+                .enumerate()
+                .map(|(g, b)| {
+                    let mut b = b.clone();
+                    b.task.iter_mut().for_each(|t| *t += g as u32 * tasks);
+                    b
+                })
+                .reduce(Batch::concat)
+                .expect("a population has seeds"),
+        ),
+    }
+}
+
+/// The parts of an agent a checkpoint holds, by prefix.
+const PARTS: [&str; 7] = [
+    "actor",
+    "online",
+    "target",
+    "temperature",
+    "adam.actor",
+    "adam.critic",
+    "adam.temperature",
+];
+
+impl Agent {
+    /// Every learned tensor (`part/path`): networks, target critics, temperatures and
+    /// Adam moments.
+    pub fn snapshot(&self) -> Vec<NamedTensor> {
+        let parts = [
+            snapshot(&self.actor),
+            snapshot(&self.online),
+            snapshot(&self.target),
+            snapshot(&self.temperature),
+            self.actor_opt.snapshot(),
+            self.critic_opt.snapshot(),
+            self.temperature_opt.snapshot(),
+        ];
+        PARTS
+            .iter()
+            .zip(parts)
+            .flat_map(|(prefix, tensors)| {
+                tensors.into_iter().map(move |mut t| {
+                    t.path = format!("{prefix}/{}", t.path);
+                    t
+                })
+            })
+            .collect()
+    }
+
+    /// `part/path` of the first parameter holding a NaN or an infinity, if any.
+    pub fn first_non_finite_parameter(&self) -> Option<String> {
+        let parts = [
+            ("actor", first_non_finite(&self.actor)),
+            ("online", first_non_finite(&self.online)),
+            ("target", first_non_finite(&self.target)),
+            ("temperature", first_non_finite(&self.temperature)),
+        ];
+        parts
+            .into_iter()
+            .find_map(|(part, path)| path.map(|p| format!("{part}/{p}")))
+    }
+
+    /// Adam step counts (actor, critic, temperature).
+    pub fn adam_steps(&self) -> [u64; 3] {
+        [
+            self.actor_opt.steps,
+            self.critic_opt.steps,
+            self.temperature_opt.steps,
+        ]
+    }
+
+    /// Loads a [`Agent::snapshot`] into an agent built from the same config.
+    pub fn restore(
+        &mut self,
+        tensors: Vec<NamedTensor>,
+        adam_steps: [u64; 3],
+    ) -> Result<(), String> {
+        let mut parts: Vec<Vec<NamedTensor>> = vec![Vec::new(); PARTS.len()];
+        for mut t in tensors {
+            let (prefix, rest) = t
+                .path
+                .split_once('/')
+                .ok_or_else(|| format!("checkpoint tensor `{}` has no part prefix", t.path))?;
+            let i = PARTS
+                .iter()
+                .position(|p| *p == prefix)
+                .ok_or_else(|| format!("checkpoint tensor `{}`: unknown part", t.path))?;
+            t.path = rest.to_string();
+            parts[i].push(t);
+        }
+        // New parameter buffers: a recorded graph would update the old ones.
+        self.capture = Capture::initial(&self.config);
+        let named = |i: usize, e: String| format!("{}: {e}", PARTS[i]);
+        self.actor = load(self.actor.clone(), &parts[0]).map_err(|e| named(0, e))?;
+        self.online = load(self.online.clone(), &parts[1]).map_err(|e| named(1, e))?;
+        self.target = load(self.target.clone(), &parts[2]).map_err(|e| named(2, e))?;
+        self.temperature = load(self.temperature.clone(), &parts[3]).map_err(|e| named(3, e))?;
+        let dev = self.device.clone();
+        self.actor_opt
+            .restore(adam_steps[0], &parts[4], &dev)
+            .map_err(|e| named(4, e))?;
+        self.critic_opt
+            .restore(adam_steps[1], &parts[5], &dev)
+            .map_err(|e| named(5, e))?;
+        self.temperature_opt
+            .restore(adam_steps[2], &parts[6], &dev)
+            .map_err(|e| named(6, e))?;
+        Ok(())
+    }
+}

@@ -12,8 +12,8 @@
 //! 4. target critics: Polyak averaging toward the online ones.
 
 use super::BatchTensors;
+use super::graph::{Capture, by_value};
 use super::{Agent, NonFinite, UpdateStats};
-use super::{Capture, by_value};
 use super::{seed_means, total};
 use crate::heads::{Head, Next, Target, combine};
 use crate::params::{GradSquares, gradient_square_sum, polyak};

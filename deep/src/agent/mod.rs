@@ -6,19 +6,21 @@
 //! own update (Haarnoja et al. 2018) for comparisons with other implementations.
 
 mod graph;
+mod inputs;
 mod update;
 
 use crate::actor::Actor;
 use crate::config::AgentConfig;
 use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
-use crate::heads::{Ctx, Head, Rule, Segments};
-use crate::noise::{normal_tensor, normal_values};
-use crate::params::{Adam, NamedTensor, first_non_finite, load, overwrite, snapshot};
+use crate::heads::{Ctx, Head, Rule};
+use crate::noise::normal_tensor;
+use crate::params::{Adam, NamedTensor, first_non_finite, load, snapshot};
 use crate::replay::Batch;
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use graph::Capture;
+use inputs::Inputs;
 use rand::Rng;
 use std::borrow::Cow;
 use successrl_tabular::targets::{BinSupport, CategoricalSupport};
@@ -379,141 +381,6 @@ fn to_vec(t: Tensor<2>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .expect("float tensors read back as f32")
-}
-
-/// The host-made tensors of an update, written into the same device buffers every step
-/// (a recorded update graph reads them there; see [`crate::params::overwrite`]).
-#[derive(Default)]
-struct Inputs {
-    /// Batch rows of the buffers.
-    rows: usize,
-    obs: Option<Tensor<2>>,
-    action: Option<Tensor<2>>,
-    next_obs: Option<Tensor<2>>,
-    rewards: Option<Tensor<2>>,
-    mask: Option<Tensor<2>>,
-    terminal: Option<Tensor<1>>,
-    task: Option<Tensor<1, Int>>,
-    target_entropy: Option<Tensor<1>>,
-    next_noise: Option<Tensor<2>>,
-    noise: Option<Tensor<2>>,
-    /// Per-row action masks (multitask agents with padded actions only).
-    action_mask: Option<Tensor<2>>,
-}
-
-/// [`Inputs`] as the update reads them.
-struct BatchTensors {
-    obs: Tensor<2>,
-    action: Tensor<2>,
-    next_obs: Tensor<2>,
-    task: Tensor<1, Int>,
-    segments: Segments,
-    target_entropy: Tensor<1>,
-    next_noise: Tensor<2>,
-    noise: Tensor<2>,
-    action_mask: Option<Tensor<2>>,
-}
-
-impl Inputs {
-    fn tensors(&self) -> BatchTensors {
-        fn get<T: Clone>(t: &Option<T>) -> T {
-            t.clone().expect("Agent::feed runs first")
-        }
-        BatchTensors {
-            obs: get(&self.obs),
-            action: get(&self.action),
-            next_obs: get(&self.next_obs),
-            task: get(&self.task),
-            segments: Segments {
-                rewards: get(&self.rewards),
-                mask: get(&self.mask),
-                terminal: get(&self.terminal),
-            },
-            target_entropy: get(&self.target_entropy),
-            next_noise: get(&self.next_noise),
-            noise: get(&self.noise),
-            action_mask: self.action_mask.clone(),
-        }
-    }
-}
-
-impl Agent {
-    /// Writes the update's host-made inputs: the batch, the noise of the two actor samples
-    /// and the rows' target entropies. A population's
-    /// seeds are blocks of rows, their tasks numbered `seed·tasks + task` (the rows of
-    /// the stacked temperatures and embeddings).
-    fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
-        let dev = self.device.clone();
-        let tasks = self.target_entropy.len() as u32;
-        for (g, b) in batches.iter().enumerate() {
-            assert_eq!(b.rows, batches[0].rows, "the seeds' batches share a size");
-            if let Some(t) = b.task.iter().find(|&&t| t >= tasks) {
-                panic!("batch of seed {g}: task {t} out of range (the agent has {tasks} tasks)");
-            }
-        }
-        let batch = joined(batches, tasks);
-        let rows = batch.rows;
-        // A recorded graph reads buffers of the shapes it was recorded with: a batch of
-        // another size makes new buffers, so the update warms up and records again.
-        if self.inputs.rows != rows && !matches!(self.capture, Capture::Off) {
-            self.capture = Capture::initial(&self.config);
-        }
-        self.inputs.rows = rows;
-        let i = &mut self.inputs;
-        let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
-        overwrite(&mut i.obs, mat(&batch.obs), &dev);
-        overwrite(&mut i.action, mat(&batch.action), &dev);
-        overwrite(&mut i.next_obs, mat(&batch.next_obs), &dev);
-        overwrite(&mut i.rewards, mat(&batch.rewards), &dev);
-        overwrite(&mut i.mask, mat(&batch.mask), &dev);
-        overwrite(
-            &mut i.terminal,
-            TensorData::new(batch.terminal.clone(), [rows]),
-            &dev,
-        );
-        let task: Vec<i64> = batch.task.iter().map(|&t| t as i64).collect();
-        overwrite(&mut i.task, TensorData::new(task, [rows]), &dev);
-        let entropy: Vec<f32> = batch
-            .task
-            .iter()
-            .map(|&t| self.target_entropy[(t % tasks) as usize] as f32)
-            .collect();
-        overwrite(
-            &mut i.target_entropy,
-            TensorData::new(entropy, [rows]),
-            &dev,
-        );
-        if let Some(masks) = &self.action_masks {
-            let a = self.action_dim;
-            let per_row: Vec<f32> = batch
-                .task
-                .iter()
-                .flat_map(|&t| {
-                    let t = (t % tasks) as usize;
-                    masks[t * a..(t + 1) * a].iter().copied()
-                })
-                .collect();
-            overwrite(
-                &mut i.action_mask,
-                TensorData::new(per_row, [rows, a]),
-                &dev,
-            );
-        }
-        // Drawn in the order the update uses them: next-state actions, then the actor's,
-        // each seed from its own generator.
-        let (per_seed, a) = (rows / self.seeds, self.action_dim);
-        let (mut next_noise, mut noise) = (Vec::new(), Vec::new());
-        for rng in rngs.iter_mut() {
-            next_noise.extend(normal_values(per_seed * a, rng));
-            noise.extend(normal_values(per_seed * a, rng));
-        }
-        overwrite(
-            &mut i.next_noise,
-            TensorData::new(next_noise, [rows, a]),
-            &dev,
-        );
-        overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
-    }
 }
 
 /// Per-seed means `[G]` of rows `[G·B]` (seed `g` the `g`-th block); one seed: the mean.

@@ -11,8 +11,8 @@
 //! 3. temperature: the dual step on `α (H − H̄)` per task;
 //! 4. target critics: Polyak averaging toward the online ones.
 
-use super::BatchTensors;
 use super::graph::{Capture, by_value};
+use super::inputs::BatchTensors;
 use super::{Agent, NonFinite, UpdateStats};
 use super::{seed_means, total};
 use crate::heads::{Head, Next, Target, combine};

@@ -3,7 +3,7 @@
 
 use super::Agent;
 use super::graph::Capture;
-use super::joined;
+use super::population::joined;
 use crate::heads::Segments;
 use crate::noise::normal_values;
 use crate::params::overwrite;

@@ -7,6 +7,7 @@
 
 mod graph;
 mod inputs;
+mod population;
 mod update;
 
 use crate::actor::Actor;
@@ -16,13 +17,11 @@ use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule};
 use crate::noise::normal_tensor;
 use crate::params::{Adam, NamedTensor, first_non_finite, load, snapshot};
-use crate::replay::Batch;
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use graph::Capture;
 use inputs::Inputs;
 use rand::Rng;
-use std::borrow::Cow;
 use successrl_tabular::targets::{BinSupport, CategoricalSupport};
 
 /// The trained critics with the (optional) task embedding they share with the actor.
@@ -381,45 +380,6 @@ fn to_vec(t: Tensor<2>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .expect("float tensors read back as f32")
-}
-
-/// Per-seed means `[G]` of rows `[G·B]` (seed `g` the `g`-th block); one seed: the mean.
-fn seed_means(rows: Tensor<1>, seeds: usize) -> Tensor<1> {
-    match seeds {
-        1 => rows.mean(),
-        g => {
-            let n = rows.dims()[0];
-            rows.reshape([g, n / g]).mean_dim(1).reshape([g])
-        }
-    }
-}
-
-/// The population's objective: the sum of the seeds' losses `[G]` (one seed: its loss).
-fn total(per_seed: Tensor<1>) -> Tensor<1> {
-    match per_seed.dims()[0] {
-        1 => per_seed,
-        _ => per_seed.sum(),
-    }
-}
-
-/// The seeds' batches as one (`tasks` tasks per seed): one seed's batch as it is; several
-/// seeds' rows in one batch, tasks renumbered.
-fn joined(batches: &[Batch], tasks: u32) -> Cow<'_, Batch> {
-    match batches {
-        [one] => Cow::Borrowed(one),
-        _ => Cow::Owned(
-            batches
-                .iter()
-                .enumerate()
-                .map(|(g, b)| {
-                    let mut b = b.clone();
-                    b.task.iter_mut().for_each(|t| *t += g as u32 * tasks);
-                    b
-                })
-                .reduce(Batch::concat)
-                .expect("a population has seeds"),
-        ),
-    }
 }
 
 /// The parts of an agent a checkpoint holds, by prefix.

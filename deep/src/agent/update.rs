@@ -13,8 +13,8 @@
 
 use super::graph::{Capture, by_value};
 use super::inputs::BatchTensors;
+use super::population::{seed_means, total};
 use super::{Agent, NonFinite, UpdateStats};
-use super::{seed_means, total};
 use crate::heads::{Head, Next, Target, combine};
 use crate::params::{GradSquares, gradient_square_sum, polyak};
 use crate::replay::Batch;

@@ -3,8 +3,9 @@
 //! (burn 0.22 keeps the backend in the [`burn::tensor::Device`]).
 //!
 //! Architecture, top down: [`train`] is the training loop (read it first); [`agent`] the
-//! update of Appendix A.2; [`heads`] each rule as a critic head over [`targets`] and
-//! [`losses`], the tensor forms of the shared scalar rules in
+//! update of Appendix A.2 (its steps in order in `agent/update.rs`); [`heads`] each rule
+//! as a critic head, one file per rule, over [`targets`] and [`losses`], the tensor
+//! forms of the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them); [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the LayerNorm composed
 //! or as fused CUDA kernels); [`params`] Adam, Polyak

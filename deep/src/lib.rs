@@ -6,8 +6,9 @@
 //! task is a set of one), top to bottom; the parts it calls are the modules of [`run`]
 //! (the protocol's phases and batch sources, acting in the simulators, evaluation and the
 //! measurements after it, the run directory's lifecycle). Then [`agent`], the update of
-//! Appendix A.2, and [`heads`], each rule as a critic head over [`targets`] and
-//! [`losses`], the tensor forms of the shared scalar rules in
+//! Appendix A.2 (its steps in order in `agent/update.rs`), and [`heads`], each rule as a
+//! critic head, one file per rule, over [`targets`] and [`losses`], the tensor forms of
+//! the shared scalar rules in
 //! [`successrl_tabular::targets`] and [`successrl_tabular::losses`] (tested row by row
 //! against them).
 //!

@@ -116,7 +116,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
         )));
     }
     let mut config = Config::preset(&args.preset).map_err(CliError)?;
-    config.agent.rule = args.rule.clone();
+    config.agent.rule = args.rule.parse().map_err(CliError)?;
     let a = &mut config.agent;
     if let Some(b) = args.batch {
         a.batch_size = b;
@@ -396,7 +396,7 @@ fn synthetic(spec: &EnvSpec, n: usize, rng: &mut impl Rng) -> Replay {
 
 fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, CliError> {
     let a = &config.agent;
-    if !["td", "psplus", "psplus-log", "hl-gauss", "c51"].contains(&a.rule.as_str()) {
+    if !["td", "psplus", "psplus-log", "hl-gauss", "c51"].contains(&a.rule.name()) {
         return Err(CliError::new(format!(
             "benches/update_torch.py has no {} head (td, psplus, psplus-log, hl-gauss, c51)",
             a.rule
@@ -405,7 +405,7 @@ fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, 
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/update_torch.py");
     let s = |x: usize| x.to_string();
     let flags = [
-        ("--rule", a.rule.clone()),
+        ("--rule", a.rule.to_string()),
         ("--batch", s(a.batch_size)),
         ("--width", s(a.critic.width)),
         ("--depth", s(a.critic.depth)),

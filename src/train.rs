@@ -368,10 +368,10 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
     let mut config = with_layer(base, args)?;
     let rule = match (&args.rule, &stored) {
         (Some(rule), _) => rule.clone(),
-        (None, Some(run)) => run.config.agent.rule.clone(),
+        (None, Some(run)) => run.config.agent.rule.to_string(),
         (None, None) => unreachable!("clap requires --rule without --resume"),
     };
-    config.agent.rule = rule.clone();
+    config.agent.rule = rule.parse().map_err(CliError)?;
     let seed = match (args.seed, &stored) {
         (Some(seed), Some(run)) if seed != run.seed => {
             return Err(CliError::new(format!(
@@ -423,7 +423,7 @@ pub fn compose(args: &TrainArgs) -> Result<Composed, CliError> {
     if let (Some(run), Some(preset)) = (&stored, &args.preset) {
         // The preset is not the base of a resumed run; it only has to agree with it.
         let mut fresh = with_layer(Config::preset(preset).map_err(CliError)?, args)?;
-        fresh.agent.rule = rule.clone();
+        fresh.agent.rule = config.agent.rule;
         fresh.agent.gamma = config.agent.gamma;
         fresh.agent.matmul_precision = fresh.agent.matmul_precision.resolved(&args.backend);
         if let Some((key, v, ours)) = fresh

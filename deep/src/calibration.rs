@@ -697,7 +697,7 @@ mod tests {
         let actions: Vec<f32> = (0..rows).map(|_| rng.random_range(-1.0..1.0)).collect();
         for rule in crate::agent::RULES {
             let mut cfg = crate::config::Config::preset("pendulum").unwrap();
-            cfg.agent.rule = rule.into();
+            cfg.agent.rule = rule.parse().unwrap();
             cfg.agent.critics = 2;
             cfg.agent.bins = 11;
             cfg.agent.n_step = 1;

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields)]
 pub struct AgentConfig {
     /// `td`, `hl-gauss`, `c51`, `two-hot`, `psplus`, `psplus-log` or `psplus-beta`.
-    pub rule: String,
+    pub rule: RuleName,
     /// Discount γ.
     pub gamma: f64,
     /// `n` of the `n`-step targets (β-KL: 1, Appendix A.4).
@@ -112,10 +112,32 @@ pub enum TaskSampling {
     Stratified,
 }
 
+/// `agent.rule`: the value-learning rule, by name (its supports and constants are
+/// resolved against the task when the agent is built: [`crate::agent::resolve_rule`]).
+/// In the paper's order; two-hot, the lossless-binning control of Section 5.4, beside the
+/// binned rules.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", try_from = "String")]
+pub enum RuleName {
+    Td,
+    HlGauss,
+    C51,
+    TwoHot,
+    #[serde(rename = "psplus")]
+    PsPlus,
+    #[serde(rename = "psplus-log")]
+    PsPlusLog,
+    #[serde(rename = "psplus-beta")]
+    PsPlusBeta,
+}
+
 /// A choice key's values, its name and the one-line error for any other value.
 macro_rules! choice {
     ($ty:ty, $key:literal, [$($variant:ident = $name:literal),+]) => {
         impl $ty {
+            /// Every value as the config spells it, in order.
+            pub const NAMES: &[&str] = &[$($name),+];
+
             /// The value as the config spells it.
             pub fn name(self) -> &'static str {
                 match self { $(Self::$variant => $name),+ }
@@ -153,6 +175,7 @@ macro_rules! choice {
     };
 }
 
+choice!(RuleName, "agent.rule", [Td = "td", HlGauss = "hl-gauss", C51 = "c51", TwoHot = "two-hot", PsPlus = "psplus", PsPlusLog = "psplus-log", PsPlusBeta = "psplus-beta"]);
 choice!(Protocol, "train.protocol", [Online = "online", Rlpd = "rlpd", OfflineOnline = "offline-online", Offline = "offline"]);
 choice!(TaskSampling, "train.task_sampling", [Uniform = "uniform", Stratified = "stratified"]);
 
@@ -571,7 +594,7 @@ fn memory_estimate(c: &Config, obs_dim: usize, action_dim: usize) -> Option<u128
             w.checked_mul(hidden)?.checked_add(outputs as u128)?,
         ))
     };
-    let critic_out = match a.rule.as_str() {
+    let critic_out = match a.rule.name() {
         "hl-gauss" | "c51" | "two-hot" => a.bins,
         _ => 2,
     };
@@ -731,6 +754,27 @@ pub fn merge(base: &mut toml::Table, over: toml::Table) {
 
 #[cfg(test)]
 mod tests {
+    /// The CLI's `--rule` values are the config's.
+    #[test]
+    fn the_rule_names_are_the_agents_rules() {
+        assert_eq!(RuleName::NAMES, crate::agent::RULES);
+        for name in RuleName::NAMES {
+            let rule: RuleName = name.parse().unwrap();
+            assert_eq!(rule.name(), *name);
+            let text = toml::to_string(&Config {
+                agent: AgentConfig {
+                    rule,
+                    ..Config::preset("pendulum").unwrap().agent
+                },
+                ..Config::preset("pendulum").unwrap()
+            })
+            .unwrap();
+            assert!(text.contains(&format!("rule = \"{name}\"")), "{text}");
+        }
+        let e = "sarsa".parse::<RuleName>().unwrap_err();
+        assert!(e.contains("`sarsa`") && e.contains("psplus-beta"), "{e}");
+    }
+
     use super::*;
 
     /// The presets carry the paper's Tables 1–3 and the shared settings of Appendix A.3.

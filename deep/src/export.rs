@@ -129,7 +129,7 @@ pub fn actor_safetensors(agent: &Agent, env: &str, step: usize) -> Result<Vec<u8
         ("format", "successrl-actor/1".to_string()),
         ("env", env.into()),
         ("step", step.to_string()),
-        ("rule", agent.config.rule.clone()),
+        ("rule", agent.config.rule.to_string()),
         ("obs_dim", (inputs - embed).to_string()),
         ("action_dim", a.to_string()),
         ("width", agent.config.actor.width.to_string()),

@@ -17,7 +17,7 @@ use successrl_deep::replay::{Replay, Transition};
 
 fn small_config(rule: &str) -> Config {
     let mut c = Config::preset("pendulum").unwrap();
-    c.agent.rule = rule.into();
+    c.agent.rule = rule.parse().unwrap();
     c.agent.batch_size = 32;
     c.agent.actor = MlpShape::residual(16, 3);
     c.agent.critic = MlpShape::residual(16, 3);
@@ -404,7 +404,7 @@ fn two_hot_reads_out_the_expected_atom() {
     let spec = Pendulum::new().spec().clone();
     let config = small_config("two-hot");
     let mut hl = config.clone();
-    hl.agent.rule = "hl-gauss".into();
+    hl.agent.rule = "hl-gauss".parse().unwrap();
     let (lo, hi) = match resolve_rule(&hl.agent, &spec).unwrap().rule {
         Rule::HlGauss { support, .. } => (support.lo, support.hi),
         other => panic!("{other:?}"),

@@ -67,7 +67,7 @@ fn one_agent_trains_on_four_tasks_and_scores_them_like_tdmpc2() {
     write_dataset(&data);
     let mut c = config(&data);
     for rule in ["psplus", "c51"] {
-        c.agent.rule = rule.into();
+        c.agent.rule = rule.parse().unwrap();
         let out = tmp.path().join(rule);
         let summary = run_tasks(&spec(c.clone(), &out, None), false, &mut |_| {}).unwrap();
         assert_eq!(summary.steps, 120);

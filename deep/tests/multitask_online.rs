@@ -19,7 +19,7 @@ const SET: &str = "pendulum-r0.01,pendulum-r100";
 
 fn config(rule: &str) -> Config {
     let mut c = Config::preset("pendulum").unwrap();
-    c.agent.rule = rule.into();
+    c.agent.rule = rule.parse().unwrap();
     c.agent.batch_size = 32;
     let t = &mut c.train;
     t.total_steps = 240;

@@ -29,7 +29,7 @@ fn write_data(dir: &Path) {
 
 fn config(rule: &str, protocol: &str, data: &Path) -> Config {
     let mut c = Config::preset("pendulum").unwrap();
-    c.agent.rule = rule.into();
+    c.agent.rule = rule.parse().unwrap();
     c.agent.batch_size = 32;
     c.log.tensorboard = false;
     let t = &mut c.train;

@@ -15,7 +15,7 @@ use successrl_deep::train::{RunSpec, run};
 
 fn spec(rule: &str, steps: usize, out: &Path) -> RunSpec {
     let mut config = Config::preset("pendulum").unwrap();
-    config.agent.rule = rule.into();
+    config.agent.rule = rule.parse().unwrap();
     config.agent.batch_size = 32;
     config.agent.actor = MlpShape::residual(16, 3);
     config.agent.critic = MlpShape::residual(16, 3);
@@ -268,7 +268,7 @@ fn td_and_psplus_learn_pendulum() {
     for rule in ["td", "psplus"] {
         let dir = tempfile::tempdir().unwrap();
         let mut config = Config::preset("pendulum").unwrap();
-        config.agent.rule = rule.into();
+        config.agent.rule = rule.parse().unwrap();
         config.train.total_steps = 8000;
         config.train.eval_every = 8000;
         config.train.checkpoint_every = 8000;

@@ -13,7 +13,7 @@ use successrl_deep::train::{RunSpec, run};
 
 fn spec(env: &str, steps: usize, out: &Path) -> RunSpec {
     let mut config = Config::preset("pendulum").unwrap();
-    config.agent.rule = "psplus".into();
+    config.agent.rule = "psplus".parse().unwrap();
     config.agent.batch_size = 16;
     let small = MlpShape::residual(16, 3);
     (config.agent.actor, config.agent.critic) = (small, small);

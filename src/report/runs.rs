@@ -113,7 +113,7 @@ impl Agent {
     /// The agent of a run made outside a sweep, from its config (rule, bins, ν floor).
     pub fn of(config: &Config) -> Result<Self, String> {
         let a = &config.agent;
-        let (rank, label) = match a.rule.as_str() {
+        let (rank, label) = match a.rule.name() {
             "td" => (0, "TD".to_string()),
             "hl-gauss" => (1, format!("HL-Gauss ({} bins)", a.bins)),
             "c51" => (2, format!("Distributional ({} bins)", a.bins)),
@@ -133,7 +133,7 @@ impl Agent {
 
     fn new(order: usize, label: String, config: &Config) -> Self {
         let a = &config.agent;
-        let binned = matches!(a.rule.as_str(), "hl-gauss" | "c51" | "two-hot");
+        let binned = matches!(a.rule.name(), "hl-gauss" | "c51" | "two-hot");
         Self {
             order,
             bins: if binned { a.bins } else { 0 },
@@ -144,7 +144,7 @@ impl Agent {
             },
             variant: String::new(),
             label,
-            rule: a.rule.clone(),
+            rule: a.rule.to_string(),
         }
     }
 

@@ -18,7 +18,7 @@ mod state;
 mod update;
 
 use crate::actor::Actor;
-use crate::config::AgentConfig;
+use crate::config::{AgentConfig, RuleName};
 use crate::critic::{Critic, TaskEmbedding};
 use crate::env::EnvSpec;
 use crate::heads::{Ctx, Head, Rule};
@@ -104,6 +104,7 @@ pub struct Agent {
 
 /// The value-learning rules a deep agent trains with (`agent.rule`), in the paper's order;
 /// two-hot, the lossless-binning control of Section 5.4, beside the binned rules.
+/// (`RuleName::NAMES` as an array, for clap's value parser; a test keeps them equal.)
 pub const RULES: [&str; 7] = [
     "td",
     "hl-gauss",
@@ -125,32 +126,29 @@ pub fn resolve_rule(config: &AgentConfig, spec: &EnvSpec) -> Result<Head, String
         ctx.range.hi / (1.0 - ctx.gamma),
     ]);
     let bad = |e: String| format!("agent.value_support: {e}");
-    let rule = match config.rule.as_str() {
-        "td" => Rule::Td,
-        "psplus" => Rule::PsPlus,
-        "psplus-log" => Rule::PsPlusLog,
-        "hl-gauss" => {
+    let rule = match config.rule {
+        RuleName::Td => Rule::Td,
+        RuleName::PsPlus => Rule::PsPlus,
+        RuleName::PsPlusLog => Rule::PsPlusLog,
+        RuleName::HlGauss => {
             let support = BinSupport::new(lo, hi, config.bins).map_err(|e| bad(e.to_string()))?;
             let sigma = support
                 .sigma(config.hl_gauss_sigma_ratio)
                 .map_err(|e| bad(e.to_string()))?;
             Rule::HlGauss { support, sigma }
         }
-        "c51" => Rule::C51 {
+        RuleName::C51 => Rule::C51 {
             support: CategoricalSupport::new(lo, hi, config.bins)
                 .map_err(|e| bad(e.to_string()))?,
         },
         // The atoms span HL-Gauss's range: the same [lo, hi], `bins` points on it.
-        "two-hot" => Rule::TwoHot {
+        RuleName::TwoHot => Rule::TwoHot {
             support: CategoricalSupport::new(lo, hi, config.bins)
                 .map_err(|e| bad(e.to_string()))?,
         },
-        "psplus-beta" => Rule::BetaKl {
+        RuleName::PsPlusBeta => Rule::BetaKl {
             nu_floor: config.nu_floor,
         },
-        other => {
-            return Err(format!("unknown rule `{other}` ({})", RULES.join(", ")));
-        }
     };
     let head = Head::new(rule, ctx);
     head.check_aggregation(config.critic_aggregation)?;

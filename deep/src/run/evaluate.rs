@@ -168,3 +168,43 @@ pub(crate) fn lockstep_episodes(
     }
     Ok(done)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::nets::MlpShape;
+    use burn::tensor::Device;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The simulators are started once and kept: an evaluation on them gives what fresh
+    /// simulators give, for a set of one (its episodes shared among `eval_envs`) and for a
+    /// larger set (one simulator per task).
+    #[test]
+    fn kept_simulators_evaluate_as_fresh_ones_would() {
+        let sets = [
+            TaskSet::single("pendulum", &Default::default()).unwrap(),
+            TaskSet::parse("native", "pendulum-r0.01,pendulum-m2-r100").unwrap(),
+        ];
+        for set in sets {
+            let mut c = Config::preset("pendulum").unwrap();
+            c.agent.actor = MlpShape::residual(8, 2);
+            c.agent.critic = MlpShape::residual(8, 2);
+            c.train.eval_episodes = 3;
+            c.train.eval_envs = 2;
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let (spec, dims) = (set.agent_spec(), set.action_dims());
+            let agent = Agent::new(&c.agent, &spec, &dims, &Device::flex(), &mut rng).unwrap();
+            let mut kept = Evaluator::new(&set, &c.train, None).unwrap();
+            let sims = if set.is_single() { 2 } else { set.len() };
+            assert_eq!(kept.sims.len(), sims);
+            let first = kept.run(&agent, &set, 1, 0).unwrap();
+            let second = kept.run(&agent, &set, 1, 1).unwrap();
+            let fresh = Evaluator::new(&set, &c.train, None).unwrap();
+            assert_eq!(second, { fresh }.run(&agent, &set, 1, 1).unwrap());
+            assert_ne!(first, second, "each evaluation has its own seeds");
+            assert_eq!(first.len(), set.len());
+        }
+    }
+}

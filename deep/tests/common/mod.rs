@@ -13,7 +13,7 @@ use successrl_deep::train::RunSpec;
 /// which `random` are random, evaluated and checkpointed every `every`.
 pub fn tiny_spec(out: &Path, total: usize, random: usize, every: usize, seed: u64) -> RunSpec {
     let mut config = Config::preset("pendulum").unwrap();
-    config.agent.rule = "td".into();
+    config.agent.rule = "td".parse().unwrap();
     config.agent.batch_size = 16;
     let shape = MlpShape::residual(8, 2);
     config.agent.actor = shape;

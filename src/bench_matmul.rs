@@ -9,7 +9,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use successrl_deep::config::Config;
-use successrl_deep::matmul_probe::{product_shapes, time_products};
+use successrl_deep::matmul_probe::time_products;
 use successrl_deep::nets::Precision;
 
 #[derive(Args)]
@@ -53,6 +53,16 @@ pub struct MatmulBench {
 struct TorchTiming {
     tflops: Vec<f64>,
     torch: String,
+}
+
+/// The three products' `[m, k]·[k, n]` shapes for a `rows × width` input and a
+/// `width × width` weight, in the order [`time_products`] returns them.
+fn product_shapes(rows: usize, width: usize) -> [(usize, usize, usize); 3] {
+    [
+        (rows, width, width),
+        (rows, width, width),
+        (width, rows, width),
+    ]
 }
 
 pub fn run(args: &MatmulBench) -> CliResult {
@@ -143,4 +153,14 @@ fn torch(
         argv.push("--tf32".into());
     }
     crate::bench::reference_json(py, script, &argv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_weight_gradient_contracts_over_the_rows() {
+        assert_eq!(product_shapes(64, 32)[2], (32, 64, 32));
+    }
 }

@@ -9,8 +9,8 @@
 //! against them); [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the LayerNorm composed
 //! or as fused CUDA kernels); [`params`] Adam, Polyak
 //! averaging and parameter snapshots; [`capture`] recording the update as a device graph
-//! (with [`constants`], the device-resident constant rows it needs); [`matmul_probe`]
-//! timing the dense layers' matrix products alone; [`replay`] the buffers; [`dataset`] the
+//! (with [`constants`], the device-resident constant rows it needs); `matmul_probe`
+//! (feature `probes`) timing the layers' products alone; [`replay`] the buffers; [`dataset`] the
 //! offline datasets and their importers; [`env`](mod@env) the environment interface;
 //! [`config`] the hyper-parameters; [`checkpoint`] save and resume, over [`durable`]
 //! (atomic replacement, checksums, fault injection), [`export`] the actor as safetensors;
@@ -36,6 +36,7 @@ pub mod heads;
 pub mod layer_norm;
 pub mod lock;
 pub mod losses;
+#[cfg(feature = "probes")]
 pub mod matmul_probe;
 pub mod multitask;
 pub mod nets;

@@ -1,6 +1,12 @@
 //! Timing a dense layer's three matrix products on a device (forward `X·W`, input gradient
 //! `dY·Wᵀ`, weight gradient `Xᵀ·dY`), apart from the rest of the update: `successrl bench
 //! matmul` uses it to tell whether an update is slow in its GEMMs.
+//!
+//! It stays in this crate because it builds burn tensors (a [`Dense`] layer's weights,
+//! bf16 casts, strided transposes), and the CLI crate does not depend on burn; the
+//! arithmetic around it (the shapes, TFLOP/s) is the bench's. It is a benchmark
+//! instrument, not the library's API, hence the non-default `probes` feature, which only
+//! the CLI turns on.
 
 use crate::backend::Device;
 use crate::nets::{Dense, Precision};
@@ -9,17 +15,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
-/// The three products' `[m, k]·[k, n]` shapes for a `rows × width` input and a
-/// `width × width` weight, in the order [`time_products`] returns them.
-pub fn product_shapes(rows: usize, width: usize) -> [(usize, usize, usize); 3] {
-    [
-        (rows, width, width),
-        (rows, width, width),
-        (width, rows, width),
-    ]
-}
-
-/// Seconds per product for the three shapes of [`product_shapes`], each timed over `reps`
+/// Seconds per product for a `rows × width` input and a `width × width` weight, in the
+/// order forward `[rows, width]·[width, width]`, input gradient `[rows, width]·[width,
+/// width]ᵀ`, weight gradient `[rows, width]ᵀ·[rows, width]`, each timed over `reps`
 /// products after `warmup` untimed ones, between device synchronisations. The transposes
 /// are strided views of the stored operands, as autodiff makes them, not copies. With
 /// `members` > 1 each product is one batched product over that many independent layers
@@ -83,6 +81,5 @@ mod tests {
                 );
             }
         }
-        assert_eq!(product_shapes(64, 32)[2], (32, 64, 32));
     }
 }

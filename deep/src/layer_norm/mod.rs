@@ -17,6 +17,7 @@
 
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 mod cube;
+#[cfg(feature = "probes")]
 pub mod probe;
 
 use burn::tensor::Tensor;

@@ -2,6 +2,10 @@
 //! how far apart their outputs and gradients are, and how long each takes. `successrl
 //! bench layer-norm` uses it to check the fused kernels against the composed form and to
 //! time them apart from the rest of the update.
+//!
+//! It stays in this crate because it draws, differentiates and reads back burn tensors,
+//! and the CLI crate does not depend on burn. It is a benchmark instrument, not the
+//! library's API, hence the non-default `probes` feature, which only the CLI turns on.
 
 use crate::backend::Device;
 use burn::tensor::{Tensor, TensorData};

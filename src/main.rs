@@ -6,13 +6,6 @@
 mod ablate;
 mod ablate_plots;
 mod bench;
-mod bench_bridge;
-mod bench_layer_norm;
-mod bench_learn;
-mod bench_matmul;
-mod bench_sample;
-mod bench_tabular;
-mod bench_update;
 mod beta_plot;
 mod calibrate;
 mod data;

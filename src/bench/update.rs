@@ -164,7 +164,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
     };
     let mut run = Session::new(&config, &spec, &device, args.capture, seeds)?;
     let (cold_s, warmup_s, rates) = run.timed(warmup, args.updates, args.repeats)?;
-    let ups = crate::bench::median(rates.clone());
+    let ups = super::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
         "rule {} preset {} backend {} ({} matmuls, {} LayerNorm): batch {}, critics {}x{}, actor {}, n-step {}",
@@ -237,7 +237,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             let start = s.agent.snapshot();
             let (_, _, rates) = s.timed(warmup, updates, repeats)?;
-            (start, crate::bench::median(rates), s.agent.snapshot())
+            (start, super::median(rates), s.agent.snapshot())
         };
         let control = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
@@ -429,5 +429,5 @@ fn torch(py: &Path, args: &UpdateBench, config: &Config) -> Result<TorchTiming, 
     if let Some(c) = a.grad_clip_norm {
         argv.extend(["--grad-clip".to_string(), c.to_string()]);
     }
-    crate::bench::reference_json(py, script, &argv)
+    super::reference_json(py, script, &argv)
 }

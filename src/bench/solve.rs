@@ -1,36 +1,16 @@
 //! `successrl bench solve`: exact policy evaluation of a dense random MDP with faer,
 //! against `numpy.linalg.solve` on the same matrix in the same run.
 
+use super::median;
 use crate::error::{CliError, CliResult};
-use clap::{Args, Subcommand};
+use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 use std::time::Instant;
 use successrl_tabular::linalg::{Solver, solve};
-
-#[derive(Subcommand)]
-pub enum BenchCommand {
-    /// Dense policy evaluation `(I − γP^π) V = r^π`: faer LU vs numpy.linalg.solve.
-    Solve(SolveBench),
-    /// Tabular critic updates per second per rule, against a hand-written TD loop.
-    Tabular(crate::bench_tabular::TabularBench),
-    /// Deep agent gradient updates per second, against a PyTorch script in the same run.
-    Update(crate::bench_update::UpdateBench),
-    /// Simulator steps per second through the bridge, against in-process Python stepping.
-    Bridge(crate::bench_bridge::BridgeBench),
-    /// A dense layer's three matrix products alone (TFLOP/s), against PyTorch's.
-    Matmul(crate::bench_matmul::MatmulBench),
-    /// One LayerNorm's forward and backward pass: the fused CUDA kernels against the
-    /// composed form (largest differences, and the time of each).
-    LayerNorm(crate::bench_layer_norm::LayerNormBench),
-    /// Batches per second drawn from a multitask dataset, and resident memory.
-    Sample(crate::bench_sample::SampleBench),
-    /// Learning curves and training speed on MuJoCo tasks, against Stable-Baselines3's SAC.
-    Learn(crate::bench_learn::LearnBench),
-}
 
 #[derive(Args)]
 pub struct SolveBench {
@@ -60,33 +40,6 @@ struct NumpyTiming {
     median_s: f64,
     numpy: String,
     blas: String,
-}
-
-/// Runs `python script args…` (a reference script under `benches/`) and parses the one
-/// JSON line it prints; a failure names the script with its stderr.
-pub(crate) fn reference_json<T: serde::de::DeserializeOwned>(
-    python: &Path,
-    script: &str,
-    args: &[String],
-) -> Result<T, CliError> {
-    let out = Command::new(python)
-        .arg(script)
-        .args(args)
-        .output()
-        .map_err(|e| CliError::new(format!("{}: {e}", python.display())))?;
-    if !out.status.success() {
-        return Err(CliError::new(format!(
-            "{script} failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        )));
-    }
-    serde_json::from_slice(&out.stdout)
-        .map_err(|e| CliError::new(format!("{script}: unreadable output ({e})")))
-}
-
-pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
 }
 
 /// `I − γP^π` (row-major) and `r^π` of a dense random MDP under a fixed policy.
@@ -168,17 +121,7 @@ fn numpy_timing(
     Ok((timing, x))
 }
 
-pub fn run(cmd: &BenchCommand) -> CliResult {
-    let args = match cmd {
-        BenchCommand::Solve(args) => args,
-        BenchCommand::Tabular(args) => return crate::bench_tabular::run_bench(args),
-        BenchCommand::Update(args) => return crate::bench_update::run(args),
-        BenchCommand::Bridge(args) => return crate::bench_bridge::run(args),
-        BenchCommand::Matmul(args) => return crate::bench_matmul::run(args),
-        BenchCommand::LayerNorm(args) => return crate::bench_layer_norm::run(args),
-        BenchCommand::Sample(args) => return crate::bench_sample::run(args),
-        BenchCommand::Learn(args) => return crate::bench_learn::run(args),
-    };
+pub fn run(args: &SolveBench) -> CliResult {
     if args.reps == 0 || args.states.contains(&0) {
         return Err(CliError::new(
             "--reps and every --states entry must be positive",

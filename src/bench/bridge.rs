@@ -2,7 +2,7 @@
 //! (Rust parent, Python child, binary pipe) against stepping the same task in-process in
 //! Python (`benches/step_inprocess.py`), alternated in the same run.
 
-use crate::bench::median;
+use super::median;
 use crate::error::{CliError, CliResult};
 use clap::Args;
 use rand::{Rng, SeedableRng};

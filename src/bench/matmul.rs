@@ -152,7 +152,7 @@ fn torch(
     if args.tf32 {
         argv.push("--tf32".into());
     }
-    crate::bench::reference_json(py, script, &argv)
+    super::reference_json(py, script, &argv)
 }
 
 #[cfg(test)]

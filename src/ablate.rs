@@ -559,7 +559,7 @@ pub fn run_ablation(
     let results = out.join("results.csv");
     std::fs::write(&results, &csv)
         .map_err(|e| CliError::new(format!("{}: {e}", results.display())))?;
-    let figures = crate::ablate_plots::plot_results(&csv, &out).map_err(CliError::new)?;
+    let figures = crate::plot::ablate::plot_results(&csv, &out).map_err(CliError::new)?;
     eprintln!(
         "wrote {} and {} figures (PNG + SVG)",
         results.display(),

@@ -4,7 +4,7 @@
 //! rows, a summary with bootstrap intervals and the reliability diagram.
 
 use crate::error::{CliError, CliResult};
-use crate::plot::{LinePlot, Series, line_plot};
+use crate::plot::line::{LinePlot, Series, line_plot};
 use crate::report::stats::{Interval, stratified_bootstrap};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};

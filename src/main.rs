@@ -4,16 +4,12 @@
 //! (with a one-line `error:` message naming the file and the offending item).
 
 mod ablate;
-mod ablate_plots;
 mod bench;
-mod beta_plot;
 mod calibrate;
 mod data;
 mod error;
 mod generate;
 mod plot;
-mod plot_bars;
-mod plot_runs;
 mod report;
 mod run_groups;
 mod solve;
@@ -96,7 +92,7 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Figures: learning curves of any runs, and the β-KL targets (no run needed).
     #[command(subcommand)]
-    Plot(PlotCommand),
+    Plot(plot::PlotCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -110,15 +106,6 @@ enum Command {
         /// Folder for the pages (made if missing).
         out: PathBuf,
     },
-}
-
-#[derive(Subcommand)]
-enum PlotCommand {
-    /// The β-KL target's mean, variance and ν* over reward × next-state mean.
-    BetaTargets(beta_plot::BetaTargetsArgs),
-    /// Learning curves of any runs, one line per config (mean ± sd over seeds), named
-    /// by the config keys that differ between them.
-    Runs(plot_runs::RunsArgs),
 }
 
 /// The generated CLI reference (`successrl help-markdown`).
@@ -176,8 +163,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Generate(args) => generate::run(&args),
-        Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
-        Command::Plot(PlotCommand::Runs(args)) => plot_runs::run(&args),
+        Command::Plot(cmd) => plot::run(&cmd),
         Command::Bench(cmd) => bench::run(&cmd),
         Command::HelpMarkdown => {
             print!("{}", cli_reference());

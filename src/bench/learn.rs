@@ -10,7 +10,7 @@
 //! only what is missing, then renders.
 
 use crate::error::{CliError, CliResult};
-use crate::plot::{LinePlot, Series, line_plot};
+use crate::plot::line::{LinePlot, Series, line_plot};
 use crate::report::stats::{Interval, t_interval};
 use crate::sweep::local::run_queue;
 use crate::sweep::spec::last_metrics_step;

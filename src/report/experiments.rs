@@ -7,8 +7,8 @@ use super::runs::Agent;
 use super::stats::{normalise, stratified_bootstrap};
 use super::tables::Table;
 use super::{ReportArgs, Suite, rows};
-use crate::plot::{LinePlot, Series, line_plot};
-use crate::plot_bars::{Bar, BarPanel, bar_panels};
+use crate::plot::bars::{Bar, BarPanel, bar_panels};
+use crate::plot::line::{LinePlot, Series, line_plot};
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -4,8 +4,8 @@ use super::paper::{self, MT80_BASELINES};
 use super::runs::Agent;
 use super::stats::stratified_bootstrap;
 use super::{Suite, aggregate};
-use crate::plot::{LinePlot, Series, line_plot};
-use crate::plot_bars::{Bar, BarPanel, bar_panels};
+use crate::plot::bars::{Bar, BarPanel, bar_panels};
+use crate::plot::line::{LinePlot, Series, line_plot};
 use std::path::Path;
 
 /// Writes every figure the suites allow; returns (file name, caption) of each.

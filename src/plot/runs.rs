@@ -4,8 +4,8 @@
 //! standard deviation band; groups are named by the config keys whose values differ
 //! between them ([`crate::run_groups`]).
 
+use super::line::{LinePlot, Series, line_plot};
 use crate::error::{CliError, CliResult};
-use crate::plot::{LinePlot, Series, line_plot};
 use crate::run_groups::{self, Flat};
 use clap::Args;
 use serde::Deserialize;

@@ -1,7 +1,7 @@
 //! The figures of `successrl ablate`: metrics against training steps, one line per rule
 //! (mean over seeds, band from the smallest to the largest seed).
 
-use crate::plot::{LinePlot, Series, line_plot};
+use super::line::{LinePlot, Series, line_plot};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 

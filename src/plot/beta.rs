@@ -8,8 +8,8 @@
 //! `ν* ≈ γν'/(1 + (1−γ)ν') < ν'`: every backup loses concentration, so a critic
 //! bootstrapping from its own Beta drifts down to the floor.
 
+use super::heatmap::{Heatmap, heatmaps};
 use crate::error::{CliError, CliResult};
-use crate::plot::{Heatmap, heatmaps};
 use clap::Args;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,7 +1,7 @@
 //! Horizontal bar charts with confidence intervals, one panel per group (Figure 2: one
 //! panel per suite), with optional dashed reference lines (external baselines).
 
-use crate::plot::{DrawResult, Figure, LABEL, PALETTE, TICK, TITLE, font, linear_ticks, save};
+use super::{DrawResult, Figure, LABEL, PALETTE, TICK, TITLE, font, linear_ticks, save};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};

@@ -8,21 +8,19 @@ mod bench;
 mod calibrate;
 mod data;
 mod error;
-mod generate;
 mod plot;
 mod report;
 mod run_groups;
-mod solve;
 mod sweep;
-mod targets;
 mod tasks;
+mod theory;
 mod train;
-mod verify;
 
 use clap::{Parser, Subcommand};
 use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use theory::{generate, solve, targets, verify};
 
 #[derive(Parser)]
 #[command(

@@ -46,7 +46,7 @@ pub fn run(args: &BetaTargetsArgs) -> CliResult {
     if !(0.0..1.0).contains(&args.gamma) {
         return Err(bad(format!("--gamma {} is outside [0, 1)", args.gamma)));
     }
-    let (lo, hi) = crate::targets::pair("--reward-range", &args.reward_range)?;
+    let (lo, hi) = crate::theory::targets::pair("--reward-range", &args.reward_range)?;
     let range = RewardRange::new(lo, hi).map_err(|e| bad(format!("--reward-range: {e}")))?;
     let next_nu = args.next_nu.unwrap_or(NEXT_NU_PER_FLOOR * args.nu_floor);
     if !(args.nu_floor.is_finite() && args.nu_floor >= 0.0 && next_nu.is_finite() && next_nu > 0.0)

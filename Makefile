@@ -67,6 +67,7 @@ book:
 lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	$(CARGO) test --test modules
 	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --workspace --no-deps
 
 doc:

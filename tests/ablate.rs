@@ -198,7 +198,7 @@ fn beta_targets_plot_reports_the_floor_region() {
         "{}",
         String::from_utf8_lossy(&at_floor.stderr)
     );
-    // Bootstrapping from a Beta at the floor always gives ν* below it (see beta_plot.rs).
+    // Bootstrapping from a Beta at the floor always gives ν* below it (see src/plot/beta.rs).
     assert!(
         text.contains("at the floor in 100.0% of the grid"),
         "{text}"

@@ -4,36 +4,23 @@
 //! (with a one-line `error:` message naming the file and the offending item).
 
 mod ablate;
-mod ablate_plots;
 mod bench;
-mod bench_bridge;
-mod bench_layer_norm;
-mod bench_learn;
-mod bench_matmul;
-mod bench_sample;
-mod bench_tabular;
-mod bench_update;
-mod beta_plot;
 mod calibrate;
 mod data;
 mod error;
-mod generate;
 mod plot;
-mod plot_bars;
-mod plot_runs;
 mod report;
 mod run_groups;
-mod solve;
 mod sweep;
-mod targets;
 mod tasks;
+mod theory;
 mod train;
-mod verify;
 
 use clap::{Parser, Subcommand};
 use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use theory::{generate, solve, targets, verify};
 
 #[derive(Parser)]
 #[command(
@@ -103,7 +90,7 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Figures: learning curves of any runs, and the β-KL targets (no run needed).
     #[command(subcommand)]
-    Plot(PlotCommand),
+    Plot(plot::PlotCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -117,15 +104,6 @@ enum Command {
         /// Folder for the pages (made if missing).
         out: PathBuf,
     },
-}
-
-#[derive(Subcommand)]
-enum PlotCommand {
-    /// The β-KL target's mean, variance and ν* over reward × next-state mean.
-    BetaTargets(beta_plot::BetaTargetsArgs),
-    /// Learning curves of any runs, one line per config (mean ± sd over seeds), named
-    /// by the config keys that differ between them.
-    Runs(plot_runs::RunsArgs),
 }
 
 /// The generated CLI reference (`successrl help-markdown`).
@@ -183,8 +161,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Generate(args) => generate::run(&args),
-        Command::Plot(PlotCommand::BetaTargets(args)) => beta_plot::run(&args),
-        Command::Plot(PlotCommand::Runs(args)) => plot_runs::run(&args),
+        Command::Plot(cmd) => plot::run(&cmd),
         Command::Bench(cmd) => bench::run(&cmd),
         Command::HelpMarkdown => {
             print!("{}", cli_reference());

@@ -8,8 +8,8 @@
 //! `ν* ≈ γν'/(1 + (1−γ)ν') < ν'`: every backup loses concentration, so a critic
 //! bootstrapping from its own Beta drifts down to the floor.
 
+use super::heatmap::{Heatmap, heatmaps};
 use crate::error::{CliError, CliResult};
-use crate::plot::{Heatmap, heatmaps};
 use clap::Args;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,7 +46,7 @@ pub fn run(args: &BetaTargetsArgs) -> CliResult {
     if !(0.0..1.0).contains(&args.gamma) {
         return Err(bad(format!("--gamma {} is outside [0, 1)", args.gamma)));
     }
-    let (lo, hi) = crate::targets::pair("--reward-range", &args.reward_range)?;
+    let (lo, hi) = crate::theory::targets::pair("--reward-range", &args.reward_range)?;
     let range = RewardRange::new(lo, hi).map_err(|e| bad(format!("--reward-range: {e}")))?;
     let next_nu = args.next_nu.unwrap_or(NEXT_NU_PER_FLOOR * args.nu_floor);
     if !(args.nu_floor.is_finite() && args.nu_floor >= 0.0 && next_nu.is_finite() && next_nu > 0.0)

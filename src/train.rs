@@ -10,9 +10,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::{EnvOptions, suites};
-use successrl_deep::task_set::TaskSet;
 use successrl_deep::stop_request;
-use successrl_deep::train::{MultitaskSpec, Progress, RunOptions, RunSpec, Video, run_tasks, run_with};
+use successrl_deep::task_set::TaskSet;
+use successrl_deep::train::{
+    MultitaskSpec, Progress, RunOptions, RunSpec, Video, run_tasks, run_with,
+};
 
 /// `Parser` as well as a subcommand's arguments: a sweep checks its runs' commands by
 /// parsing them.
@@ -164,8 +166,10 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
     stop_request::install().map_err(CliError)?;
     let total = config.train.total_steps;
     let t = &config.train;
-    let warmup_only =
-        matches!(t.protocol, config::Protocol::Online | config::Protocol::Rlpd) && t.total_steps <= t.random_steps;
+    let warmup_only = matches!(
+        t.protocol,
+        config::Protocol::Online | config::Protocol::Rlpd
+    ) && t.total_steps <= t.random_steps;
     let warmup = t.random_steps;
     let missing = first_missing(&out);
     // Off a terminal (nohup, a scheduler, CI) a bar draws nothing and would hide the

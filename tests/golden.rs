@@ -63,3 +63,57 @@ fn the_training_loop_reproduces_its_golden_outputs() {
         differ.join("\n")
     );
 }
+
+/// Run directories the previous layout wrote (`tests/golden/old-layout`: a single-task
+/// run, an online multitask run and an offline MT80 run with its one-slot replay, each
+/// checkpointed mid-run) resume: the metrics rows up to the checkpoint are kept as they
+/// were and the run goes on to its new length. (That the resumed bytes equal a whole run
+/// of the old code is the golden test's, on the recorded platform.)
+#[test]
+fn run_directories_of_the_previous_layout_resume() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let old = root.join("tests/golden/old-layout");
+    let work = tempfile::tempdir().unwrap();
+    let data = old.join("data");
+    for (name, steps, extra) in [
+        ("single", "300", vec![]),
+        ("multitask", "300", vec![]),
+        ("mt80", "60", vec!["--offline-data", data.to_str().unwrap()]),
+    ] {
+        let run = work.path().join(name);
+        copy_dir(&old.join(name), &run);
+        let before = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_successrl"))
+            .args(["train", "--resume", "--steps", steps, "--out"])
+            .arg(&run)
+            .args(&extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let after = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+        assert!(
+            after.starts_with(&before) && after.lines().count() > before.lines().count(),
+            "{name}: the old rows are kept and new ones follow:\n{before}\n---\n{after}"
+        );
+        let last = after.lines().last().unwrap();
+        assert!(last.starts_with(&format!("{steps},")), "{name}: {last}");
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        match entry.file_type().unwrap().is_dir() {
+            true => copy_dir(&entry.path(), &target),
+            false => {
+                std::fs::copy(entry.path(), target).unwrap();
+            }
+        }
+    }
+}

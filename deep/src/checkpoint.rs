@@ -11,9 +11,9 @@
 //! the one it would replace is still there. Every length field is checked against the
 //! bytes left in the file before anything is allocated.
 
+use crate::binfile::{Reader, put_f32s, put_u64};
 use crate::durable::{self, FileWriter, Manifest, Site};
 use crate::params::NamedTensor;
-use crate::binfile::{Reader, put_f32s, put_u64};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::fs;

@@ -113,7 +113,7 @@ pub enum TaskSampling {
 }
 
 /// `agent.rule`: the value-learning rule, by name (its supports and constants are
-/// resolved against the task when the agent is built: [`crate::agent::resolve_rule`]).
+/// resolved against the task when the agent is built, by `agent::resolve_rule`).
 /// In the paper's order; two-hot, the lossless-binning control of Section 5.4, beside the
 /// binned rules.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -175,9 +175,34 @@ macro_rules! choice {
     };
 }
 
-choice!(RuleName, "agent.rule", [Td = "td", HlGauss = "hl-gauss", C51 = "c51", TwoHot = "two-hot", PsPlus = "psplus", PsPlusLog = "psplus-log", PsPlusBeta = "psplus-beta"]);
-choice!(Protocol, "train.protocol", [Online = "online", Rlpd = "rlpd", OfflineOnline = "offline-online", Offline = "offline"]);
-choice!(TaskSampling, "train.task_sampling", [Uniform = "uniform", Stratified = "stratified"]);
+choice!(
+    RuleName,
+    "agent.rule",
+    [
+        Td = "td",
+        HlGauss = "hl-gauss",
+        C51 = "c51",
+        TwoHot = "two-hot",
+        PsPlus = "psplus",
+        PsPlusLog = "psplus-log",
+        PsPlusBeta = "psplus-beta"
+    ]
+);
+choice!(
+    Protocol,
+    "train.protocol",
+    [
+        Online = "online",
+        Rlpd = "rlpd",
+        OfflineOnline = "offline-online",
+        Offline = "offline"
+    ]
+);
+choice!(
+    TaskSampling,
+    "train.task_sampling",
+    [Uniform = "uniform", Stratified = "stratified"]
+);
 
 impl AgentConfig {
     /// The first key whose value here differs from `other`'s: the key, this value, and
@@ -754,10 +779,9 @@ pub fn merge(base: &mut toml::Table, over: toml::Table) {
 
 #[cfg(test)]
 mod tests {
-    /// The CLI's `--rule` values are the config's.
+    /// Every rule name reads and writes as itself; another is one line naming the values.
     #[test]
-    fn the_rule_names_are_the_agents_rules() {
-        assert_eq!(RuleName::NAMES, crate::agent::RULES);
+    fn rule_names_read_and_write_as_themselves() {
         for name in RuleName::NAMES {
             let rule: RuleName = name.parse().unwrap();
             assert_eq!(rule.name(), *name);

@@ -640,13 +640,35 @@ pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::{Dense, Precision};
     use burn::tensor::Device;
     use rand::{Rng, SeedableRng};
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
         let v: Vec<f32> = t.into_data().convert::<f32>().try_into_vec().unwrap();
         v.into_iter().map(f64::from).collect()
+    }
+
+    /// A one-member dense layer `[1, 2] → [1, 3]` (the optimiser's tests need no more of
+    /// the networks, [`crate::nets`], which test against this module).
+    #[derive(burn::module::Module, Debug)]
+    struct Linear {
+        weight: burn::module::Param<Tensor<3>>,
+        bias: burn::module::Param<Tensor<3>>,
+    }
+
+    impl Linear {
+        fn new(rng: &mut impl Rng, device: &Device) -> Self {
+            let mut draw =
+                |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-0.7..0.7)).collect() };
+            Self {
+                weight: burn::module::Param::from_data(TensorData::new(draw(6), [1, 2, 3]), device),
+                bias: burn::module::Param::from_data(TensorData::new(draw(3), [1, 1, 3]), device),
+            }
+        }
+
+        fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+            x.matmul(self.weight.val()) + self.bias.val()
+        }
     }
 
     /// One step of `torch.optim.Adam` after `clip_grad_norm_`, per element in f64.
@@ -683,14 +705,14 @@ mod tests {
     fn adam_matches_the_torch_formulas_and_resumes_from_a_snapshot() {
         let device = Device::flex().autodiff();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let mut dense = Dense::new(1, 2, 3, Precision::F32, &mut rng, &device);
+        let mut dense = Linear::new(&mut rng, &device);
         let mut draw = |shape: [usize; 3]| {
             let v: Vec<f32> = (0..shape.iter().product())
                 .map(|_| rng.random_range(-2.0..2.0))
                 .collect();
             Tensor::<3>::from_data(TensorData::new(v, shape), &device)
         };
-        let flat = |d: &Dense| -> Vec<f64> {
+        let flat = |d: &Linear| -> Vec<f64> {
             let mut p = values(d.weight.val().inner());
             p.extend(values(d.bias.val().inner()));
             p

@@ -17,15 +17,15 @@
 //! n-th evaluation.
 
 use crate::agent::{Agent, resolve_rule};
-use crate::env;
 use crate::calibration::Rollouts;
 use crate::checkpoint::RngState;
 use crate::config::Config;
+use crate::env;
 use crate::run::collect::{self, Collector};
 use crate::run::dir::{RunDir, files};
 use crate::run::evaluate::Evaluator;
 use crate::run::metrics::{append_gradients, append_metrics, append_task_metrics, eval_row};
-use crate::run::schedule::{Schedule, Sources};
+use crate::run::schedule::{Schedule, Sources, online_rows};
 use crate::run::state::{LoopState, Window};
 use crate::run::{hooks, offline, video};
 use crate::sinks::Sinks;
@@ -165,7 +165,10 @@ fn train(
     let env_name = set.env_name();
     let schedule = Schedule::of(launch.config);
     // A multitask run records where it posed its tasks (`agent.task_bounds`).
-    let bounds = TaskSet::bounds(launch.config.agent.task_bounds, launch.config.train.protocol);
+    let bounds = TaskSet::bounds(
+        launch.config.agent.task_bounds,
+        launch.config.train.protocol,
+    );
     let mut config = launch.config.clone();
     if !set.is_single() {
         config.agent.task_bounds = Some(bounds);
@@ -301,7 +304,9 @@ fn train(
 
         // 1. Act in every task's environment and store the transitions.
         if phase.collects() {
-            let c = collector.as_mut().expect("a collecting schedule has a collector");
+            let c = collector
+                .as_mut()
+                .expect("a collecting schedule has a collector");
             c.step(&agent, &mut sources.replays, &mut rng, &mut state)
                 .map_err(fail)?;
             if set.is_single() {
@@ -403,13 +408,7 @@ fn train(
 fn check_online_rows(cfg: &Config, set: &TaskSet, schedule: &Schedule) -> Result<(), String> {
     let (rows, tasks) = (cfg.agent.batch_size, set.len());
     for phase in schedule.phases() {
-        let online = match phase {
-            crate::run::schedule::Phase::Offline => 0,
-            crate::run::schedule::Phase::Mixed(r) if r > 0.0 => {
-                rows - (rows as f64 * r).round() as usize
-            }
-            _ => rows,
-        };
+        let online = online_rows(rows, phase, schedule.reads_data());
         if !online.is_multiple_of(tasks) {
             return Err(match online == rows {
                 true => format!(

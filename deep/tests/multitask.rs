@@ -12,9 +12,9 @@ use successrl_deep::backend::Device;
 use successrl_deep::config::{Config, MatmulPrecision};
 use successrl_deep::dataset::synthetic;
 use successrl_deep::env::suites;
+use successrl_deep::nets::MlpShape;
 use successrl_deep::task_set::TaskSet;
 use successrl_deep::train::{MultitaskSpec, run_tasks};
-use successrl_deep::nets::MlpShape;
 
 const SET: &str = "cartpole-balance,cheetah-run,mw-reach,mw-button-press";
 

@@ -10,9 +10,9 @@ use successrl_deep::backend::Device;
 use successrl_deep::calibration;
 use successrl_deep::config::Config;
 use successrl_deep::env::pendulum::WORST_REWARD;
+use successrl_deep::replay::Replay;
 use successrl_deep::task_set::TaskSet;
 use successrl_deep::train::{MultitaskSpec, run_tasks};
-use successrl_deep::replay::Replay;
 
 /// The same pendulum at rewards × 0.01 and × 100: only the scale differs.
 const SET: &str = "pendulum-r0.01,pendulum-r100";

@@ -83,10 +83,17 @@ fn a_multitask_set_trains_with_rlpd_and_offline_then_online() {
         assert_eq!(phases(&whole), want, "{protocol}");
         assert_eq!(csv_rows(&whole.join(files::TASK_METRICS)).len(), 4);
         let shares = csv_rows(&whole.join(files::GRADIENT_METRICS));
-        assert_eq!(shares.len(), 4, "{protocol}: a share per task and evaluation");
+        assert_eq!(
+            shares.len(),
+            4,
+            "{protocol}: a share per task and evaluation"
+        );
         for pair in shares.chunks(2) {
             let s: f64 = pair.iter().map(|r| r[3].parse::<f64>().unwrap()).sum();
-            assert!((s - 1.0).abs() < 1e-9, "{protocol}: shares sum to 1: {pair:?}");
+            assert!(
+                (s - 1.0).abs() < 1e-9,
+                "{protocol}: shares sum to 1: {pair:?}"
+            );
         }
         let ckpt = whole.join("checkpoint");
         for f in [files::EPISODES, "replay.bin", "replay.1.bin"] {
@@ -165,15 +172,20 @@ fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
     write_data(&data);
     let set = set();
     let spec = set.agent_spec();
-    let psplus = successrl_deep::agent::resolve_rule(&config("psplus", "offline", &data).agent, &spec)
-        .unwrap()
-        .rule;
+    let psplus =
+        successrl_deep::agent::resolve_rule(&config("psplus", "offline", &data).agent, &spec)
+            .unwrap()
+            .rule;
     let td = successrl_deep::agent::resolve_rule(&config("td", "offline", &data).agent, &spec)
         .unwrap()
         .rule;
     let small = set.reward_map(&psplus, TaskBounds::PerTask, 0);
     assert_eq!(small, Some((set.tasks[0].reward, spec.reward_range)));
-    assert_eq!(set.reward_map(&psplus, TaskBounds::PerTask, 1), None, "its own range is the set's");
+    assert_eq!(
+        set.reward_map(&psplus, TaskBounds::PerTask, 1),
+        None,
+        "its own range is the set's"
+    );
     assert_eq!(set.reward_map(&psplus, TaskBounds::Union, 0), None);
     assert_eq!(set.reward_map(&td, TaskBounds::PerTask, 0), None);
 

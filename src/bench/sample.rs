@@ -11,8 +11,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use successrl_deep::dataset::Dataset;
-use successrl_deep::task_set::TaskSet;
 use successrl_deep::replay;
+use successrl_deep::task_set::TaskSet;
 
 #[derive(Args)]
 pub struct SampleBench {

@@ -3,7 +3,7 @@
 //! parameters updated in their own buffers).
 
 use super::Agent;
-use super::update::Outputs;
+use super::outputs::Outputs;
 use crate::config::AgentConfig;
 
 /// Where an agent is in recording its update as a graph.

@@ -13,6 +13,7 @@
 
 mod graph;
 mod inputs;
+mod outputs;
 mod population;
 mod state;
 mod update;
@@ -385,4 +386,13 @@ fn to_vec(t: Tensor<2>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .expect("float tensors read back as f32")
+}
+
+#[cfg(test)]
+mod tests {
+    /// The CLI's `--rule` values are the config's rule names.
+    #[test]
+    fn the_rules_are_the_configs_rule_names() {
+        assert_eq!(super::RULES, crate::config::RuleName::NAMES);
+    }
 }

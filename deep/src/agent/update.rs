@@ -13,6 +13,7 @@
 
 use super::graph::{Capture, by_value};
 use super::inputs::BatchTensors;
+use super::outputs::Outputs;
 use super::population::{seed_means, total};
 use super::{Agent, NonFinite, UpdateStats};
 use crate::heads::{Head, Next, Target, combine};
@@ -22,14 +23,6 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Int, Tensor};
 use rand::Rng;
-
-/// What an update leaves on the device for the host to read: `[critic loss, actor loss,
-/// mean α, entropy, value (, β-KL floor fraction)]` and each optimiser's gradient squares.
-#[derive(Clone)]
-pub(super) struct Outputs {
-    scalars: Tensor<1>,
-    squares: [GradSquares; 3],
-}
 
 impl Agent {
     /// One SAC-style update on `batch` (Appendix A.2): the host writes the batch and the

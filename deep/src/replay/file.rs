@@ -109,4 +109,3 @@ impl Replay {
         Ok(replay)
     }
 }
-

@@ -160,11 +160,11 @@ impl Collector {
         rng: &mut ChaCha8Rng,
         state: &mut LoopState,
     ) -> Result<(), String> {
-        for k in 0..self.envs.len() {
+        for (k, replay) in replays.iter_mut().enumerate() {
             let spec = &self.specs[k];
             let e = &mut self.episodes[k];
             let obs = padded(&e.obs, self.obs_width);
-            let action: Vec<f32> = if replays[k].len < self.random_steps {
+            let action: Vec<f32> = if replay.len < self.random_steps {
                 let own: Vec<f32> = (0..spec.action_dim)
                     .map(|_| rng.random_range(-1.0..1.0))
                     .collect();
@@ -195,7 +195,7 @@ impl Collector {
                 None => reward,
             };
             let end = s.terminated || s.truncated;
-            replays[k].push(Transition {
+            replay.push(Transition {
                 obs: &obs,
                 action: &action,
                 reward: stored as f32,

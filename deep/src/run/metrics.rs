@@ -168,5 +168,9 @@ pub(crate) fn append_gradients(
     for (task, norm) in set.tasks.iter().zip(norms) {
         text.push_str(&format!("{step},{},{norm},{}\n", task.name, norm / total));
     }
-    dir::append_rows(&out.join(files::GRADIENT_METRICS), Some(GRADIENT_HEADER), &text)
+    dir::append_rows(
+        &out.join(files::GRADIENT_METRICS),
+        Some(GRADIENT_HEADER),
+        &text,
+    )
 }

@@ -84,6 +84,16 @@ impl Schedule {
     }
 }
 
+/// The rows of a `rows`-row batch of `phase` that come from the online replays
+/// ([`Sources::online_rows`]; `data`: whether the run has offline data).
+pub(crate) fn online_rows(rows: usize, phase: Phase, data: bool) -> usize {
+    match phase {
+        Phase::Offline => 0,
+        Phase::Mixed(r) if r > 0.0 && data => rows - (rows as f64 * r).round() as usize,
+        _ => rows,
+    }
+}
+
 /// What batches are drawn from: the offline data (of the whole set) and one online
 /// replay per task.
 pub(crate) struct Sources {
@@ -121,13 +131,7 @@ impl Sources {
     /// `offline-online` fine-tuning `offline_ratio` says whether the offline data keeps
     /// being sampled). An offline batch has none.
     pub(crate) fn online_rows(&self, phase: Phase) -> usize {
-        match phase {
-            Phase::Offline => 0,
-            Phase::Mixed(r) if r > 0.0 && self.data.is_some() => {
-                self.rows - (self.rows as f64 * r).round() as usize
-            }
-            _ => self.rows,
-        }
+        online_rows(self.rows, phase, self.data.is_some())
     }
 
     /// The transitions every task's replay must hold before `phase` updates: the random

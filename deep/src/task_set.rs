@@ -109,25 +109,7 @@ impl TaskSet {
         let task = match env_name.split_once('/') {
             Some((suite, name)) if !env_name.contains(':') => suites::find(suite, name)?,
             // The native pendulum and own environments state their own facts.
-            _ => Task {
-                suite: suites::NATIVE.into(),
-                name: env_name.into(),
-                index: 0,
-                source: suites::NATIVE.into(),
-                id: env_name.into(),
-                obs_dim: spec.obs_dim,
-                action_dim: spec.action_dim,
-                episode_steps: spec.max_episode_steps,
-                action_repeat: 1,
-                reward: spec.reward_range,
-                reward_source: "the environment's own bounds".into(),
-                discount: None,
-                pad: None,
-                dataset: None,
-                ref_scores: None,
-                ref_scores_source: None,
-                fault: None,
-            },
+            _ => Task::stated(env_name, 0, &spec),
         };
         Ok(Self {
             suite: task.suite.clone(),

@@ -387,10 +387,21 @@ fn beta_rule_refuses_n_step_targets() {
 
 #[test]
 fn unknown_rules_are_named() {
-    let spec = Pendulum::new().spec().clone();
-    let err = resolve_rule(&small_config("q-learning").agent, &spec).unwrap_err();
+    // A rule is a name the config reads (the agent is never built with another).
+    let err = "q-learning"
+        .parse::<successrl_deep::config::RuleName>()
+        .unwrap_err();
     assert!(
         err.contains("q-learning") && err.contains("two-hot"),
+        "{err}"
+    );
+    let text = "[agent]\nrule = \"q-learning\"\n";
+    let err = Config::preset("pendulum")
+        .unwrap()
+        .with_overrides(text, "o.toml")
+        .unwrap_err();
+    assert!(
+        err.contains("o.toml: agent.rule") && err.contains("q-learning") && !err.contains('\n'),
         "{err}"
     );
 }

@@ -179,9 +179,15 @@ fn offline_protocols_train_from_a_dataset() {
         let state: serde_json::Value =
             serde_json::from_str(&fs::read_to_string(out.join("checkpoint/state.json")).unwrap())
                 .unwrap();
-        let replay =
-            successrl_deep::replay::Replay::load(&out.join("checkpoint/replay.bin")).unwrap();
-        assert_eq!(replay.len, online_steps, "{protocol}: environment steps");
+        // An offline run steps no environment and has no replay to checkpoint.
+        let replay = out.join("checkpoint/replay.bin");
+        match online_steps {
+            0 => assert!(!replay.exists(), "{protocol}: no replay"),
+            _ => {
+                let replay = successrl_deep::replay::Replay::load(&replay).unwrap();
+                assert_eq!(replay.len, online_steps, "{protocol}: environment steps");
+            }
+        }
         assert_eq!(state["step"], 200);
         let csv = fs::read_to_string(out.join("metrics.csv")).unwrap();
         let phases: Vec<&str> = csv

@@ -75,8 +75,13 @@ impl Task {
                  pendulum-m2-r100)"
             ));
         }
-        let spec = super::describe(name)?;
-        Ok(Self {
+        Ok(Self::stated(name, index, &super::describe(name)?))
+    }
+
+    /// An environment outside the registry (native or own) as task `index`, with the
+    /// facts `spec` states: no suite but [`NATIVE`], no dataset, no reference scores.
+    pub fn stated(name: &str, index: usize, spec: &EnvSpec) -> Self {
+        Self {
             suite: NATIVE.into(),
             name: name.into(),
             index,
@@ -94,7 +99,7 @@ impl Task {
             ref_scores: None,
             ref_scores_source: None,
             fault: None,
-        })
+        }
     }
 }
 

@@ -201,9 +201,15 @@ mod tests {
             assert_eq!(kept.sims.len(), sims);
             let first = kept.run(&agent, &set, 1, 0).unwrap();
             let second = kept.run(&agent, &set, 1, 1).unwrap();
-            let fresh = Evaluator::new(&set, &c.train, None).unwrap();
-            assert_eq!(second, { fresh }.run(&agent, &set, 1, 1).unwrap());
-            assert_ne!(first, second, "each evaluation has its own seeds");
+            let mut fresh = Evaluator::new(&set, &c.train, None).unwrap();
+            // Debug forms compare NaN (no success signal) as equal.
+            let seen = |e: &[TaskEval]| format!("{e:?}");
+            assert_eq!(seen(&second), seen(&fresh.run(&agent, &set, 1, 1).unwrap()));
+            assert_ne!(
+                seen(&first),
+                seen(&second),
+                "each evaluation has its own seeds"
+            );
             assert_eq!(first.len(), set.len());
         }
     }

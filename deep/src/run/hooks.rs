@@ -13,11 +13,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
-/// The tasks of `set` to roll out, each read in the bounds it was posed in: a set of one
-/// in the critic's own construction; the tasks of a larger set in their own bounds (Ps⁺
-/// learned them there where [`TaskSet::reward_map`] maps them; a value critic's
-/// prediction is carried there through `V` by Theorem 4.4, so every rule reads in the
-/// task's units).
+/// The tasks of `set` to roll out, each read in the bounds it was posed in: a set of one,
+/// and every task under union bounds, in the critic's own construction; under per-task
+/// bounds each task in its own (Ps⁺ learned them there where [`TaskSet::reward_map`] maps
+/// them; a value critic's prediction is carried there through `V` by Theorem 4.4, so
+/// every rule reads in the task's units).
 pub fn calibration_tasks(set: &TaskSet, rule: &Rule, bounds: TaskBounds) -> Vec<TaskEnv> {
     (0..set.len())
         .map(|k| {
@@ -26,7 +26,7 @@ pub fn calibration_tasks(set: &TaskSet, rule: &Rule, bounds: TaskBounds) -> Vec<
                 name,
                 options: options.clone(),
                 action_dim: set.spec(k).action_dim,
-                own: (!set.is_single()).then(|| Own {
+                own: (!set.is_single() && bounds == TaskBounds::PerTask).then(|| Own {
                     range: set.tasks[k].reward,
                     learned: set.reward_map(rule, bounds, k).is_some(),
                 }),

@@ -9,7 +9,7 @@ SIM_PY := $(SIM_VENV)/bin/python
 SB3_VENV := .venv-sb3
 SB3_PY := $(SB3_VENV)/bin/python
 
-.PHONY: build build-tch setup install test docs book lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
+.PHONY: build build-tch setup system-packages install test docs book lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
 
 build:
 	$(CARGO) build --release
@@ -44,27 +44,42 @@ install:
 ## every benchmark task on the real simulators through the bridge, a short `bench learn`
 ## beside Stable-Baselines3 (.venv-sb3), and the book (built; its links, generated CLI
 ## reference and quick commands are checked by tests/docs.rs).
-test: setup $(SB3_PY) book
+test: system-packages setup $(SB3_PY) book
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_sources.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
 	$(SIM_PY) deep/python/tests/test_own.py
 	$(CARGO) test --workspace
 
-## The book (mdBook 0.5: `cargo install mdbook --locked --version 0.5.4`): `make docs`
-## regenerates its CLI reference from the clap definitions and builds docs/book/;
-## `make book` only builds (what `make test` runs; the reference is checked by a test).
-MDBOOK ?= mdbook
+## The Debian packages the tests need beyond the toolchain (Slurm and munge for the Slurm
+## test, EGL/Mesa for the video tests): installed with apt-get as root or with
+## passwordless sudo, else one line names them, before anything is built.
+system-packages:
+	@tests/system-packages.sh
+
+## The book (mdBook 0.5): `make docs` regenerates its CLI reference from the clap
+## definitions and builds docs/book/; `make book` only builds (what `make test` runs; the
+## reference is checked by a test). An mdbook 0.5 on PATH is used, else `make` installs
+## mdBook into .tools/ with cargo (once, about 3 minutes).
+TOOLS := $(CURDIR)/.tools
+MDBOOK_VERSION := 0.5.4
+MDBOOK ?= $(shell mdbook --version 2>/dev/null | grep -q '^mdbook v0\.5\.' && echo mdbook || echo $(TOOLS)/bin/mdbook)
+
+$(TOOLS)/bin/mdbook:
+	@echo "make: installing mdBook $(MDBOOK_VERSION) into .tools/ (cargo install; it builds the book)"
+	$(CARGO) install mdbook --locked --version $(MDBOOK_VERSION) --root $(TOOLS) --quiet
+
 docs: build
 	./target/release/successrl help-markdown > docs/src/reference/cli.md
 	$(MAKE) book
 	./target/release/successrl help-man docs/book/man
 
-book:
-	@command -v $(MDBOOK) >/dev/null || { echo "error: mdbook not found: cargo install mdbook --locked --version 0.5.4" >&2; exit 2; }
+book: $(filter $(TOOLS)/bin/mdbook,$(MDBOOK))
 	$(MDBOOK) build docs
 
 lint:
+	@$(CARGO) fmt --version >/dev/null 2>&1 && $(CARGO) clippy --version >/dev/null 2>&1 \
+	  || { echo "make lint: adding rustup's rustfmt and clippy"; rustup component add rustfmt clippy; }
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 	$(CARGO) test --test modules

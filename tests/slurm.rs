@@ -8,24 +8,32 @@
 //! each stage and `report` reads the result. Nothing is submitted twice.
 //!
 //! Needs root and the packages `slurmctld slurmd slurm-client munge` (`.ci/run` installs
-//! them); where the cluster cannot start, the test fails with the reason.
+//! them); where the cluster cannot start, the test fails with the reason. The job script's
+//! quoting of hostile paths is also checked without the cluster (`bash -n`, sbatch's
+//! directive parsing, and the script run by bash with a stand-in for the binary).
 
 mod common;
 use common::{stderr, stdout};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// The cluster, stopped when dropped (also when the test fails).
 struct Cluster {
     dir: PathBuf,
     conf: PathBuf,
+    // One cluster at a time: they share the daemons' ports. Dropped after `drop` stops it.
+    _one: MutexGuard<'static, ()>,
 }
+
+static ONE_CLUSTER: Mutex<()> = Mutex::new(());
 
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/slurm/cluster.sh");
 
 impl Cluster {
     fn start(dir: &Path) -> Self {
+        let one = ONE_CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
         let o = Command::new("bash")
             .args([SCRIPT, "start"])
             .arg(dir)
@@ -47,6 +55,7 @@ impl Cluster {
         Self {
             dir: dir.to_path_buf(),
             conf,
+            _one: one,
         }
     }
 
@@ -319,5 +328,274 @@ fn a_sweep_runs_as_a_slurm_job_array_survives_preemption_and_is_reported() {
     assert!(o.status.success(), "{}", stderr(&o));
     let table = std::fs::read_to_string(report.join("table-pendulum.md")).unwrap();
     assert!(table.contains("TD") && table.contains("Ps⁺"), "{table}");
+    drop(cluster);
+}
+
+/// One run, in as few steps as the machinery allows.
+const ONE_RUN: &str = "suite = \"native\"\ntasks = [\"pendulum\"]\npreset = \"pendulum\"\n\
+seeds = 1\nout = \"unused\"\n[[agents]]\nlabel = \"TD\"\nname = \"td\"\nrule = \"td\"\n";
+
+/// Characters a shell or sbatch would read as syntax.
+const HOSTILE: &str = "a b 'q' \"dq\" $(touch PWNED) `touch PWNED`;x & y|z <i >o # 50% \\ \\n";
+
+/// A `--launch slurm --dry-run` script written from hostile places: the binary (a hard
+/// link, else a copy) in a folder whose name has a newline too (it only reaches shell
+/// lines), the launch directory and `--out` (which reach `#SBATCH` lines, so no newline;
+/// `--out` no backslash either, as it turns off sbatch's `%A_%a`).
+struct Hostile {
+    tmp: tempfile::TempDir,
+    exe: PathBuf,
+    launch: PathBuf,
+    root: PathBuf,
+    run: PathBuf,
+    script: String,
+}
+
+impl Hostile {
+    fn new() -> Self {
+        let tmp = tempfile::tempdir().unwrap();
+        let bin = tmp.path().join(format!("bin {HOSTILE}\nnext line"));
+        let launch = tmp.path().join(format!("launch {HOSTILE}"));
+        let root = tmp
+            .path()
+            .join(format!("runs {}", HOSTILE.replace('\\', "/")));
+        std::fs::create_dir_all(&bin).unwrap();
+        std::fs::create_dir_all(&launch).unwrap();
+        let exe = bin.join("successrl");
+        let real = env!("CARGO_BIN_EXE_successrl");
+        if std::fs::hard_link(real, &exe).is_err() {
+            std::fs::copy(real, &exe).unwrap();
+        }
+        std::fs::write(launch.join("one.toml"), ONE_RUN).unwrap();
+        let root_arg = root.to_str().unwrap();
+        let sweep = |extra: &[&str]| {
+            let mut args = vec!["sweep", "one.toml", "--out", root_arg];
+            args.extend_from_slice(extra);
+            Command::new(&exe)
+                .args(&args)
+                .current_dir(&launch)
+                .output()
+                .unwrap()
+        };
+        let o = sweep(&[
+            "--launch",
+            "slurm",
+            "--dry-run",
+            "--sbatch-arg=--comment=x 'y' #z",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let list = stdout(&sweep(&["--list"]));
+        let run = PathBuf::from(list.split('\t').nth(4).unwrap());
+        assert!(run.starts_with(&root), "{list}");
+        let script = stdout(&o);
+        Self {
+            tmp,
+            exe,
+            launch,
+            root,
+            run,
+            script,
+        }
+    }
+
+    fn write(&self) -> PathBuf {
+        let path = self.tmp.path().join("job.sbatch");
+        std::fs::write(&path, &self.script).unwrap();
+        path
+    }
+
+    /// Puts a stand-in for the binary where the script calls it: it records its
+    /// arguments (NUL-separated) and its working directory in `args`.
+    fn stand_in(&self) -> PathBuf {
+        let record = self.tmp.path().join("args");
+        std::fs::remove_file(&self.exe).unwrap(); // the link, not the built binary
+        std::fs::write(
+            &self.exe,
+            format!(
+                "#!/bin/sh\n{{ printf '%s\\0' \"$@\"; pwd; }} >'{}'\n",
+                record.display()
+            ),
+        )
+        .unwrap();
+        let mode = std::os::unix::fs::PermissionsExt::from_mode(0o755);
+        std::fs::set_permissions(&self.exe, mode).unwrap();
+        record
+    }
+
+    /// What the stand-in recorded: the arguments, then the working directory.
+    fn recorded(record: &Path) -> (Vec<String>, String) {
+        let text = std::fs::read_to_string(record).unwrap();
+        let mut parts: Vec<String> = text.split('\0').map(str::to_string).collect();
+        let cwd = parts.pop().unwrap();
+        (parts, cwd.trim_end_matches('\n').to_string())
+    }
+
+    fn expected_args(&self) -> Vec<String> {
+        let spec = self.root.join("slurm/1/sweep.toml");
+        ["sweep", spec.to_str().unwrap(), "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([
+                self.root.to_str().unwrap().into(),
+                "--index".into(),
+                "0".into(),
+            ])
+            .collect()
+    }
+
+    /// No `$(…)` or backquote of any name ran.
+    fn nothing_injected(&self) {
+        for dir in [self.tmp.path(), &self.launch, &self.root] {
+            assert!(!dir.join("PWNED").exists(), "{}", dir.display());
+        }
+    }
+}
+
+/// sbatch's directive parser (`_get_argument` in src/sbatch/opt.c): the arguments of the
+/// `#SBATCH` lines, which stop at the first shell line.
+fn sbatch_arguments(script: &str) -> Vec<String> {
+    let is_space = |c: char| matches!(c, ' ' | '\t'..='\r');
+    let mut words = Vec::new();
+    for line in script.lines().skip(1) {
+        let Some(rest) = line.strip_prefix("#SBATCH") else {
+            match line.trim_start().starts_with('#') || line.trim().is_empty() {
+                true => continue,
+                false => break,
+            }
+        };
+        let mut chars = rest.chars().peekable();
+        'line: loop {
+            while chars.next_if(|c| is_space(*c)).is_some() {}
+            if chars.peek().is_none() {
+                break;
+            }
+            let (mut w, mut quote) = (String::new(), None);
+            while let Some(c) = chars.next_if(|c| quote.is_some() || !is_space(*c)) {
+                match (c, quote) {
+                    ('\\', _) => w.extend(chars.next()),
+                    (c, Some(q)) if c == q => quote = None,
+                    (_, Some(_)) => w.push(c),
+                    ('\'' | '"', None) => quote = Some(c),
+                    ('#', None) => {
+                        words.push(w);
+                        break 'line;
+                    }
+                    _ => w.push(c),
+                }
+            }
+            words.push(w);
+        }
+    }
+    words
+}
+
+/// The directives a script with hostile places must come back with.
+fn check_directives(h: &Hostile) {
+    let args = sbatch_arguments(&h.script);
+    let want = [
+        format!("--chdir={}", h.launch.display()),
+        format!(
+            "--output={}/slurm/1/%A_%a.out",
+            h.root.display().to_string().replace('%', "%%")
+        ),
+        "--comment=x 'y' #z".to_string(),
+    ];
+    for w in &want {
+        assert!(args.contains(w), "{w:?} not in {args:?}\n{}", h.script);
+    }
+    assert!(
+        args.iter().all(|a| a.starts_with("--")),
+        "{args:?}\n{}",
+        h.script
+    );
+}
+
+#[test]
+fn hostile_paths_are_quoted_in_the_job_script() {
+    let h = Hostile::new();
+    let path = h.write();
+    let o = Command::new("bash").arg("-n").arg(&path).output().unwrap();
+    assert!(o.status.success(), "bash -n: {}\n{}", stderr(&o), h.script);
+    check_directives(&h);
+
+    // Run by bash (as the array task 0 that sbatch would start in the launch directory),
+    // the script calls the binary with the paths intact, and writes the run's log.
+    let record = h.stand_in();
+    let o = Command::new("bash")
+        .arg(&path)
+        .current_dir(&h.launch)
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .env("SLURM_ARRAY_JOB_ID", "7")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}\n{}", stderr(&o), h.script);
+    let (args, cwd) = Hostile::recorded(&record);
+    assert_eq!(args, h.expected_args(), "{}", h.script);
+    assert_eq!(cwd, h.launch.to_str().unwrap());
+    let log = std::fs::read_to_string(h.run.join("train.log")).unwrap();
+    assert!(log.contains("task 7_0 on "), "{log}");
+    h.nothing_injected();
+
+    // Where no quoting helps, one line naming the item, exit 2, nothing written.
+    let spec = h.launch.join("one.toml");
+    for (bad, why) in [("a\nb", "\\n"), ("a\\b", "'\\'"), ("x-hetjob", "hetjob")] {
+        let out = h.tmp.path().join(bad);
+        let o = Command::new(env!("CARGO_BIN_EXE_successrl"))
+            .args(["sweep", spec.to_str().unwrap(), "--out"])
+            .arg(&out)
+            .args(["--launch", "slurm", "--dry-run"])
+            .output()
+            .unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{out:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(
+            err.starts_with("error: --out ") && err.contains(why),
+            "{err}"
+        );
+        assert!(stdout(&o).is_empty(), "{}", stdout(&o));
+    }
+    let newline = h.tmp.path().join("launch\nhere");
+    std::fs::create_dir(&newline).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_successrl"))
+        .args(["sweep", spec.to_str().unwrap(), "--out"])
+        .arg(h.tmp.path().join("fine"))
+        .args(["--launch", "slurm", "--dry-run"])
+        .current_dir(&newline)
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("launch directory") && err.contains("\\n"),
+        "{err}"
+    );
+}
+
+#[test]
+fn slurm_takes_the_job_script_of_hostile_paths() {
+    let h = Hostile::new();
+    let tmp = tempfile::tempdir().unwrap();
+    let cluster = Cluster::start(&tmp.path().join("cluster"));
+    let path = h.write();
+    cluster.slurm("sbatch", &["--test-only", path.to_str().unwrap()]);
+
+    // Submitted, with the stand-in: the task starts in the launch directory, Slurm's
+    // output goes to OUT/slurm/1/, and the binary gets its paths intact.
+    std::fs::create_dir_all(h.root.join("slurm/1")).unwrap();
+    let record = h.stand_in();
+    let job = cluster.slurm("sbatch", &["--parsable", path.to_str().unwrap()]);
+    let job = job.trim().split(';').next().unwrap().to_string();
+    let slurm_out = h.root.join(format!("slurm/1/{job}_0.out"));
+    wait_until("the task runs the binary", Duration::from_secs(60), || {
+        std::fs::read_to_string(&record).is_ok_and(|t| t.ends_with('\n'))
+    });
+    assert!(slurm_out.exists(), "{}", slurm_out.display());
+    let (args, cwd) = Hostile::recorded(&record);
+    assert_eq!(args, h.expected_args(), "{}", h.script);
+    assert_eq!(cwd, h.launch.to_str().unwrap());
+    assert!(h.run.join("train.log").exists());
+    h.nothing_injected();
     drop(cluster);
 }

@@ -32,7 +32,10 @@ if ! have apt-get; then
   echo "error: make test needs ${missing[*]} (Debian package names) and this machine has no apt-get: install them, then run make test again" >&2
   exit 2
 fi
-echo "make test: installing ${missing[*]} with apt-get (the Slurm test's cluster and the video tests' offscreen rendering)"
+why=()
+[[ " ${missing[*]} " =~ (slurm|munge) ]] && why+=("the Slurm test's cluster")
+[[ " ${missing[*]} " =~ (egl|mesa) ]] && why+=("the video tests' offscreen rendering")
+echo "make test: installing ${missing[*]} with apt-get (for $(IFS=,; echo "${why[*]}" | sed 's/,/ and /'))"
 # The packages' services must not start here (the Slurm test runs its own daemons).
 made_policy=""
 if [ ! -e /usr/sbin/policy-rc.d ]; then

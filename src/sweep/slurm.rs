@@ -82,12 +82,12 @@ impl SlurmArgs {
 
     fn check(&self) -> Result<(), String> {
         if let Some(time) = &self.time {
-            let seconds = slurm_seconds(time).ok_or_else(|| {
-                format!(
-                    "--time {time}: not a Slurm time (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM, \
-                     D-HH:MM:SS)"
-                )
-            })?;
+            // Quoted only where it must be, to show a newline or the like.
+            let shown = match time.contains(|c: char| c.is_control() || c == ' ') {
+                true => format!("{time:?}"),
+                false => time.clone(),
+            };
+            let seconds = parse_time(time).map_err(|why| format!("--time {shown}: {why}"))?;
             if u64::from(self.signal_before) >= seconds {
                 return Err(format!(
                     "--signal-before {}: not before --time {time} ({seconds} s); the run \
@@ -96,50 +96,247 @@ impl SlurmArgs {
                 ));
             }
         }
-        if self.max_parallel == Some(0) {
-            return Err("--max-parallel: must be at least 1".into());
+        // sbatch takes `@SECONDS` up to 65535; 0 would signal the run at the limit itself,
+        // with no time left to checkpoint.
+        if self.signal_before == 0 || self.signal_before > 65535 {
+            return Err(format!(
+                "--signal-before {}: must be 1 to 65535 seconds (sbatch's --signal range)",
+                self.signal_before
+            ));
         }
-        for (flag, value) in [("--partition", &self.partition), ("--mem", &self.mem)] {
-            if value
-                .as_ref()
-                .is_some_and(|v| v.is_empty() || v.contains(char::is_whitespace))
-            {
-                return Err(format!("{flag}: an empty value or one with spaces"));
+        match self.max_parallel {
+            Some(0) => return Err("--max-parallel: must be at least 1".into()),
+            // Slurm keeps the limit in 32 bits, the top two values meaning "unset".
+            Some(k) if k >= NO_VAL as usize => {
+                return Err(format!("--max-parallel {k}: more than Slurm takes"));
+            }
+            _ => {}
+        }
+        match self.cpus_per_run {
+            Some(0) => return Err("--cpus-per-run 0: must be at least 1".into()),
+            // sbatch sends it in 16 bits, the top two values meaning "unset".
+            Some(c) if c >= u32::from(u16::MAX - 1) => {
+                return Err(format!(
+                    "--cpus-per-run {c}: more than Slurm takes (at most {})",
+                    u16::MAX - 2
+                ));
+            }
+            _ => {}
+        }
+        if let Some(p) = &self.partition {
+            // A list of names (`a,b`); no name has a blank.
+            if p.is_empty() {
+                return Err("--partition: an empty name".into());
+            }
+            if let Some(c) = p.chars().find(|c| c.is_whitespace()) {
+                return Err(format!(
+                    "--partition {p:?}: the character {c:?} is in no partition's name"
+                ));
             }
         }
+        if let Some(m) = &self.mem {
+            mem_mib(m).map_err(|why| format!("--mem {m:?}: {why}"))?;
+        }
         for a in &self.sbatch_arg {
-            if !a.starts_with('-') || a.contains('\n') {
+            let name = option_name(a).ok_or_else(|| {
+                format!("--sbatch-arg {a:?}: give one sbatch option, as `--account=rl`")
+            })?;
+            if let Some(ours) = self.generated().into_iter().find(|o| o.is(&name)) {
                 return Err(format!(
-                    "--sbatch-arg {a:?}: give one sbatch option, as `--account=rl`"
+                    "--sbatch-arg {a:?}: sets {}, which the job script sets itself{}",
+                    ours.long, ours.instead
                 ));
             }
         }
         Ok(())
     }
+
+    /// The options the script writes itself, which a `--sbatch-arg` may not set again.
+    fn generated(&self) -> Vec<Generated> {
+        let g = |long, short, instead| Generated {
+            long,
+            short,
+            instead,
+        };
+        let mut all = vec![
+            g("--job-name", Some('J'), ""),
+            g("--array", Some('a'), " (see --max-parallel)"),
+            g("--ntasks", Some('n'), ""),
+            g("--chdir", Some('D'), " (the launch directory)"),
+            g("--workdir", None, " (the launch directory)"),
+            g("--output", Some('o'), " (OUT/slurm/N/)"),
+            g("--open-mode", None, ""),
+            g("--requeue", None, ""),
+            g("--no-requeue", None, " (--requeue)"),
+            g("--signal", None, " (see --signal-before)"),
+        ];
+        if self.partition.is_some() {
+            all.push(g("--partition", Some('p'), " (from --partition)"));
+        }
+        if self.time.is_some() {
+            all.push(g("--time", Some('t'), " (from --time)"));
+        }
+        if self.gpus_per_run > 0 {
+            all.push(g("--gres", None, " (from --gpus-per-run)"));
+            all.push(g("--gpus", Some('G'), " (from --gpus-per-run)"));
+        }
+        if self.cpus_per_run.is_some() {
+            all.push(g("--cpus-per-task", Some('c'), " (from --cpus-per-run)"));
+        }
+        if self.mem.is_some() {
+            // sbatch takes one of the three.
+            for long in ["--mem", "--mem-per-cpu", "--mem-per-gpu"] {
+                all.push(g(long, None, " (from --mem)"));
+            }
+        }
+        all
+    }
 }
 
-/// Seconds of a Slurm time limit (`sbatch --time`'s forms), `None` if it is not one.
-pub fn slurm_seconds(text: &str) -> Option<u64> {
-    let num = |s: &str| -> Option<u64> {
-        (!s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
-            .then(|| s.parse().ok())
-            .flatten()
+/// Slurm's "no value" in 32 bits (`NO_VAL`); `INFINITE` is one above.
+const NO_VAL: u32 = 0xffff_fffe;
+
+/// An option the job script writes.
+struct Generated {
+    long: &'static str,
+    short: Option<char>,
+    /// Where its value comes from, for the refusal.
+    instead: &'static str,
+}
+
+impl Generated {
+    /// Whether the option named `name` (`--long`, or `-x` for a short one) is this one:
+    /// sbatch (getopt) also takes a long option by any prefix that names one option.
+    fn is(&self, name: &str) -> bool {
+        match name.strip_prefix("--") {
+            Some(long) => self.long[2..].starts_with(long),
+            None => name.chars().nth(1) == self.short,
+        }
+    }
+}
+
+/// The option a `--sbatch-arg` sets: `--long` (before any `=`) or `-x` (after the short
+/// flags that take no value, which getopt lets come bundled first); `None` if it is none.
+fn option_name(arg: &str) -> Option<String> {
+    if let Some(long) = arg.strip_prefix("--") {
+        let name = long.split('=').next().unwrap_or("");
+        return (!name.is_empty()).then(|| format!("--{name}"));
+    }
+    let flags = arg.strip_prefix('-')?;
+    // sbatch's short options without a value.
+    let letter = flags.chars().find(|c| !"HkOsWQvVh".contains(*c));
+    match letter {
+        Some(c) if c.is_ascii_alphabetic() => Some(format!("-{c}")),
+        Some(_) => None,
+        None => (!flags.is_empty()).then(|| format!("-{}", &flags[..1])),
+    }
+}
+
+/// `--mem`'s amount in MiB, read as sbatch reads it (a whole number, then K, M, G or T in
+/// either case; M without one); 0 is Slurm's "all of the node's memory".
+fn mem_mib(text: &str) -> Result<u64, String> {
+    let split = text
+        .find(|c: char| !c.is_ascii_digit())
+        .unwrap_or(text.len());
+    let (digits, unit) = text.split_at(split);
+    let malformed = || "not an amount of memory (a whole number, then K, M, G or T)".to_string();
+    if digits.is_empty() {
+        return Err(malformed());
+    }
+    let n: u64 = digits
+        .parse()
+        .map_err(|_| "more than Slurm takes".to_string())?;
+    let mib = match unit.to_ascii_uppercase().as_str() {
+        "K" => Some(n.div_ceil(1024)),
+        "" | "M" => Some(n),
+        "G" => n.checked_mul(1 << 10),
+        "T" => n.checked_mul(1 << 20),
+        _ => return Err(malformed()),
+    };
+    // Slurm flags per-CPU memory in the top bit of the same 64 bits.
+    mib.filter(|m| *m < 1 << 63)
+        .ok_or_else(|| "more than Slurm takes".to_string())
+}
+
+/// Seconds of a Slurm time limit (`sbatch --time`'s forms), or why it is not one.
+fn parse_time(text: &str) -> Result<u64, String> {
+    let forms = || "not a Slurm time (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM, D-HH:MM:SS)".to_string();
+    let too_long = || format!("longer than Slurm's longest limit ({} minutes)", NO_VAL - 1);
+    let num = |s: &str| -> Result<u64, String> {
+        match !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()) {
+            true => s.parse().map_err(|_| too_long()),
+            false => Err(forms()),
+        }
     };
     let (days, rest) = match text.split_once('-') {
         Some((d, rest)) => (Some(num(d)?), rest),
         None => (None, text),
     };
-    let parts: Vec<u64> = rest.split(':').map(num).collect::<Option<_>>()?;
-    let seconds = match (days, parts.as_slice()) {
-        (None, [m]) => m * 60,
-        (None, [m, s]) => m * 60 + s,
-        (None, [h, m, s]) => h * 3600 + m * 60 + s,
-        (Some(d), [h]) => d * 86400 + h * 3600,
-        (Some(d), [h, m]) => d * 86400 + h * 3600 + m * 60,
-        (Some(d), [h, m, s]) => d * 86400 + h * 3600 + m * 60 + s,
-        _ => return None,
+    let parts: Vec<u64> = rest.split(':').map(num).collect::<Result<_, _>>()?;
+    let (d, h, m, s) = match (days, parts.as_slice()) {
+        (None, [m]) => (0, 0, *m, 0),
+        (None, [m, s]) => (0, 0, *m, *s),
+        (None, [h, m, s]) => (0, *h, *m, *s),
+        (Some(d), [h]) => (d, *h, 0, 0),
+        (Some(d), [h, m]) => (d, *h, *m, 0),
+        (Some(d), [h, m, s]) => (d, *h, *m, *s),
+        _ => return Err(forms()),
     };
-    (seconds > 0).then_some(seconds)
+    let seconds = d
+        .checked_mul(86400)
+        .and_then(|x| x.checked_add(h.checked_mul(3600)?))
+        .and_then(|x| x.checked_add(m.checked_mul(60)?))
+        .and_then(|x| x.checked_add(s))
+        .ok_or_else(too_long)?;
+    if seconds == 0 {
+        return Err(forms());
+    }
+    // Slurm keeps the limit in minutes, in 32 bits; the top two values mean "unset" and
+    // "no limit".
+    match seconds.div_ceil(60) < u64::from(NO_VAL) {
+        true => Ok(seconds),
+        false => Err(too_long()),
+    }
+}
+
+/// A string for the job script's shell lines: quoted, or refused if not UTF-8 (written
+/// lossily, it would name another path).
+fn shell_word(what: &str, path: &Path) -> Result<String, String> {
+    utf8(what, path).map(shell_quote)
+}
+
+fn utf8<'a>(what: &str, path: &'a Path) -> Result<&'a str, String> {
+    path.to_str()
+        .ok_or_else(|| format!("{what} {}: not UTF-8", path.display()))
+}
+
+/// A value for an `#SBATCH` line, written so that sbatch's directive parser (not a
+/// shell: it splits at blanks, takes `'…'`, `"…"` and `\x`, and ends the line at `#`) reads
+/// it back as this one argument; refused where no writing can: a control character (a
+/// newline would start a directive or a shell line of its own) or `packjob`/`hetjob`,
+/// which sbatch blanks out or splits the job at wherever they appear in the line.
+fn directive_word(what: &str, value: &str) -> Result<String, String> {
+    if let Some(c) = value.chars().find(|c| c.is_control()) {
+        return Err(format!(
+            "{what} {value:?}: the character {c:?} cannot go into an #SBATCH line"
+        ));
+    }
+    let lower = value.to_lowercase();
+    if let Some(word) = ["packjob", "hetjob"]
+        .into_iter()
+        .find(|w| lower.contains(w))
+    {
+        return Err(format!(
+            "{what} {value:?}: sbatch reads `{word}` in an #SBATCH line as a job separator"
+        ));
+    }
+    match value.contains(|c: char| c.is_whitespace() || "'\"\\#".contains(c)) {
+        true => Ok(format!(
+            "'{}'",
+            value.replace('\\', r"\\").replace('\'', r"\'")
+        )),
+        false => Ok(value.to_string()),
+    }
 }
 
 /// One `sbatch` of a sweep, as `jobs.json` keeps it.
@@ -281,9 +478,9 @@ pub struct ScriptPlaces<'a> {
     pub name: &'a str,
 }
 
-/// The sbatch job-array script of `runs`.
-pub fn script(runs: &[&Run], opts: &SlurmArgs, at: &ScriptPlaces) -> String {
-    let q = |p: &Path| shell_quote(&p.display().to_string());
+/// The sbatch job-array script of `runs`. Every string from outside goes into it quoted
+/// for the line that takes it (a shell word, or an `#SBATCH` argument), or is refused.
+pub fn script(runs: &[&Run], opts: &SlurmArgs, at: &ScriptPlaces) -> Result<String, String> {
     let indices: Vec<usize> = runs.iter().map(|r| r.index).collect();
     let mut s = String::from("#!/bin/bash\n");
     s += &format!(
@@ -293,41 +490,57 @@ pub fn script(runs: &[&Run], opts: &SlurmArgs, at: &ScriptPlaces) -> String {
         at.name,
         runs.len()
     );
-    let mut opt = |line: String| s += &format!("#SBATCH {line}\n");
-    opt(format!("--job-name=successrl-{}", at.name));
-    opt(format!(
-        "--array={}",
-        array_spec(&indices, opts.max_parallel)
-    ));
+    let mut lines = vec![
+        format!("--job-name=successrl-{}", at.name),
+        format!("--array={}", array_spec(&indices, opts.max_parallel)),
+    ];
     if let Some(p) = &opts.partition {
-        opt(format!("--partition={p}"));
+        lines.push(format!("--partition={}", directive_word("--partition", p)?));
     }
     if let Some(t) = &opts.time {
-        opt(format!("--time={t}"));
+        lines.push(format!("--time={t}"));
     }
     if opts.gpus_per_run > 0 {
-        opt(format!("--gres=gpu:{}", opts.gpus_per_run));
+        lines.push(format!("--gres=gpu:{}", opts.gpus_per_run));
     }
     if let Some(c) = opts.cpus_per_run {
-        opt(format!("--cpus-per-task={c}"));
+        lines.push(format!("--cpus-per-task={c}"));
     }
     if let Some(m) = &opts.mem {
-        opt(format!("--mem={m}"));
+        lines.push(format!("--mem={m}"));
     }
-    opt("--ntasks=1".into());
-    opt(format!("--chdir={}", at.launch_dir.display()));
-    opt(format!("--output={}/%A_%a.out", at.dir.display()));
-    opt("--open-mode=append".into());
-    opt("--requeue".into());
-    opt(format!("--signal=B:USR1@{}", opts.signal_before));
+    lines.push("--ntasks=1".into());
+    let launch = "the launch directory (the current one)";
+    let chdir = directive_word(launch, utf8(launch, at.launch_dir)?)?;
+    lines.push(format!("--chdir={chdir}"));
+    // sbatch expands `%` patterns in --output (`%%` is a `%`), and expands none at all in a
+    // name with a backslash.
+    let out = utf8("--out", at.dir)?;
+    if out.contains('\\') {
+        return Err(format!(
+            "--out {out:?}: the character '\\' turns off sbatch's %A_%a in --output"
+        ));
+    }
+    directive_word("--out", out)?;
+    let output = directive_word("--out", &format!("{}/%A_%a.out", out.replace('%', "%%")))?;
+    lines.push(format!("--output={output}"));
+    lines.push("--open-mode=append".into());
+    lines.push("--requeue".into());
+    lines.push(format!("--signal=B:USR1@{}", opts.signal_before));
     for a in &opts.sbatch_arg {
-        opt(a.clone());
+        lines.push(directive_word("--sbatch-arg", a)?);
+    }
+    for line in lines {
+        s += &format!("#SBATCH {line}\n");
     }
     s += "\n# Array index -> run directory.\ndeclare -A RUNS=(\n";
     for r in runs {
-        s += &format!("  [{}]={}\n", r.index, q(&r.out));
+        s += &format!("  [{}]={}\n", r.index, shell_word("run directory", &r.out)?);
     }
     s += ")\n";
+    let exe = shell_word("the successrl executable", at.exe)?;
+    let spec = shell_word("--out", at.spec)?;
+    let root = shell_word("--out", at.root)?;
     s += &format!(
         r#"run=${{RUNS[$SLURM_ARRAY_TASK_ID]}}
 mkdir -p "$run" || exit 1
@@ -360,11 +573,8 @@ if [ -n "$passed" ] && [ "$status" = 138 ]; then
 fi
 exit "$status"
 "#,
-        exe = q(at.exe),
-        spec = q(at.spec),
-        root = q(at.root),
     );
-    s
+    Ok(s)
 }
 
 /// Submits `runs` of `spec` (whose text is `text`) as one array under `root`; returns the
@@ -392,7 +602,7 @@ pub fn submit(
         dir: &dir,
         name: &name,
     };
-    let body = script(runs, opts, &places);
+    let body = script(runs, opts, &places).map_err(CliError)?;
     if opts.dry_run {
         print!("{body}");
         return Ok(None);
@@ -473,10 +683,139 @@ mod tests {
             ("1-02:03", 93780),
             ("2-00:00:10", 172810),
         ] {
-            assert_eq!(slurm_seconds(text), Some(s), "{text}");
+            assert_eq!(parse_time(text), Ok(s), "{text}");
         }
-        for bad in ["", "1h", "1:2:3:4", "-5", "0", "1-2-3", "a:00"] {
-            assert_eq!(slurm_seconds(bad), None, "{bad}");
+        for bad in ["", "1h", "1:2:3:4", "-5", "0", "1-2-3", "a:00", " 5", "5\n"] {
+            assert!(
+                parse_time(bad).unwrap_err().contains("not a Slurm time"),
+                "{bad}"
+            );
+        }
+        // Past u64, or past Slurm's 32-bit minutes.
+        for long in [
+            "99999999999999999999",
+            "4294967295",
+            "3000000-0",
+            "213503982334601-0",
+        ] {
+            assert!(parse_time(long).unwrap_err().contains("longest"), "{long}");
+        }
+        assert!(parse_time("4294967293").is_ok());
+    }
+
+    #[test]
+    fn memory_is_read_as_sbatch_reads_it() {
+        for (text, mib) in [("16G", 16384), ("512", 512), ("512m", 512), ("1T", 1 << 20)] {
+            assert_eq!(mem_mib(text), Ok(mib), "{text}");
+        }
+        assert_eq!(mem_mib("1K"), Ok(1));
+        for bad in ["", "-5G", "5X", "G", "1.5G", "16 G", "16GB"] {
+            assert!(mem_mib(bad).unwrap_err().contains("not an amount"), "{bad}");
+        }
+        for big in ["99999999999999999999", "9007199254740992T"] {
+            assert!(mem_mib(big).unwrap_err().contains("more than"), "{big}");
+        }
+    }
+
+    #[test]
+    fn sbatch_args_that_set_the_scripts_own_options_are_named() {
+        let opts = SlurmArgs {
+            mem: Some("1G".into()),
+            signal_before: SIGNAL_BEFORE,
+            ..SlurmArgs::default()
+        };
+        let refused = |a: &str| {
+            let o = SlurmArgs {
+                sbatch_arg: vec![a.into()],
+                ..opts.clone()
+            };
+            o.check().err()
+        };
+        for (arg, names) in [
+            ("--array=0-3", "--array"),
+            ("--arr=1", "--array"),
+            ("-a1", "--array"),
+            ("--output=/tmp/x", "--output"),
+            ("-o/tmp/x", "--output"),
+            ("--chdir=/", "--chdir"),
+            ("-D/", "--chdir"),
+            ("-J x", "--job-name"),
+            ("-HJx", "--job-name"),
+            ("--signal=USR2@5", "--signal"),
+            ("--no-requeue", "--no-requeue"),
+            ("--mem-per-cpu=1G", "--mem-per-cpu"),
+        ] {
+            let e = refused(arg).unwrap_or_else(|| panic!("{arg} accepted"));
+            assert!(e.contains(names) && !e.contains('\n'), "{arg}: {e}");
+        }
+        for fine in [
+            "--account=rl",
+            "--qos=long",
+            "-Arl",
+            "--time=10",
+            "-H",
+            "--gres=x",
+        ] {
+            assert_eq!(refused(fine), None, "{fine}");
+        }
+        for bad in ["account=rl", "-", "--", "--=x", "-5"] {
+            assert!(refused(bad).unwrap().contains("one sbatch option"), "{bad}");
+        }
+    }
+
+    /// sbatch's directive parser (`_get_argument` in src/sbatch/opt.c): the arguments of
+    /// one `#SBATCH` line.
+    fn sbatch_words(line: &str) -> Vec<String> {
+        // C's isspace, in the C locale.
+        let is_space = |c: char| matches!(c, ' ' | '\t'..='\r');
+        let (mut words, mut chars) = (Vec::new(), line.chars().peekable());
+        loop {
+            while chars.next_if(|c| is_space(*c)).is_some() {}
+            if chars.peek().is_none() {
+                return words;
+            }
+            let (mut w, mut quote) = (String::new(), None);
+            while let Some(c) = chars.next_if(|c| quote.is_some() || !is_space(*c)) {
+                match (c, quote) {
+                    ('\\', _) => w.extend(chars.next()),
+                    (c, Some(q)) if c == q => quote = None,
+                    (_, Some(_)) => w.push(c),
+                    ('\'' | '"', None) => quote = Some(c),
+                    ('#', None) => return words,
+                    _ => w.push(c),
+                }
+            }
+            words.push(w);
+        }
+    }
+
+    #[test]
+    fn directive_values_come_back_from_sbatchs_parser_as_one_argument() {
+        for value in [
+            "/plain/path",
+            "/a b/c",
+            "/it's/\"q\"",
+            "/back\\slash/x",
+            "/h#sh # x",
+            "/$(id)/`id`;x&&y|z",
+            "/no\u{a0}break space",
+        ] {
+            let word = directive_word("--out", value).unwrap();
+            assert_eq!(
+                sbatch_words(&format!("--output={word}")),
+                [format!("--output={value}")]
+            );
+        }
+        for bad in [
+            "/a\nb",
+            "/a\rb",
+            "/a\tb",
+            "/x\u{1b}[0m",
+            "/hetjob/x",
+            "/PackJob",
+        ] {
+            let e = directive_word("--out", bad).unwrap_err();
+            assert!(e.starts_with("--out ") && !e.contains('\n'), "{e}");
         }
     }
 

@@ -11,7 +11,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use successrl_tabular::families::{Family, RewardOptions};
 use successrl_tabular::lab::{Checkpoint, RunSpec, Sampling, run};
-use successrl_tabular::learners::{Approximation, Rule};
+use successrl_tabular::learners::{Approximation, Rule, approx};
+use successrl_tabular::memory;
 use successrl_tabular::random::random_policy;
 use successrl_tabular::targets::hl_gauss::DEFAULT_SIGMA_RATIO;
 use successrl_tabular::targets::{BinSupport, CategoricalSupport};
@@ -255,6 +256,7 @@ fn cells(config: &Config) -> Result<Vec<Cell>, String> {
                 successrl_tabular::memory::product(&[mdp.states(), mdp.actions(), bins, 8]),
             )?;
         }
+        check_critics(config, &at, &mdp)?;
         for rule in ["hl-gauss", "c51"]
             .iter()
             .filter(|r| g.rule.iter().any(|x| x == *r))
@@ -288,6 +290,7 @@ fn cells(config: &Config) -> Result<Vec<Cell>, String> {
             f.policy
         ));
     }
+    check_grid(config)?;
     let mut out = Vec::new();
     for family in 0..config.families.len() {
         for rule in &g.rule {
@@ -329,6 +332,83 @@ fn cells(config: &Config) -> Result<Vec<Cell>, String> {
     }
     Ok(out)
 }
+
+/// Every critic the grid builds on `mdp` (family `at`'s instance 0: its sizes are the
+/// family's) fits in memory: the approximator's features and parameters, twice with a
+/// target copy. `features`, `hidden` and `bins` are user sizes that reach allocations.
+fn check_critics(config: &Config, at: &str, mdp: &Mdp) -> Result<(), String> {
+    let g = &config.grid;
+    let key = match g.approximation.is_empty() {
+        true => "run.approximation",
+        false => "grid.approximation",
+    };
+    let copies = if config.run.target_period > 1 { 2 } else { 1 };
+    for &approximation in &list(&g.approximation, config.run.approximation) {
+        for rule in &g.rule {
+            let widths: Vec<(usize, String)> = match rule.as_str() {
+                "hl-gauss" | "c51" | "two-hot" => list(&g.bins, 51)
+                    .into_iter()
+                    .map(|k| (k, format!(", grid.bins = {k}")))
+                    .collect(),
+                "psplus-beta" => vec![(2, String::new())],
+                _ => vec![(1, String::new())],
+            };
+            for (outputs, bins) in widths {
+                let bytes = approx::bytes(approximation, mdp.states(), mdp.actions(), outputs)
+                    .and_then(|b| b.checked_mul(copies));
+                memory::check(
+                    &format!(
+                        "{at}: {key} = {} with rule {rule}{bins}",
+                        approximation_name(approximation)
+                    ),
+                    bytes,
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The cells (each with its id) and results.csv (a row per cell and checkpoint) fit in
+/// memory: `seeds` and `run.checkpoints` are user sizes, multiplied by the grid's lists.
+fn check_grid(config: &Config) -> Result<(), String> {
+    let g = &config.grid;
+    let len = |n: usize| n.max(1);
+    let per_seed = [
+        config.families.len(),
+        g.rule.len(),
+        len(g.approximation.len()),
+        len(g.lr.len()),
+        len(g.sampling.len()),
+        len(g.bins.len()),
+        len(g.sigma_ratio.len()),
+        len(g.nu_floor.len()),
+    ];
+    let seeds = usize::try_from(config.seeds).unwrap_or(usize::MAX);
+    let mut factors = per_seed.to_vec();
+    factors.extend([seeds, std::mem::size_of::<Cell>() + CELL_ID_BYTES]);
+    memory::check(
+        &format!("seeds = {} (times the grid's lists)", config.seeds),
+        memory::product(&factors),
+    )?;
+    factors.pop();
+    // A checkpoint every `steps / checkpoints` steps (as the lab spaces them).
+    let (steps, asked) = (config.run.steps, config.run.checkpoints);
+    let rows = steps / (steps / asked.max(1)).max(1);
+    factors.extend([rows, RESULT_ROW_BYTES]);
+    memory::check(
+        &format!(
+            "run.checkpoints = {} (a results.csv row per cell)",
+            config.run.checkpoints
+        ),
+        memory::product(&factors),
+    )
+}
+
+/// A cell's id and file name, about.
+const CELL_ID_BYTES: usize = 128;
+/// A row of results.csv, about (labels, 18 columns).
+const RESULT_ROW_BYTES: usize = 160;
 
 /// Every cell of `cells` once per value, with `set` applied.
 fn expand<T: Copy>(cells: Vec<Cell>, values: &[T], set: impl Fn(&mut Cell, T)) -> Vec<Cell> {

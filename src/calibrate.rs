@@ -12,7 +12,10 @@ use serde::Serialize;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use successrl_deep::calibration::{self, Calibration, Options, RolloutPolicy, Summary};
+use successrl_deep::calibration::{
+    self, Bin, Calibration, EpisodeRecord, Loaded, Options, RolloutPolicy, Row, Summary,
+};
+use successrl_deep::run::files;
 
 #[derive(Args)]
 pub struct CalibrateArgs {
@@ -75,13 +78,16 @@ pub fn run(args: &CalibrateArgs) -> CliResult {
             args.run.display()
         )));
     }
-    let loaded = successrl_deep::run::trained::load(&args.run, &device).map_err(CliError)?;
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| args.run.join("calibration"));
+        .unwrap_or_else(|| args.run.join(OWN_FOLDER));
+    check_out(&args.run, &out)
+        .map_err(|e| CliError::new(format!("--out {}: {e}", out.display())))?;
+    let loaded = successrl_deep::run::trained::load(&args.run, &device).map_err(CliError)?;
+    check_memory(&loaded, &options).map_err(CliError)?;
     std::fs::create_dir_all(&out).map_err(|e| CliError::new(format!("{}: {e}", out.display())))?;
-    let total = options.episodes * loaded.tasks.len();
+    let total = options.episodes.saturating_mul(loaded.tasks.len());
     let bar = ProgressBar::new(total as u64).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes [{elapsed} < {eta}]")
             .expect("valid template"),
@@ -119,6 +125,113 @@ pub fn run(args: &CalibrateArgs) -> CliResult {
     print!("{}", screen(&c, &overall, &tasks, &options, &out));
     Ok(ExitCode::SUCCESS)
 }
+
+/// The default `--out` under the run: made for this command's own output (no file of a
+/// training run lives there), so it is the one place inside a run that may be written.
+const OWN_FOLDER: &str = "calibration";
+
+/// Refuses an output folder that is a run directory, lies inside one or is a file of one:
+/// `calibration.csv` would replace the run's own (training-time) table and break its
+/// resume. The calibrated run's own [`OWN_FOLDER`] is the exception.
+fn check_out(run: &Path, out: &Path) -> Result<(), String> {
+    let out = resolve(out)?;
+    let run = run
+        .canonicalize()
+        .map_err(|e| format!("{}: {e}", run.display()))?;
+    let own = run.join(OWN_FOLDER);
+    for dir in out.ancestors().filter(|d| is_run_dir(d)) {
+        if dir == run && out.starts_with(&own) {
+            continue;
+        }
+        return Err(format!(
+            "lies in the run directory {} and would overwrite its files; choose a folder \
+             outside it, or drop --out to write into {}",
+            dir.display(),
+            own.display()
+        ));
+    }
+    Ok(())
+}
+
+/// A training run's folder: its `run.json`, or its `config.toml` beside a checkpoint
+/// (what `successrl train --resume` needs).
+fn is_run_dir(dir: &Path) -> bool {
+    dir.join(files::RUN_JSON).is_file()
+        || (dir.join(files::CONFIG).is_file() && dir.join("checkpoint").is_dir())
+}
+
+/// `path` made absolute with its existing part's links resolved; the rest (not there yet,
+/// so no links) is taken by its names, `..` included, as `create_dir_all` will.
+fn resolve(path: &Path) -> Result<PathBuf, String> {
+    use std::path::Component;
+    let path = std::path::absolute(path).map_err(|e| e.to_string())?;
+    let mut base = path.as_path();
+    // The names below the longest existing prefix, last first (`..` kept as a name).
+    let mut rest = Vec::new();
+    let mut real = loop {
+        if let Ok(real) = base.canonicalize() {
+            break real;
+        }
+        match (base.parent(), base.components().next_back()) {
+            (Some(parent), Some(last)) => {
+                rest.push(last);
+                base = parent;
+            }
+            // The root itself: what is left is taken by its names.
+            _ => break base.to_path_buf(),
+        }
+    };
+    for c in rest.iter().rev() {
+        match c {
+            Component::ParentDir => {
+                real.pop();
+            }
+            Component::Normal(name) => real.push(name),
+            _ => {}
+        }
+    }
+    Ok(real)
+}
+
+/// Bytes the rollouts' rows (held, then copied per task into its summary) and the
+/// reliability bins (per task and overall, in summary.json too) take, checked before any
+/// episode runs: `--episodes`, `--every` and `--bins` are user sizes.
+fn check_memory(loaded: &Loaded, options: &Options) -> Result<(), String> {
+    use successrl_tabular::memory::{check, product};
+    let tasks = loaded.tasks.len();
+    // The longest episode of any task; one whose length cannot be read here fails in its
+    // rollout with its own error.
+    let steps = loaded
+        .tasks
+        .iter()
+        .filter_map(|t| successrl_deep::env::describe_with(&t.name, &t.options).ok())
+        .map(|s| s.max_episode_steps)
+        .max()
+        .unwrap_or(1);
+    let recorded = steps.div_ceil(options.every);
+    let per_row = 2 * std::mem::size_of::<Row>();
+    let per_episode = std::mem::size_of::<EpisodeRecord>() + EPISODE_OVERHEAD;
+    let rows = product(&[tasks, options.episodes, recorded, per_row]);
+    let episodes = product(&[tasks, options.episodes, per_episode]);
+    check(
+        &format!(
+            "--episodes {} with --every {} ({steps} steps per episode, {tasks} task(s))",
+            options.episodes, options.every
+        ),
+        rows.zip(episodes).and_then(|(r, e)| r.checked_add(e)),
+    )?;
+    let per_bin = std::mem::size_of::<Bin>() + BIN_OVERHEAD;
+    check(
+        &format!("--bins {}", options.bins),
+        product(&[tasks + 1, options.bins, per_bin]),
+    )
+}
+
+/// Beside an episode's record: its bootstrap sums (a hash map entry) and its values.
+const EPISODE_OVERHEAD: usize = 64;
+/// Beside a bin: its empty cluster map while it is counted, and its text in summary.json
+/// and on the screen.
+const BIN_OVERHEAD: usize = 24 + 256;
 
 /// One summary with its bias interval, as summary.json holds it.
 #[derive(Serialize)]
@@ -399,7 +512,7 @@ fn screen(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use successrl_deep::calibration::{EpisodeRecord, Row, summarise};
+    use successrl_deep::calibration::summarise;
     use successrl_tabular::RewardRange;
 
     /// Two tasks, episodes of unequal lengths and counts: the bootstrap's point estimate

@@ -120,6 +120,108 @@ pub fn group<T>(items: Vec<(Flat, T)>) -> (Vec<Group<T>>, Vec<String>) {
     (groups, keys)
 }
 
+/// What makes two run directories "the same run", for `plot runs` and `report` alike:
+/// the same folder (equal canonical paths: a symlink, or one path given twice), or the
+/// same config, environment (and task set) and seed: a copy of a run, which would
+/// otherwise count as a second seed and shrink every interval. Training is seeded, so a
+/// copy adds no evidence.
+#[derive(Clone, Debug)]
+pub struct RunId {
+    pub canonical: PathBuf,
+    /// [`flatten`]'s keys plus `env` (and `tasks` of a multitask run).
+    pub identity: Flat,
+    /// `None` (no seed in `run.json`) matches by path only.
+    pub seed: Option<u64>,
+}
+
+impl RunId {
+    pub fn new(dir: &Path, identity: Flat, seed: Option<u64>) -> Self {
+        Self {
+            canonical: std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()),
+            identity,
+            seed,
+        }
+    }
+}
+
+/// `items` with each run counted once: the first found of a set of the same run
+/// ([`RunId`]) is kept, in order. The rest come back as (dropped, the one kept) for
+/// [`note_duplicates`]; a duplicate is not an error, a double count would be.
+pub fn dedup<T>(items: Vec<(RunId, PathBuf, T)>) -> (Vec<T>, Vec<(PathBuf, PathBuf)>) {
+    let mut paths: BTreeMap<PathBuf, PathBuf> = BTreeMap::new();
+    let mut contents: BTreeMap<(Flat, u64), PathBuf> = BTreeMap::new();
+    let (mut kept, mut dropped) = (Vec::new(), Vec::new());
+    for (id, dir, item) in items {
+        let by_content = id
+            .seed
+            .and_then(|s| contents.get(&(id.identity.clone(), s)));
+        if let Some(first) = paths.get(&id.canonical).or(by_content) {
+            dropped.push((dir, first.clone()));
+            continue;
+        }
+        paths.insert(id.canonical, dir.clone());
+        if let Some(s) = id.seed {
+            contents.insert((id.identity, s), dir);
+        }
+        kept.push(item);
+    }
+    (kept, dropped)
+}
+
+/// One stderr line naming the runs [`dedup`] dropped, if any.
+pub fn note_duplicates(dropped: &[(PathBuf, PathBuf)]) {
+    if dropped.is_empty() {
+        return;
+    }
+    let pairs: Vec<String> = dropped
+        .iter()
+        .map(|(d, k)| format!("{} (= {})", d.display(), k.display()))
+        .collect();
+    eprintln!(
+        "note: counted {} duplicate run(s) once (same folder, or same config, environment \
+         and seed): {}",
+        dropped.len(),
+        pairs.join(", ")
+    );
+}
+
+/// How deep [`walk`] goes below its root: far more than any layout of runs, and a bound
+/// should the file system hold something odd.
+const MAX_DEPTH: usize = 64;
+
+/// Calls `visit` on `root` and every folder below it, in sorted order, each real folder
+/// once: a symlink to a folder already seen (a loop, or a second way to one run) is not
+/// followed again. `visit` returns whether to look inside the folder.
+pub fn walk(root: &Path, visit: &mut dyn FnMut(&Path) -> bool) -> Result<(), String> {
+    let mut seen = BTreeSet::new();
+    walk_from(root, 0, &mut seen, visit)
+}
+
+fn walk_from(
+    dir: &Path,
+    depth: usize,
+    seen: &mut BTreeSet<PathBuf>,
+    visit: &mut dyn FnMut(&Path) -> bool,
+) -> Result<(), String> {
+    let real = std::fs::canonicalize(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if !seen.insert(real) {
+        return Ok(());
+    }
+    if depth > MAX_DEPTH {
+        return Err(format!(
+            "{}: folders nested more than {MAX_DEPTH} deep; point at the runs' folder",
+            dir.display()
+        ));
+    }
+    if !visit(dir) {
+        return Ok(());
+    }
+    for d in subdirs(dir)? {
+        walk_from(&d, depth + 1, seen, visit)?;
+    }
+    Ok(())
+}
+
 /// The folders in `dir`, sorted (so runs are found in the same order on every machine),
 /// for the searches of `plot runs` and `report`.
 pub fn subdirs(dir: &Path) -> Result<Vec<PathBuf>, String> {

@@ -10,6 +10,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use successrl_deep::config::{self, Config};
 use successrl_deep::env::{EnvOptions, suites};
+use successrl_deep::run::files;
 use successrl_deep::stop_request;
 use successrl_deep::task_set::TaskSet;
 use successrl_deep::train::{
@@ -261,7 +262,7 @@ pub fn run_train(args: &TrainArgs) -> CliResult {
             summary.steps,
             e.eval_return,
             e.eval_return_std,
-            out.join("metrics.csv").display()
+            out.join(files::METRICS_CSV).display()
         ),
         None => println!("{} steps; run in {}", summary.steps, out.display()),
     }
@@ -506,7 +507,7 @@ impl Stored {
                 ));
             }
         };
-        let config_path = out.join("config.toml");
+        let config_path = out.join(files::CONFIG);
         let text = std::fs::read_to_string(&config_path).map_err(|e| {
             CliError::new(format!(
                 "{}: {} (is {} a run directory?)",
@@ -516,7 +517,7 @@ impl Stored {
             ))
         })?;
         let config = Config::parse(&text, &config_path.display().to_string()).map_err(CliError)?;
-        let json_path = out.join("run.json");
+        let json_path = out.join(files::RUN_JSON);
         let json: serde_json::Value = std::fs::read_to_string(&json_path)
             .map_err(|e| e.to_string())
             .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))

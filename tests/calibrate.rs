@@ -420,3 +420,60 @@ fn bad_input_is_one_error_line_and_writes_nothing() {
         "nothing written"
     );
 }
+
+/// `--out RUN` (or a folder or file inside it) is refused before anything is written: the
+/// run's training-time calibration.csv and every other file stay as they were, and the
+/// run still resumes. The default RUN/calibration, made for this command, still works.
+#[test]
+fn an_out_inside_the_run_is_refused_and_the_run_still_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Its own calibration.csv over training: what `--out RUN` would overwrite.
+    let measured = ["train.calibration_episodes=1"];
+    train(tmp.path(), "run", "psplus", "200", &measured);
+    let run = tmp.path().join("run");
+    let snapshot = |dir: &Path| {
+        let mut files = Vec::new();
+        let mut todo = vec![dir.to_path_buf()];
+        while let Some(d) = todo.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                match p.is_dir() {
+                    true => todo.push(p),
+                    false => files.push((p.clone(), std::fs::read(&p).unwrap())),
+                }
+            }
+        }
+        files.sort();
+        files
+    };
+    let before = snapshot(&run);
+    assert!(before.iter().any(|(p, _)| p.ends_with("calibration.csv")));
+    let inside = [
+        run.clone(),
+        run.join("checkpoint"),
+        run.join("calibration.csv"),
+        run.join("calibration/../figures"),
+    ];
+    for out in &inside {
+        let o = calibrate(&run, &["--episodes", "1", "--out", out.to_str().unwrap()]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
+        assert!(
+            e.starts_with("error: --out ") && e.contains("lies in the run directory"),
+            "{e}"
+        );
+    }
+    assert!(before == snapshot(&run), "a refused --out changed the run");
+    let o = common::train_small(
+        tmp.path(),
+        "run",
+        "psplus",
+        "300",
+        &["--resume", measured[0]],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = calibrate(&run, &["--episodes", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(run.join("calibration/summary.json").is_file());
+}

@@ -134,3 +134,33 @@ fn bad_runs_are_one_error_line() {
     assert!(e.contains("no metrics.csv"), "{e}");
     assert!(!out.with_extension("png").exists());
 }
+
+/// The rule `report` uses: a copy of a run, or a symlink loop back to it, is one seed.
+#[cfg(unix)]
+#[test]
+fn a_copied_run_and_a_symlink_loop_count_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    two_groups(&runs);
+    common::copy_dir(&runs.join("td-1e-3/seed1"), &runs.join("td-1e-3/copy"));
+    std::os::unix::fs::symlink(&runs, runs.join("td-1e-3/loop")).unwrap();
+    let stem = dir.path().join("out/curves");
+    let o = successrl(&[
+        "plot",
+        "runs",
+        runs.to_str().unwrap(),
+        "--out",
+        stem.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.starts_with("4 run(s), 2 group(s)"), "{out}");
+    // The first found in name order is kept: `copy` before `seed1`.
+    assert!(
+        out.contains("td-1e-3/copy") && !out.contains("td-1e-3/seed1"),
+        "{out}"
+    );
+    let e = stderr(&o);
+    assert!(e.starts_with("note:") && e.lines().count() == 1, "{e}");
+    assert!(e.contains("seed1 (= ") && e.contains("copy)"), "{e}");
+}

@@ -455,3 +455,55 @@ fn native_multitask_runs_get_task_score_gradient_share_and_bias_tables() {
         assert!(dir.path().join("report").join(figure).is_file(), "{figure}");
     }
 }
+
+/// Two Pendulum runs (seeds 0, 1) of one config under `runs/`, written by hand.
+fn two_seeds(dir: &Path, returns: [f64; 2]) {
+    for (seed, r) in returns.into_iter().enumerate() {
+        let run = dir.join(format!("runs/pendulum/td/seed{seed}"));
+        common::synthetic_run(&run, "td", "3e-4", seed as u64, &[-900.0, r]);
+    }
+}
+
+/// A symlink loop and a copy of a run count each run once, said in one `note:` line.
+#[cfg(unix)]
+#[test]
+fn a_symlink_loop_and_a_copied_run_count_each_run_once() {
+    let dir = tempfile::tempdir().unwrap();
+    two_seeds(dir.path(), [-200.0, -300.0]);
+    let runs = dir.path().join("runs");
+    // A loop back to the top, and a second link straight to a run.
+    std::os::unix::fs::symlink(&runs, runs.join("pendulum/loop")).unwrap();
+    std::os::unix::fs::symlink(runs.join("pendulum/td/seed0"), runs.join("again")).unwrap();
+    // A copy of seed 1 under another name.
+    common::copy_dir(
+        &runs.join("pendulum/td/seed1"),
+        &runs.join("pendulum/td/copy"),
+    );
+    let o = report(dir.path());
+    let e = common::stderr(&o);
+    assert!(o.status.success(), "{e}");
+    let md = std::fs::read_to_string(dir.path().join("report/table-pendulum.md")).unwrap();
+    assert!(md.contains("2 seed(s) per task"), "{md}");
+    assert_eq!(
+        e.lines().filter(|l| l.starts_with("note:")).count(),
+        1,
+        "{e}"
+    );
+    assert!(e.contains("duplicate") && e.contains("copy"), "{e}");
+}
+
+/// Final returns of ±1e308 overflow the normalisation: refused, naming the run, not
+/// printed as `inf [NaN, NaN]` with exit 0.
+#[test]
+fn returns_of_1e308_are_refused() {
+    for returns in [[1e308, -200.0], [1e308, -1e308]] {
+        let dir = tempfile::tempdir().unwrap();
+        two_seeds(dir.path(), returns);
+        let o = report(dir.path());
+        let e = common::stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.starts_with("error:") && e.lines().count() == 1, "{e}");
+        assert!(e.contains("seed0") && e.contains("inf"), "{e}");
+        assert!(!e.contains("NaN]"), "{e}");
+    }
+}

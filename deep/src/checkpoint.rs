@@ -22,6 +22,11 @@ use std::path::{Path, PathBuf};
 
 const TENSORS_MAGIC: &[u8; 8] = b"SRLTNS01";
 
+/// Every learned tensor ([`crate::agent::Agent::snapshot`]); every checkpoint has it.
+pub const TENSORS: &str = "tensors.bin";
+/// The training loop's state; every checkpoint has it.
+pub const STATE: &str = "state.json";
+
 /// The generator's position: seed, stream and word position (ChaCha8).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RngState {
@@ -209,7 +214,7 @@ pub fn verify(dir: &Path, checksums: bool) -> Result<(), String> {
         serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     // Every run has these; a run that collects also has its replays, which its resume
     // reads (an offline run has none).
-    for name in ["tensors.bin", "state.json"] {
+    for name in [TENSORS, STATE] {
         if !manifest.contains_key(name) {
             return Err(format!("{}: does not list {name}", path.display()));
         }

@@ -21,6 +21,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use successrl_deep::env::suites;
+use successrl_deep::run::files;
 use successrl_deep::stop_request;
 
 #[derive(Args)]
@@ -286,7 +287,7 @@ fn train(args: &LearnBench, runs: &[LearnRun]) -> Result<ExitCode, CliError> {
     let threads = args.sb3_threads.unwrap_or((cores / args.jobs).max(1));
     let todo: Vec<&LearnRun> = runs
         .iter()
-        .filter(|r| last_metrics_step(&r.dir.join("metrics.csv")) != Some(args.steps))
+        .filter(|r| last_metrics_step(&r.dir.join(files::METRICS_CSV)) != Some(args.steps))
         .collect();
     println!(
         "{} runs: {} finished, {} to train, {} at a time",
@@ -460,7 +461,7 @@ impl Curve {
 /// seconds before it are those of the last row the killed process wrote (what it did
 /// after that row is retrained, and not counted twice).
 fn read_curve(dir: &Path) -> Result<Option<Curve>, String> {
-    let path = dir.join("metrics.csv");
+    let path = dir.join(files::METRICS_CSV);
     if !path.exists() {
         return Ok(None);
     }

@@ -43,6 +43,8 @@ struct Curve {
     dir: PathBuf,
     /// The config's keys and `env` (and `tasks` of a multitask run): the run's identity.
     identity: Flat,
+    /// What tells this run from a copy of it.
+    id: run_groups::RunId,
     /// (step, value) per evaluation, in file order.
     points: Points,
     /// The last step of the offline phase, if the run had one.
@@ -53,6 +55,7 @@ struct Curve {
 struct RunFile {
     env: String,
     tasks: Option<Vec<String>>,
+    seed: Option<u64>,
 }
 
 pub fn run(args: &RunsArgs) -> CliResult {
@@ -62,6 +65,15 @@ pub fn run(args: &RunsArgs) -> CliResult {
         .map(|d| read(d, &args.metric))
         .collect::<Result<Vec<_>, _>>()
         .map_err(CliError)?;
+    // One rule with `report` for what is the same run ([`run_groups::RunId`]).
+    let (curves, dropped) = run_groups::dedup(
+        curves
+            .into_iter()
+            .map(|c| (c.id.clone(), c.dir.clone(), c))
+            .collect(),
+    );
+    run_groups::note_duplicates(&dropped);
+    let runs = curves.len();
     let offline_until = curves
         .iter()
         .filter_map(|c| c.offline_until)
@@ -128,7 +140,7 @@ pub fn run(args: &RunsArgs) -> CliResult {
     } else {
         format!("differing in {}", keys.join(", "))
     };
-    println!("{} run(s), {} group(s) {by}:", dirs.len(), groups.len());
+    println!("{runs} run(s), {} group(s) {by}:", groups.len());
     for (g, s) in groups.iter().zip(&series) {
         let dirs: Vec<String> = g
             .members
@@ -142,7 +154,7 @@ pub fn run(args: &RunsArgs) -> CliResult {
 }
 
 /// The run directories named by `paths`: each path is a run (it holds any of
-/// [`RUN_FILES`]) or a folder searched recursively for runs; a path twice counts once.
+/// [`RUN_FILES`]) or a folder searched recursively for runs (see [`run_groups::walk`]).
 fn run_dirs(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
     let mut found = Vec::new();
     for path in paths {
@@ -158,20 +170,17 @@ fn run_dirs(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
             ));
         }
     }
-    let mut seen = std::collections::BTreeSet::new();
-    found.retain(|d| seen.insert(fs::canonicalize(d).unwrap_or_else(|_| d.clone())));
     Ok(found)
 }
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
-    if RUN_FILES.iter().any(|f| dir.join(f).exists()) {
-        out.push(dir.to_path_buf());
-        return Ok(());
-    }
-    for d in run_groups::subdirs(dir)? {
-        walk(&d, out)?;
-    }
-    Ok(())
+    run_groups::walk(dir, &mut |d| {
+        let is_run = RUN_FILES.iter().any(|f| d.join(f).exists());
+        if is_run {
+            out.push(d.to_path_buf());
+        }
+        !is_run
+    })
 }
 
 fn read(dir: &Path, metric: &str) -> Result<Curve, String> {
@@ -201,6 +210,7 @@ fn read(dir: &Path, metric: &str) -> Result<Curve, String> {
     let (points, offline_until) = metric_rows(&dir.join("metrics.csv"), metric)?;
     Ok(Curve {
         dir: dir.to_path_buf(),
+        id: run_groups::RunId::new(dir, identity.clone(), run.seed),
         identity,
         points,
         offline_until,

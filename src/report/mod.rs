@@ -127,6 +127,9 @@ pub fn run(args: &ReportArgs) -> CliResult {
         for (suffix, table) in tables {
             let Some(table) = table else { continue };
             let stem = format!("table-{}{suffix}", suite.name);
+            if let Some(bad) = table.non_finite() {
+                return Err(CliError::new(format!("{stem}: {bad}")));
+            }
             write(&args.out, &format!("{stem}.md"), &table.markdown())?;
             write(&args.out, &format!("{stem}.csv"), &table.csv())?;
             write(&args.out, &format!("{stem}.tex"), &table.latex())?;
@@ -255,6 +258,7 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
             for r in &task_runs {
                 let ret = r.final_point()?.eval_return;
                 let score = stats::d4rl_score(ret, r.ref_scores.expect("checked above"));
+                let score = finite(r, "D4RL-normalised final score", score)?;
                 reference
                     .entry((task.clone(), r.agent.clone()))
                     .or_insert_with(Vec::new)
@@ -294,6 +298,10 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
             )
         };
         for ((r, f), c) in task_runs.iter().zip(final_scores).zip(curve_scores) {
+            let f = finite(r, "normalised final score", f)?;
+            for (s, v) in steps.iter().zip(&c) {
+                finite(r, &format!("normalised score at step {s}"), *v)?;
+            }
             let key = (task.clone(), r.agent.clone());
             finals.entry(key.clone()).or_insert_with(Vec::new).push(f);
             curves.entry(key).or_insert_with(Vec::new).push(c);
@@ -318,6 +326,20 @@ fn score(runs: &[Run]) -> Result<Suite, String> {
         gradient_shares,
         set_bias,
     })
+}
+
+/// `v`, a score of run `r`, if it is finite: a finite but huge return (±1e308) overflows
+/// when normalised, and one such seed would make its column's intervals `inf [NaN, NaN]`.
+fn finite(r: &Run, what: &str, v: f64) -> Result<f64, String> {
+    match v.is_finite() {
+        true => Ok(v),
+        false => Err(format!(
+            "{}: {what} is {v} (its returns overflow the scoring; final eval_return {}): \
+             the run diverged or its metrics.csv is damaged; rerun it or move it away",
+            r.dir.display(),
+            r.final_point().map_or(f64::NAN, |p| p.eval_return)
+        )),
+    }
 }
 
 /// The bootstrap interval of `agent` over `tasks` from per-task seed scores; `None` if

@@ -30,6 +30,8 @@ pub struct Run {
     pub task: String,
     pub agent: Agent,
     pub seed: u64,
+    /// The task set of a multitask run.
+    pub tasks: Option<Vec<String>>,
     /// The run's config flattened ([`run_groups::flatten`]): its identity.
     pub identity: Flat,
     pub total_steps: usize,
@@ -190,10 +192,26 @@ pub fn find(root: &Path) -> Result<Vec<Run>, String> {
             named.insert(r.out, (r.agent_index, r.agent));
         }
     }
-    let mut runs = dirs
+    let runs = dirs
         .iter()
         .map(|d| read(d, named.get(d)))
         .collect::<Result<Vec<_>, _>>()?;
+    // A copy of a run, or one reached twice, is one seed, not two: it is counted once
+    // and named in a `note:` line ([`run_groups::RunId`], the rule `plot runs` uses).
+    let (mut runs, dropped) = run_groups::dedup(
+        runs.into_iter()
+            .map(|r| {
+                let mut identity = r.identity.clone();
+                identity.insert("env".into(), r.env.clone());
+                if let Some(t) = &r.tasks {
+                    identity.insert("tasks".into(), t.join(","));
+                }
+                let id = run_groups::RunId::new(&r.dir, identity, Some(r.seed));
+                (id, r.dir.clone(), r)
+            })
+            .collect(),
+    );
+    run_groups::note_duplicates(&dropped);
     if runs.is_empty() {
         return Err(format!(
             "{}: no runs found (directories with run.json, written by `successrl train`)",
@@ -235,18 +253,19 @@ fn split_columns(runs: &mut [Run]) {
     }
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>, sweeps: &mut Vec<PathBuf>) -> Result<(), String> {
-    if dir.join("run.json").is_file() {
-        out.push(dir.to_path_buf());
-        return Ok(());
-    }
-    if dir.join(SPEC_FILE).is_file() {
-        sweeps.push(dir.to_path_buf());
-    }
-    for d in crate::run_groups::subdirs(dir)? {
-        walk(&d, out, sweeps)?;
-    }
-    Ok(())
+/// Each real folder is looked at once ([`run_groups::walk`]): a symlink loop or a
+/// second link to a run does not count its runs again.
+fn walk(root: &Path, out: &mut Vec<PathBuf>, sweeps: &mut Vec<PathBuf>) -> Result<(), String> {
+    run_groups::walk(root, &mut |dir| {
+        if dir.join("run.json").is_file() {
+            out.push(dir.to_path_buf());
+            return false;
+        }
+        if dir.join(SPEC_FILE).is_file() {
+            sweeps.push(dir.to_path_buf());
+        }
+        true
+    })
 }
 
 fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
@@ -344,6 +363,7 @@ fn read(dir: &Path, in_sweep: Option<&(usize, String)>) -> Result<Run, String> {
         curve: curve(&at("metrics.csv"))?,
         dir: dir.to_path_buf(),
         env: run.env,
+        tasks: run.tasks,
         suite,
         task,
         agent,

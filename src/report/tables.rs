@@ -61,6 +61,27 @@ fn text(c: &Cell) -> String {
 }
 
 impl Table {
+    /// The first cell whose mean or bound is not a finite number, described (row, agent,
+    /// value), or `None`: such a table would print `inf [NaN, NaN]`.
+    pub fn non_finite(&self) -> Option<String> {
+        for (label, row) in &self.rows {
+            for (agent, c) in self.agents.iter().zip(row) {
+                let Some(c) = c else { continue };
+                let (lo, hi) = c.ci.unwrap_or((c.mean, c.mean));
+                let bad = [("mean", c.mean), ("lower bound", lo), ("upper bound", hi)]
+                    .into_iter()
+                    .find(|(_, v)| !v.is_finite());
+                if let Some((what, v)) = bad {
+                    return Some(format!(
+                        "row `{label}`, agent `{agent}`: the {what} is {v}, not a finite \
+                         number; some run's scores overflow or are damaged"
+                    ));
+                }
+            }
+        }
+        None
+    }
+
     fn marks(&self, row: &[Option<Cell>]) -> Vec<bool> {
         match self.bold_max {
             true => bold(row),

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use successrl_deep::agent::RULES;
 use successrl_deep::config::toml_error;
 use successrl_deep::env::suites;
+use successrl_deep::run::files;
 use successrl_deep::task_set::TaskSet;
 
 /// The shipped specs, by name (`successrl sweep paper-d4rl --list` works from any
@@ -358,7 +359,7 @@ pub fn state(run: &Run) -> State {
     if successrl_deep::checkpoint::latest(&run.out).is_none() {
         return State::Missing;
     }
-    match last_metrics_step(&run.out.join("metrics.csv")) {
+    match last_metrics_step(&run.out.join(files::METRICS_CSV)) {
         Some(last) if last == run.total_steps => State::Finished,
         _ => State::Unfinished,
     }

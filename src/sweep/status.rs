@@ -8,6 +8,7 @@ use crate::error::{CliError, CliResult};
 use std::fs;
 use std::path::Path;
 use std::process::ExitCode;
+use successrl_deep::run::files;
 
 /// Where one run stands.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,7 +73,7 @@ fn last_submission<'a>(subs: &'a [Submission], run: &Run) -> Option<&'a Submissi
 /// error or stop line of its `train.log`, or the end of Slurm's output for the task
 /// (a time limit or a cancel that killed it before it could say anything).
 fn failure_line(run: &Run, sub: &Submission) -> String {
-    if let Ok(text) = fs::read_to_string(run.out.join("failure.txt"))
+    if let Ok(text) = fs::read_to_string(run.out.join(files::FAILURE))
         && let Some(line) = text.lines().find(|l| !l.trim().is_empty())
     {
         return line.trim().to_string();
@@ -94,7 +95,7 @@ fn failure_line(run: &Run, sub: &Submission) -> String {
     if let Some(line) = last_matching(&slurm_out, &|l: &str| !l.is_empty()) {
         return line;
     }
-    match last_metrics_step(&run.out.join("metrics.csv")) {
+    match last_metrics_step(&run.out.join(files::METRICS_CSV)) {
         Some(step) => format!(
             "ended at step {step}/{} with nothing logged",
             run.total_steps
@@ -119,7 +120,7 @@ pub fn print(runs: &[Run], root: &Path) -> CliResult {
         .max()
         .unwrap_or(0);
     for (run, s) in runs.iter().zip(&all) {
-        let progress = last_metrics_step(&run.out.join("metrics.csv"))
+        let progress = last_metrics_step(&run.out.join(files::METRICS_CSV))
             .map(|step| format!("step {step}/{}", run.total_steps));
         let detail = match s {
             Standing::Finished => progress.unwrap_or_default(),

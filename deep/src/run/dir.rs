@@ -42,9 +42,9 @@ pub mod files {
     pub const TABLES: [&str; 3] = [TASK_METRICS, GRADIENT_METRICS, CALIBRATION];
 
     /// In the checkpoint: every learned tensor ([`crate::agent::Agent::snapshot`]).
-    pub const TENSORS: &str = "tensors.bin";
+    pub const TENSORS: &str = crate::checkpoint::TENSORS;
     /// In the checkpoint: the loop's state (step, generator, a set of one's episode).
-    pub const STATE: &str = "state.json";
+    pub const STATE: &str = crate::checkpoint::STATE;
     /// In the checkpoint: a multitask set's episodes in progress, one per task.
     pub const EPISODES: &str = "tasks.json";
     /// In the checkpoint: the actor for PyTorch/JAX readers ([`crate::export`]).

@@ -79,6 +79,32 @@ pub fn build(
     }
 }
 
+/// Bytes [`build`] allocates for `kind` (its features and parameters, as laid out
+/// there), `None` where the size overflows: configs check it before building.
+pub fn bytes(kind: Approximation, states: usize, actions: usize, outputs: usize) -> Option<u128> {
+    use crate::memory::product;
+    let sum = |terms: &[Option<u128>]| {
+        terms
+            .iter()
+            .try_fold(0u128, |acc, t| acc.checked_add((*t)?))
+    };
+    match kind {
+        Approximation::Tabular => product(&[states, actions, outputs, 8]),
+        Approximation::Linear { features } => sum(&[
+            product(&[states, actions, features, 8]),
+            product(&[features, outputs, 8]),
+            product(&[outputs, 8]),
+        ]),
+        Approximation::Mlp { features, hidden } => sum(&[
+            product(&[states, actions, features, 8]),
+            product(&[hidden, features, 8]),
+            product(&[outputs, hidden, 8]),
+            product(&[hidden, 8]),
+            product(&[outputs, 8]),
+        ]),
+    }
+}
+
 fn gaussian(rng: &mut impl Rng) -> f64 {
     // Box–Muller; one of the pair is enough here.
     let u: f64 = 1.0 - rng.random::<f64>();

@@ -568,6 +568,7 @@ fn with_layer(base: Config, args: &TrainArgs) -> Result<Config, CliError> {
         };
     }
     config::merge(&mut layer, assigned);
+    flags_agree(&layer, args, &origin)?;
     if let Some(path) = &args.offline_data {
         let train = layer
             .entry("train")
@@ -589,6 +590,50 @@ fn with_layer(base: Config, args: &TrainArgs) -> Result<Config, CliError> {
         });
         CliError(line.unwrap_or(e))
     })
+}
+
+/// A flag and a key of the layer (`--config`, `--set`) that set the same thing must agree:
+/// two settings that disagree are refused, never resolved silently.
+fn flags_agree(layer: &toml::Table, args: &TrainArgs, origin: &str) -> Result<(), CliError> {
+    let key = |table: &str, name: &str| layer.get(table)?.as_table()?.get(name).cloned();
+    let conflict = |flag: String, k: &str, v: toml::Value| {
+        Err(CliError::new(format!(
+            "{flag}: {origin} sets {k} = {v}; give it once (the flag or the key)"
+        )))
+    };
+    if let (Some(rule), Some(v)) = (&args.rule, key("agent", "rule"))
+        && v.as_str() != Some(rule.as_str())
+    {
+        return conflict(format!("--rule {rule}"), "agent.rule", v);
+    }
+    if let (Some(steps), Some(v)) = (args.steps, key("train", "total_steps"))
+        && v.as_integer() != i64::try_from(steps).ok()
+    {
+        return conflict(format!("--steps {steps}"), "train.total_steps", v);
+    }
+    if let (Some(path), Some(v)) = (&args.offline_data, key("train", "offline_data"))
+        && v.as_str() != path.to_str()
+    {
+        return conflict(
+            format!("--offline-data {}", path.display()),
+            "train.offline_data",
+            v,
+        );
+    }
+    for (on, flag, name, want) in [
+        (
+            args.no_tensorboard,
+            "--no-tensorboard",
+            "tensorboard",
+            false,
+        ),
+        (args.wandb, "--wandb", "wandb", true),
+    ] {
+        if let Some(v) = key("log", name).filter(|v| on && v.as_bool() != Some(want)) {
+            return conflict(flag.into(), &format!("log.{name}"), v);
+        }
+    }
+    Ok(())
 }
 
 /// The environment of the flags (and its task set, for --tasks); a task's own discount

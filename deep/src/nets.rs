@@ -209,6 +209,7 @@ impl Layout {
 /// paper's "512-d × 32 layers"): one input layer, then `(depth − 1)/2` residual blocks of
 /// two layers each, rounded down. Plain: `depth` layers one after another.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MlpShape {
     pub width: usize,
     pub depth: usize,

@@ -653,8 +653,26 @@ pub fn assignments(items: &[String]) -> Result<toml::Table, String> {
         if path.iter().any(|p| p.is_empty()) {
             return Err(format!("`{item}`: empty key part in `{key}`"));
         }
+        // A number TOML cannot hold (beyond a 64-bit signed integer, or a float that
+        // overflows to infinity) is named as such, not taken for a bare word or for inf.
+        let number = looks_numeric(value.trim());
+        let out_of_range = || {
+            format!(
+                "`{item}`: {} is out of range (a TOML integer is at most {}, a float must be \
+                 finite)",
+                value.trim(),
+                i64::MAX
+            )
+        };
         let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => t.remove("v").expect("the key just parsed"),
+            Ok(mut t) => {
+                let v = t.remove("v").expect("the key just parsed");
+                if number && v.as_float().is_some_and(|f| !f.is_finite()) {
+                    return Err(out_of_range());
+                }
+                v
+            }
+            Err(_) if number => return Err(out_of_range()),
             Err(_) => toml::Value::String(value.to_string()),
         };
         let (last, parents) = path.split_last().expect("split gives one part");
@@ -670,6 +688,22 @@ pub fn assignments(items: &[String]) -> Result<toml::Table, String> {
         table.insert(last.to_string(), value);
     }
     Ok(layer)
+}
+
+/// Whether `v` is written as a decimal number (`12`, `-3.5`, `1e400`, `1_000`), whatever
+/// its size.
+fn looks_numeric(v: &str) -> bool {
+    let digits = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_digit() || c == '_');
+    let v = v.strip_prefix(['+', '-']).unwrap_or(v);
+    let (mantissa, exponent) = match v.split_once(['e', 'E']) {
+        Some((m, e)) => (m, Some(e.strip_prefix(['+', '-']).unwrap_or(e))),
+        None => (v, None),
+    };
+    let mantissa = match mantissa.split_once('.') {
+        Some((whole, fraction)) => digits(whole) && digits(fraction),
+        None => digits(mantissa),
+    };
+    mantissa && exponent.is_none_or(digits)
 }
 
 /// A TOML error as one line, `origin: line N: message` (toml's own display spans several
@@ -779,6 +813,26 @@ pub fn merge(base: &mut toml::Table, over: toml::Table) {
 
 #[cfg(test)]
 mod tests {
+    /// Numbers TOML cannot hold are named as out of range; other words stay strings.
+    #[test]
+    fn assignments_name_numbers_out_of_range() {
+        for bad in [
+            "agent.batch_size=18446744073709551616",
+            "agent.tau=1e400",
+            "x=-1e999",
+        ] {
+            let e = assignments(&[bad.to_string()]).unwrap_err();
+            assert!(e.contains("out of range"), "{e}");
+        }
+        let t = assignments(&["a.b=1.2.3".into(), "a.c=1e3".into(), "a.d=inf".into()]).unwrap();
+        assert_eq!(t["a"]["b"].as_str(), Some("1.2.3"));
+        assert_eq!(t["a"]["c"].as_float(), Some(1000.0));
+        assert!(
+            t["a"]["d"].as_float().is_some_and(f64::is_infinite),
+            "inf as written"
+        );
+    }
+
     /// Every rule name reads and writes as itself; another is one line naming the values.
     #[test]
     fn rule_names_read_and_write_as_themselves() {

@@ -47,6 +47,9 @@ pub const SHIPPED: [(&str, &str); 6] = [
 /// The file a running sweep leaves in its output directory.
 pub const SPEC_FILE: &str = "sweep.toml";
 
+/// The most runs one sweep may list (each is composed and checked when listed).
+pub const MAX_RUNS: usize = 100_000;
+
 /// A sweep spec as written.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -238,7 +241,20 @@ impl Spec {
                 return Err(format!("{here}.seeds: must be at least 1"));
             }
         }
-        Ok(())
+        // Every run is composed and listed: a count no cluster runs is refused before the
+        // enumeration, not left to run for hours (the paper's largest table has 130 runs).
+        let runs = self.agents.iter().try_fold(0usize, |n, a| {
+            let seeds = a.seeds.unwrap_or(self.seeds);
+            n.checked_add(self.tasks.len().checked_mul(seeds)?)
+        });
+        match runs {
+            Some(n) if n <= MAX_RUNS => Ok(()),
+            _ => Err(format!(
+                "seeds: {} tasks × the agents' seeds make more than {MAX_RUNS} runs (the most \
+                 one sweep lists)",
+                self.tasks.len()
+            )),
+        }
     }
 
     /// Every run, task by task, agent by agent, seed by seed, under `root` (default: the
@@ -479,6 +495,13 @@ mod tests {
                 .unwrap()
                 .len(),
             1
+        );
+        // A count no sweep runs is refused at once, before any run is composed.
+        let huge = ok.replace("seeds = 1", "seeds = 1000000000000");
+        let e = Spec::parse(&huge, "s.toml").unwrap_err();
+        assert!(
+            e.contains("seeds") && e.contains(&MAX_RUNS.to_string()),
+            "{e}"
         );
         let cases = [
             (format!("{good}colour = 1\n{}", agent("")), "colour"),

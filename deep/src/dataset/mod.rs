@@ -167,6 +167,7 @@ impl Dataset {
         let action_values = times(n, meta.action_dim, "actions")?;
         let map = |name: &str, items: usize, size: usize| -> Result<Mmap, String> {
             let path = dir.join(name);
+            regular_file(&path)?;
             let file = File::open(&path).map_err(|err| format!("{}: {err}", path.display()))?;
             let len = file
                 .metadata()
@@ -506,6 +507,7 @@ pub fn read_meta(dir: &Path) -> Result<Meta, String> {
             }
         ));
     }
+    regular_file(&meta_path)?;
     let text =
         fs::read_to_string(&meta_path).map_err(|e| format!("{}: {e}", meta_path.display()))?;
     let meta: Meta =
@@ -518,6 +520,19 @@ pub fn read_meta(dir: &Path) -> Result<Meta, String> {
         ));
     }
     Ok(meta)
+}
+
+/// A dataset's file must be a regular file: opening a FIFO blocks until a writer comes,
+/// and a device or directory is not data. `metadata` follows symlinks without opening.
+fn regular_file(path: &Path) -> Result<(), String> {
+    match fs::metadata(path) {
+        Ok(m) if m.is_file() => Ok(()),
+        Ok(_) => Err(format!(
+            "{}: not a regular file (a FIFO, device or directory is never read as data)",
+            path.display()
+        )),
+        Err(e) => Err(format!("{}: {e}", path.display())),
+    }
 }
 
 /// What [`Dataset::check_rewards`] found.

@@ -473,3 +473,28 @@ fn a_run_checks_offline_rewards_against_the_task_range() {
         );
     }
 }
+
+/// A FIFO (or any non-regular file) in place of a dataset file is an error naming it, never
+/// a read that waits for a writer.
+#[test]
+fn a_fifo_in_place_of_a_file_is_refused_without_blocking() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("data");
+    write_rewards(&dir, &[vec![-1.0; 5]], 1);
+    for name in ["rewards.f64", "meta.json"] {
+        let path = dir.join(name);
+        let kept = fs::read(&path).unwrap();
+        fs::remove_file(&path).unwrap();
+        let c = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
+        // SAFETY: a valid NUL-terminated path; mkfifo only creates the node.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        let err = Dataset::open(&dir).err().expect("refused");
+        assert!(
+            err.contains(name) && err.contains("not a regular file"),
+            "{err}"
+        );
+        fs::remove_file(&path).unwrap();
+        fs::write(&path, kept).unwrap();
+    }
+    assert!(Dataset::open(&dir).is_ok());
+}

@@ -192,14 +192,15 @@ fn train(
     if render.is_some() {
         video::remove_partial(&videos)?;
     }
-    let mut collector = match schedule.collects() {
-        true => Some(Collector::new(set, cfg, bounds, &rule, seed)?),
-        false => None,
-    };
-    let mut evaluator = Evaluator::new(set, t, render.as_ref())?;
+    // Where each task's rewards go before the rule sees them, offline and online alike.
     let maps: Vec<_> = (0..set.len())
         .map(|k| set.reward_map(&rule, bounds, k))
         .collect();
+    let mut collector = match schedule.collects() {
+        true => Some(Collector::new(set, cfg, &maps, seed)?),
+        false => None,
+    };
+    let mut evaluator = Evaluator::new(set, t, render.as_ref())?;
     let data = match &t.offline_data {
         Some(path) if schedule.reads_data() => {
             Some(offline::load(Path::new(path), set, &maps, t.clip_rewards)?)
@@ -224,7 +225,7 @@ fn train(
     // Fresh start or resume.
     let mut state = if resume {
         let episodes = collector.is_some() && !set.is_single();
-        let restored = dir.resume(
+        let mut restored = dir.resume(
             &env_name,
             set.env_options(),
             seed,
@@ -233,7 +234,10 @@ fn train(
             episodes,
         )?;
         agent
-            .restore(restored.tensors.clone(), restored.state.adam_steps)
+            .restore(
+                std::mem::take(&mut restored.tensors),
+                restored.state.adam_steps,
+            )
             .map_err(|e| restored.named(files::TENSORS, e))?;
         for (k, replay) in restored.replays.iter().enumerate() {
             let (o, a) = (agent_spec.obs_dim, agent_spec.action_dim);
@@ -257,13 +261,9 @@ fn train(
             .rng
             .restore()
             .map_err(|e| restored.named(files::STATE, e))?;
-        let mut state = restored.state;
         sources.replays = restored.replays;
-        dir.resumed(cfg, state.step)?;
-        if let Some(c) = collector.as_ref().filter(|_| set.is_single()) {
-            state.set_episode(&c.episodes[0]);
-        }
-        state
+        dir.resumed(cfg, restored.state.step)?;
+        restored.state
     } else {
         let mut run = serde_json::json!({ "env": env_name, "seed": seed });
         match set.is_single() {
@@ -279,14 +279,10 @@ fn train(
             run["offline_clipped_rewards"] = data.clipped_rewards().into();
         }
         dir.start(cfg, &run)?;
-        let mut state = LoopState::new(&env_name, seed, &rng);
         if let Some(c) = &mut collector {
             c.start()?;
-            if set.is_single() {
-                state.set_episode(&c.episodes[0]);
-            }
         }
-        state
+        LoopState::new(&env_name, seed, &rng)
     };
 
     let name = format!("{env_name}-{}-seed{seed}", cfg.agent.rule);
@@ -309,9 +305,6 @@ fn train(
                 .expect("a collecting schedule has a collector");
             c.step(&agent, &mut sources.replays, &mut rng, &mut state)
                 .map_err(fail)?;
-            if set.is_single() {
-                state.set_episode(&c.episodes[0]);
-            }
         }
 
         // 2. Sample a batch (offline, online, or both as the phase says) and update, once
@@ -355,7 +348,8 @@ fn train(
             hooks::calibrate(&agent, &what, t, seed, state.evals, out)?;
             state.evals += 1;
             let wall = started.elapsed().as_secs_f64();
-            let row = eval_row(set, &state, phase.name(), &per_task, wall);
+            let last_return = collector.as_ref().and_then(Collector::last_return);
+            let row = eval_row(&state, phase.name(), &per_task, last_return, wall);
             state.window = Window::default();
             let tables = match &norms {
                 Some(norms) => append_task_metrics(out, at, &per_task)
@@ -374,6 +368,8 @@ fn train(
         // checkpoints here and ends the loop; `--resume` continues from this step.
         stopped_by = crate::stop_request::requested();
         if at.is_multiple_of(t.checkpoint_every) || at == last_step || stopped_by.is_some() {
+            // The episodes in progress: a set of one's in state.json (the single-task
+            // layout), a larger set's in tasks.json.
             let episodes = match &mut collector {
                 Some(c) => {
                     c.snapshot();

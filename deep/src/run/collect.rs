@@ -7,7 +7,7 @@
 use super::dir::{Restored, files};
 use super::state::{Episode, LoopState};
 use crate::agent::Agent;
-use crate::config::{Config, TaskBounds};
+use crate::config::Config;
 use crate::env::{self, EnvSpec, Environment};
 use crate::replay::{Replay, Transition};
 use crate::seeds::{episode_seed, task_seed};
@@ -49,11 +49,11 @@ fn padded(v: &[f32], width: usize) -> Vec<f32> {
 
 impl Collector {
     /// Starts every task's simulator (not yet reset).
+    /// `maps[k]`: task `k`'s reward map ([`TaskSet::reward_map`]).
     pub(crate) fn new(
         set: &TaskSet,
         cfg: &Config,
-        bounds: TaskBounds,
-        rule: &crate::heads::Rule,
+        maps: &[Option<(RewardRange, RewardRange)>],
         seed: u64,
     ) -> Result<Self, String> {
         let envs = (0..set.len())
@@ -66,9 +66,7 @@ impl Collector {
         Ok(Self {
             envs,
             episodes: vec![Episode::default(); set.len()],
-            maps: (0..set.len())
-                .map(|k| set.reward_map(rule, bounds, k))
-                .collect(),
+            maps: maps.to_vec(),
             seeds: (0..set.len())
                 .map(|k| task_seed(seed, k, set.len()))
                 .collect(),

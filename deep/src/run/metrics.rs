@@ -48,24 +48,24 @@ pub struct TaskEval {
     pub score: f64,
 }
 
-/// The metrics row of one evaluation. A set of one: its return, spread and success. A
-/// larger set: `eval_return` is the set's mean task score (on MT80 TD-MPC2's normalised
+/// The metrics row of one evaluation. A set of one: its return, spread and success, and
+/// `last_return`, its last finished training episode's. A larger set: `eval_return` is the set's mean task score (on MT80 TD-MPC2's normalised
 /// score, the number Table 6 reports), `eval_return_std` its spread over tasks,
 /// `eval_success` the mean success rate of the tasks that report one, and no training
 /// return (the tasks' returns are not on one scale).
 pub(crate) fn eval_row(
-    set: &TaskSet,
     state: &LoopState,
     phase: &str,
     per_task: &[TaskEval],
+    last_return: Option<f64>,
     wall_seconds: f64,
 ) -> EvalRow {
     let (eval_return, eval_return_std, eval_success, train_return) = match per_task {
-        [one] if set.is_single() => (
+        [one] => (
             one.mean_return,
             one.return_std,
             one.success,
-            state.last_return.unwrap_or(f64::NAN),
+            last_return.unwrap_or(f64::NAN),
         ),
         _ => {
             let n = per_task.len() as f64;

@@ -173,11 +173,7 @@ impl Sources {
                 .reduce(Batch::concat)
                 .expect("a set has tasks")
         });
-        match (offline, online) {
-            (Some(a), Some(b)) => a.concat(b),
-            (Some(a), None) | (None, Some(a)) => a,
-            (None, None) => unreachable!("a batch has rows"),
-        }
+        offline_first(offline, online)
     }
 
     /// A batch of `batch_size` rows of task `k` alone, in `phase`'s offline and online
@@ -189,11 +185,16 @@ impl Sources {
             _ => None,
         };
         let online = (online > 0).then(|| self.replays[k].sample(online, self.n, rng));
-        match (offline, online) {
-            (Some(a), Some(b)) => a.concat(b),
-            (Some(a), None) | (None, Some(a)) => a,
-            (None, None) => unreachable!("a batch has rows"),
-        }
+        offline_first(offline, online)
+    }
+}
+
+/// A batch's offline rows, then its online rows (a phase draws one or both).
+fn offline_first(offline: Option<Batch>, online: Option<Batch>) -> Batch {
+    match (offline, online) {
+        (Some(a), Some(b)) => a.concat(b),
+        (Some(a), None) | (None, Some(a)) => a,
+        (None, None) => unreachable!("a batch has rows"),
     }
 }
 

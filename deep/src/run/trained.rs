@@ -21,10 +21,27 @@ pub fn load_agent(run_dir: &Path, device: &Device) -> Result<(Agent, String), St
     let state = read_state(&dir)?;
     let (cfg, _) = read_config(run_dir)?;
     let spec = env::describe_with(&state.env, &run_env_options(run_dir)?)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = Agent::new(&cfg.agent, &spec, &[spec.action_dim], device, &mut rng)?;
-    agent.restore(read_tensors(&dir.join(files::TENSORS))?, state.adam_steps)?;
+    let agent = restored_agent(&dir, &cfg, &spec, &[spec.action_dim], &state, device)?;
     Ok((agent, state.env))
+}
+
+/// The agent of `cfg` for `spec` (and its tasks' action widths) with the checkpoint `dir`'s
+/// tensors; a mismatch names `tensors.bin`.
+fn restored_agent(
+    dir: &Path,
+    cfg: &crate::config::Config,
+    spec: &env::EnvSpec,
+    action_dims: &[usize],
+    state: &super::state::LoopState,
+    device: &Device,
+) -> Result<Agent, String> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut agent = Agent::new(&cfg.agent, spec, action_dims, device, &mut rng)?;
+    let tensors = dir.join(files::TENSORS);
+    agent
+        .restore(read_tensors(&tensors)?, state.adam_steps)
+        .map_err(|e| format!("{}: {e}", tensors.display()))?;
+    Ok(agent)
 }
 
 /// The environment options of the run in `run_dir`, from its `run.json`
@@ -84,12 +101,7 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
     let set = TaskSet::parse(suite, &names.join(",")).map_err(named)?;
     let (cfg, _) = read_config(run_dir)?;
     let spec = set.agent_spec();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = Agent::new(&cfg.agent, &spec, &set.action_dims(), device, &mut rng)?;
-    let tensors = dir.join(files::TENSORS);
-    agent
-        .restore(read_tensors(&tensors)?, state.adam_steps)
-        .map_err(|e| format!("{}: {e}", tensors.display()))?;
+    let agent = restored_agent(&dir, &cfg, &spec, &set.action_dims(), &state, device)?;
     let bounds = TaskSet::bounds(cfg.agent.task_bounds, cfg.train.protocol);
     let tasks = super::hooks::calibration_tasks(&set, &agent.head.rule, bounds);
     Ok(Loaded {

@@ -14,8 +14,10 @@
 //! fixture = "run"                            # optional: a copy of a fixture (below) as `run/`
 //! patch = [{ file = "run/state.json", replace = ["a", "b"] }] # optional edits of it
 //! files = { "c.toml" = "[agent]\nbins = 0\n" } # optional, written last into the case's folder
+//! env = { PYTHONPATH = "{dir}" }             # optional, set for the command
 //! ```
-//! `{dir}` in `args` and `files` is the case's folder; the command runs in that folder.
+//! `{dir}` in `args`, `files` and `env` is the case's folder; the command runs in that
+//! folder.
 //! A patch is `replace = [from, to]` (text, `from` must occur), `truncate = N` (bytes),
 //! `write = [offset, "hex"]` or `remove = true`.
 
@@ -47,6 +49,8 @@ struct Case {
     fixture: Option<String>,
     #[serde(default)]
     patch: Vec<Patch>,
+    #[serde(default)]
+    env: BTreeMap<String, String>,
 }
 
 #[derive(Deserialize)]
@@ -197,8 +201,12 @@ fn check(case: &Case) -> Result<(), String> {
         fs::write(path, sub(text)).unwrap();
     }
     let args: Vec<String> = case.args.iter().map(|a| sub(a)).collect();
-    let out = run_bounded(Command::new(bin()).args(&args).current_dir(dir))
-        .map_err(|e| format!("{}: {e} ({args:?})", case.name))?;
+    let mut cmd = Command::new(bin());
+    cmd.args(&args).current_dir(dir);
+    for (k, v) in &case.env {
+        cmd.env(k, sub(v));
+    }
+    let out = run_bounded(&mut cmd).map_err(|e| format!("{}: {e} ({args:?})", case.name))?;
     let stderr = String::from_utf8_lossy(&out.stderr);
     let first = stderr.lines().next().unwrap_or("");
     let name = &case.name;

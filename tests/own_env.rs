@@ -10,8 +10,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// A 1-D point mass driven towards 0: observation (x, v), one action in [−2, 2], reward
-/// −min(|x|, 1) ∈ [−1, 0]; registered as PointMass-v0 with a 20-step TimeLimit.
+/// −min(|x|, 1) ∈ [−1, 0]; registered as PointMass-v0 with a 20-step TimeLimit. With
+/// `POINT_RESETS` each reset appends its process id to that file; with `POINT_SLOW` a step
+/// takes that many seconds more.
 const POINT_ENV: &str = r#"
+import os
+import time
+
 import gymnasium as gym
 import numpy as np
 
@@ -23,11 +28,16 @@ class PointMass(gym.Env):
 
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
+        if "POINT_RESETS" in os.environ:
+            with open(os.environ["POINT_RESETS"], "a") as log:
+                log.write(f"{os.getpid()}\n")
         self.x, self.v = float(self.np_random.uniform(-1, 1)), 0.0
         return np.array([self.x, self.v], np.float32), {}
 
     def step(self, action):
         assert -2.0 <= float(action[0]) <= 2.0
+        if "POINT_SLOW" in os.environ:
+            time.sleep(float(os.environ["POINT_SLOW"]))
         self.v = 0.9 * self.v + 0.05 * float(action[0])
         self.x += self.v
         reward = -min(abs(self.x), 1.0)
@@ -286,4 +296,88 @@ fn a_missing_or_incomplete_install_is_one_line_naming_it() {
     let home = good.join("share/successrl").display().to_string();
     let o = run(&bin, &dir, &args, &[("SUCCESSRL_HOME", &home)]);
     assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// A stop request during an evaluation ends it mid-episode (a slow simulator's episode can
+/// take hours): the run checkpoints the step it is on with the evaluation pending, exits
+/// 128 + SIGTERM, and the resume runs that evaluation first, ending bit-identical to a run
+/// never stopped.
+#[test]
+fn a_stop_request_ends_an_evaluation_mid_episode_and_the_resume_runs_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = work(tmp.path());
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_successrl"));
+    // Evaluations at steps 100 and 200 of two 100-step episodes each; the training episode
+    // ends at step 100 too (the class exports no state, so a resume starts an episode).
+    let args = |out: &'static str| {
+        let mut a = train_args(
+            "python:point_env:PointMass",
+            "200",
+            &["--reward-range=-1,0", "--episode-steps", "100"],
+        );
+        let at = a.iter().position(|x| *x == "run").unwrap();
+        a[at] = out;
+        a
+    };
+    let o = run(&bin, &dir, &args("reference"), &[("PYTHONPATH", ".")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // The evaluation's simulator is the second process to reset: its first reset starts
+    // the evaluation at step 100, which then takes a second at least.
+    let resets = dir.join("resets.log");
+    let mut child = Command::new(&bin);
+    child
+        .args(args("run"))
+        .current_dir(&dir)
+        .env("PYTHONPATH", ".")
+        .env("POINT_SLOW", "0.01")
+        .env("POINT_RESETS", &resets)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let child = child.spawn().unwrap();
+    let start = std::time::Instant::now();
+    let processes = || {
+        let text = std::fs::read_to_string(&resets).unwrap_or_default();
+        text.lines()
+            .collect::<std::collections::BTreeSet<_>>()
+            .len()
+    };
+    while processes() < 2 {
+        assert!(start.elapsed().as_secs() < 120, "no evaluation started");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    // SAFETY: a signal to our own child, which has not been waited for.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(128 + libc::SIGTERM), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("stopped by SIGTERM at step 100"),
+        "{}",
+        stdout(&o)
+    );
+    let latest = successrl_deep::checkpoint::latest(&dir.join("run")).unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(latest.join("state.json")).unwrap()).unwrap();
+    assert_eq!(state["step"], 100);
+    assert_eq!(state["eval_pending"], true);
+    assert_eq!(state["evals"], 0);
+    assert!(
+        !dir.join("run/metrics.csv").exists(),
+        "no evaluation row yet"
+    );
+
+    let o = run(
+        &bin,
+        &dir,
+        &["train", "--resume", "--out", "run"],
+        &[("PYTHONPATH", ".")],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (metrics, tensors) = common::reproducible_record(&dir.join("run"));
+    let reference = common::reproducible_record(&dir.join("reference"));
+    assert_eq!(metrics, reference.0);
+    assert!(
+        tensors == reference.1,
+        "the weights differ from the reference's"
+    );
 }

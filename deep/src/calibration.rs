@@ -286,21 +286,47 @@ pub struct Rollouts<'a> {
     pub tasks: &'a [TaskEnv],
 }
 
-/// [`calibrate`] of a live agent (the train loops' measurement over training).
+/// [`calibrate`] of a live agent.
 pub fn calibrate_agent(
     agent: &Agent,
     loaded: &Rollouts,
     options: &Options,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Calibration, String> {
+    let never = || false;
+    calibrate_until(agent, loaded, options, progress, &never)
+        .map(|c| c.expect("a calibration that never stops ends"))
+}
+
+/// [`calibrate_agent`] that gives up (`None`) once `stop()` holds, checked at every
+/// simulator step: the train loop's measurement over training, which a stop request
+/// ends mid-episode.
+pub(crate) fn calibrate_until(
+    agent: &Agent,
+    loaded: &Rollouts,
+    options: &Options,
+    progress: &mut dyn FnMut(usize, usize),
+    stop: &dyn Fn() -> bool,
+) -> Result<Option<Calibration>, String> {
     options.check()?;
     let total = options.episodes * loaded.tasks.len();
     let (mut rows, mut episodes) = (Vec::new(), Vec::new());
     for (k, task) in loaded.tasks.iter().enumerate() {
         let mut env = env::make_with(&task.name, &task.options)?;
         for e in 0..options.episodes {
-            let (r, record) = rollout(agent, env.as_mut(), k as u32, task, loaded, options, e)
-                .map_err(|err| format!("{}: episode {e}: {err}", task.name))?;
+            let episode = rollout(
+                agent,
+                env.as_mut(),
+                (k as u32, e),
+                task,
+                loaded,
+                options,
+                stop,
+            )
+            .map_err(|err| format!("{}: episode {e}: {err}", task.name))?;
+            let Some((r, record)) = episode else {
+                return Ok(None);
+            };
             rows.extend(r);
             episodes.push(record);
             progress(episodes.len(), total);
@@ -322,7 +348,7 @@ pub fn calibrate_agent(
         })
         .collect();
     let ctx = agent.head.ctx;
-    Ok(Calibration {
+    Ok(Some(Calibration {
         env: loaded.env.to_string(),
         rule: agent.head.rule.name().to_string(),
         gamma: ctx.gamma,
@@ -336,7 +362,7 @@ pub fn calibrate_agent(
         per_task,
         rows,
         episodes,
-    })
+    }))
 }
 
 /// The reset seed of episode `e` of task `task`: apart from training's and evaluation's
@@ -345,16 +371,17 @@ fn reset_seed(seed: u64, task: u32, e: usize) -> u64 {
     (seed ^ 0xca1b_0a7e).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((u64::from(task) << 32) | e as u64)
 }
 
-/// One episode of task `k`; rows at `t ≡ 0 (mod every)`, predictions in one batch.
+/// Episode `e` of task `k`; rows at `t ≡ 0 (mod every)`, predictions in one batch. `None`:
+/// `stop()` held before it ended.
 fn rollout(
     agent: &Agent,
     env: &mut dyn Environment,
-    k: u32,
+    (k, e): (u32, usize),
     task: &TaskEnv,
     loaded: &Rollouts,
     options: &Options,
-    e: usize,
-) -> Result<(Vec<Row>, EpisodeRecord), String> {
+    stop: &dyn Fn() -> bool,
+) -> Result<Option<(Vec<Row>, EpisodeRecord)>, String> {
     // Each episode its own noise stream: a result does not depend on which ran before.
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     rng.set_stream((u64::from(k) << 32) | e as u64);
@@ -372,6 +399,9 @@ fn rollout(
     let (mut inputs, mut actions, mut recorded) = (Vec::new(), Vec::new(), Vec::new());
     let (mut rewards, mut ret, mut clipped) = (Vec::new(), 0.0, 0);
     let terminated = loop {
+        if stop() {
+            return Ok(None);
+        }
         let t = rewards.len();
         let action = act(&obs);
         if t.is_multiple_of(options.every) {
@@ -450,7 +480,7 @@ fn rollout(
         episode_return: ret,
         clipped_rewards: clipped,
     };
-    Ok((rows, record))
+    Ok(Some((rows, record)))
 }
 
 /// The measurement after an evaluation: `train.calibration_episodes` episodes per task of

@@ -707,13 +707,28 @@ fn looks_numeric(v: &str) -> bool {
 }
 
 /// A TOML error as one line, `origin: line N: message` (toml's own display spans several
-/// lines with a source excerpt).
+/// lines with a source excerpt). A number TOML cannot hold is named as out of range, as
+/// [`assignments`] names it on the command line (toml says "invalid type: integer … as
+/// i128" for one beyond 64 bits and "floating-point number overflowed" for 1e400).
 pub fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> String {
     let line = e
         .span()
         .and_then(|s| text.get(..s.start))
         .map(|before| before.matches('\n').count() + 1);
-    let message = e.message().trim().replace('\n', " ");
+    let mut message = e.message().trim().replace('\n', " ");
+    let too_big_integer = message.starts_with("invalid type: integer") && message.contains("i128");
+    if too_big_integer || message.contains("number overflowed") {
+        let written = e
+            .span()
+            .and_then(|s| text.get(s))
+            .map(str::trim)
+            .filter(|w| looks_numeric(w));
+        message = format!(
+            "{}is out of range (a TOML integer is at most {}, a float must be finite)",
+            written.map(|w| format!("{w} ")).unwrap_or_default(),
+            i64::MAX
+        );
+    }
     match line {
         Some(l) => format!("{origin}: line {l}: {message}"),
         None => format!("{origin}: {message}"),
@@ -831,6 +846,27 @@ mod tests {
             t["a"]["d"].as_float().is_some_and(f64::is_infinite),
             "inf as written"
         );
+    }
+
+    /// The same numbers in a config file are named as out of range, with the file's line.
+    #[test]
+    fn config_files_name_numbers_out_of_range() {
+        for (text, written) in [
+            (
+                "[agent]\nbatch_size = 18446744073709551616\n",
+                "18446744073709551616",
+            ),
+            ("[agent]\n\ntau = 1e400\n", "1e400"),
+            ("x = -1e999", "-1e999"),
+        ] {
+            let e = toml::from_str::<toml::Table>(text).unwrap_err();
+            let line = text.lines().position(|l| l.contains(written)).unwrap() + 1;
+            let message = toml_error("c.toml", text, &e);
+            assert!(
+                message.starts_with(&format!("c.toml: line {line}: {written} is out of range")),
+                "{message}"
+            );
+        }
     }
 
     /// Every rule name reads and writes as itself; another is one line naming the values.

@@ -188,6 +188,8 @@ fn train(
     check_online_rows(cfg, set, &schedule)?;
 
     let dir = RunDir::open(out)?;
+    // A simulator that fails writes its traceback beside the run's files.
+    crate::env::bridge::set_log_dir(Some(out));
     let videos = out.join(video::VIDEOS);
     if render.is_some() {
         video::remove_partial(&videos)?;
@@ -293,37 +295,46 @@ fn train(
         .stop_after
         .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
     let (mut last_eval, mut stopped_by) = (None, None);
-    while state.step < last_step {
-        let step = state.step;
-        let fail = |e: String| dir.stop(&format!("stopped at step {step}: {e}"));
-        let phase = schedule.phase(step);
+    // A resume whose checkpoint came from a stop request during an evaluation runs that
+    // evaluation first.
+    while state.step < last_step || state.eval_pending {
+        if !state.eval_pending {
+            let step = state.step;
+            let fail = |e: String| dir.stop(&format!("stopped at step {step}: {e}"));
+            let phase = schedule.phase(step);
 
-        // 1. Act in every task's environment and store the transitions.
-        if phase.collects() {
-            let c = collector
-                .as_mut()
-                .expect("a collecting schedule has a collector");
-            c.step(&agent, &mut sources.replays, &mut rng, &mut state)
-                .map_err(fail)?;
-        }
-
-        // 2. Sample a batch (offline, online, or both as the phase says) and update, once
-        // the replays hold the batch's online rows.
-        if sources.ready(phase) {
-            let batch = sources.batch(phase, &mut rng);
-            match agent.update(&batch, &mut rng) {
-                Ok(stats) => state.window.add(&stats),
-                Err(e) => return Err(fail(e.to_string())),
+            // 1. Act in every task's environment and store the transitions.
+            if phase.collects() {
+                let c = collector
+                    .as_mut()
+                    .expect("a collecting schedule has a collector");
+                c.step(&agent, &mut sources.replays, &mut rng, &mut state)
+                    .map_err(fail)?;
             }
+
+            // 2. Sample a batch (offline, online, or both as the phase says) and update,
+            // once the replays hold the batch's online rows.
+            if sources.ready(phase) {
+                let batch = sources.batch(phase, &mut rng);
+                match agent.update(&batch, &mut rng) {
+                    Ok(stats) => state.window.add(&stats),
+                    Err(e) => return Err(fail(e.to_string())),
+                }
+            }
+            state.step += 1;
+            state.eval_pending =
+                state.step.is_multiple_of(t.eval_every) || state.step == t.total_steps;
         }
-        state.step += 1;
         let at = state.step;
         let stopped = |e: String| dir.stop(&format!("stopped at step {at}: {e}"));
 
         // 3. Evaluate with the deterministic actor, then what is measured after an
-        // evaluation: each task's share of the critic's gradient, the calibration.
+        // evaluation: each task's share of the critic's gradient, the calibration. A stop
+        // request ends them mid-episode and leaves the evaluation pending; nothing of it is
+        // written until all of it has run.
         let mut eval = None;
-        if at.is_multiple_of(t.eval_every) || at == t.total_steps {
+        if state.eval_pending {
+            let phase = schedule.phase(at - 1);
             if let Some(v) = &options.video
                 && v.records(state.evals)
             {
@@ -336,7 +347,7 @@ fn train(
             let per_task = evaluator
                 .run(&agent, set, seed, state.evals)
                 .map_err(|e| dir.stop(&format!("stopped evaluating at step {at}: {e}")))?;
-            let norms = (!set.is_single()).then(|| {
+            let norms = (per_task.is_some() && !set.is_single()).then(|| {
                 hooks::task_gradients(&mut agent, &sources, phase, set.len(), seed, state.evals)
             });
             let what = Rollouts {
@@ -345,23 +356,29 @@ fn train(
                 obs_width: agent_spec.obs_dim,
                 tasks: &calibration_tasks,
             };
-            hooks::calibrate(&agent, &what, t, seed, state.evals, out)?;
-            state.evals += 1;
-            let wall = started.elapsed().as_secs_f64();
-            let last_return = collector.as_ref().and_then(Collector::last_return);
-            let row = eval_row(&state, phase.name(), &per_task, last_return, wall);
-            state.window = Window::default();
-            let tables = match &norms {
-                Some(norms) => append_task_metrics(out, at, &per_task)
-                    .and_then(|()| append_gradients(out, at, set, norms)),
-                None => Ok(()),
+            let ended = match &per_task {
+                Some(_) => hooks::calibrate(&agent, &what, t, seed, state.evals, out)?,
+                None => false,
             };
-            tables
-                .and_then(|()| append_metrics(out, &row))
-                .map_err(stopped)?;
-            sinks.log(&row);
-            eval = Some(row.clone());
-            last_eval = Some(row);
+            if let (Some(per_task), true) = (per_task, ended) {
+                state.evals += 1;
+                state.eval_pending = false;
+                let wall = started.elapsed().as_secs_f64();
+                let last_return = collector.as_ref().and_then(Collector::last_return);
+                let row = eval_row(&state, phase.name(), &per_task, last_return, wall);
+                state.window = Window::default();
+                let tables = match &norms {
+                    Some(norms) => append_task_metrics(out, at, &per_task)
+                        .and_then(|()| append_gradients(out, at, set, norms)),
+                    None => Ok(()),
+                };
+                tables
+                    .and_then(|()| append_metrics(out, &row))
+                    .map_err(stopped)?;
+                sinks.log(&row);
+                eval = Some(row.clone());
+                last_eval = Some(row);
+            }
         }
 
         // 4. Checkpoint. A stop request (SIGTERM, SIGUSR1, SIGINT: `stop_request`)

@@ -27,12 +27,19 @@ import traceback
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-import numpy as np  # noqa: E402
+try:
+    import numpy as np  # noqa: E402
 
-from . import collect  # noqa: E402
-from . import own  # noqa: E402
-from . import protocol as p  # noqa: E402
-from .sources import make  # noqa: E402
+    from . import collect  # noqa: E402
+    from . import own  # noqa: E402
+    from . import protocol as p  # noqa: E402
+    from .sources import make  # noqa: E402
+except ImportError as e:
+    # A partial environment: one line the runner reports (it names the interpreter), not
+    # a traceback.
+    print(f"successrl_sim: cannot import {e.name or e}: {' '.join(str(e).split())}",
+          file=sys.stderr, flush=True)
+    sys.exit(4)
 
 
 def parse():
@@ -85,7 +92,19 @@ class Requests:
         return data
 
 
-def fail(out, message):
+def summary(e):
+    """An exception as one line: its type, message and the innermost frame."""
+    frame = traceback.extract_tb(e.__traceback__)[-1]
+    return f"{own.one_line(e)} (at {frame.filename}:{frame.lineno})"
+
+
+def fail(out, message, e=None):
+    """Reports `message` (one line; with `e`, its summary appended and its traceback on
+    stderr, which the runner keeps in its log) and exits."""
+    if e is not None:
+        traceback.print_exception(e, file=sys.stderr)
+        sys.stderr.flush()
+        message = f"{message}: {summary(e)}"
     body = message.encode()
     out.write(p.ERROR_HEAD.pack(p.ERROR, len(body)) + body)
     out.flush()
@@ -132,8 +151,7 @@ def describe(args, out):
     except own.Refused as e:
         facts = {"error": str(e)}
     except Exception as e:  # the user's code: its error and where it happened
-        frame = traceback.extract_tb(e.__traceback__)[-1]
-        facts = {"error": f"{own.one_line(e)} (at {frame.filename}:{frame.lineno})"}
+        facts = {"error": summary(e)}
     out.write((json.dumps(facts) + "\n").encode())
     out.flush()
 
@@ -159,8 +177,8 @@ def main():
         if args.render:
             width, height = (int(v) for v in args.render.split("x"))
             recorder = env.recorder(width, height)
-    except Exception:
-        fail(out, f"constructing {args.source}:{args.name} failed:\n{traceback.format_exc()}")
+    except Exception as e:
+        fail(out, f"constructing {args.source}:{args.name} failed", e)
     out.write(p.HELLO.pack(p.MAGIC, env.obs_dim, env.action_dim))
     out.flush()
     steps = 0
@@ -210,8 +228,8 @@ def main():
                 return
             else:
                 fail(out, f"unknown request byte {op!r}")
-        except Exception:
-            fail(out, f"{args.source}:{args.name} at step {steps}:\n{traceback.format_exc()}")
+        except Exception as e:
+            fail(out, f"{args.source}:{args.name} at step {steps}", e)
         out.flush()
 
 

@@ -9,9 +9,10 @@
 //! and written when the episode ends, so no pixels cross the pipe.
 //!
 //! A child that crashes, hangs past the timeout, sends a malformed frame or non-finite
-//! values ends with an error naming the task, the step and the tail of the child's
-//! stderr; the child is killed and reaped (no zombies), and the bridge refuses further
-//! calls.
+//! values ends with a one-line error naming the task, the step, the cause (the child's
+//! own report or the last line of its stderr) and the log file that holds the child's
+//! whole stderr tail (its traceback; [`set_log_dir`]); the child is killed and reaped
+//! (no zombies), and the bridge refuses further calls.
 
 use super::pipe::PipeReader;
 use super::suites::Task;
@@ -32,6 +33,28 @@ const TRUNCATED: u8 = 2;
 const SUCCESS: u8 = 4;
 /// Bytes of the child's stderr kept for error messages.
 const STDERR_TAIL: usize = 4000;
+
+/// The file of a run's directory that failed children's reports go to.
+pub const LOG: &str = "simulator.log";
+
+/// Where [`Bridge`] failures write their full report: a run's directory while it trains.
+static LOG_DIR: Mutex<Option<PathBuf>> = Mutex::new(None);
+
+/// The file a failed child's whole report goes to: [`LOG`] in `dir` (a run sets its
+/// directory), or with `None` one per process in the temporary folder.
+pub fn set_log_dir(dir: Option<&Path>) {
+    *LOG_DIR.lock().unwrap_or_else(|e| e.into_inner()) = dir.map(Path::to_path_buf);
+}
+
+/// The log file of [`set_log_dir`].
+pub fn log_file() -> PathBuf {
+    match &*LOG_DIR.lock().unwrap_or_else(|e| e.into_inner()) {
+        Some(dir) => dir.join(LOG),
+        None => {
+            std::env::temp_dir().join(format!("successrl-simulator-{}.log", std::process::id()))
+        }
+    }
+}
 
 /// Where the interpreter and the package are, and how long to wait for the child.
 #[derive(Clone, Debug)]
@@ -254,6 +277,8 @@ pub struct Bridge {
     renders: bool,
     /// Where the episode of the next reset is recorded.
     record: Option<PathBuf>,
+    /// The interpreter, named when it lacks a package.
+    python: PathBuf,
 }
 
 impl Bridge {
@@ -332,6 +357,7 @@ impl Bridge {
             dead: None,
             renders: options.render.is_some(),
             record: None,
+            python: options.python.clone(),
         };
         match bridge.exchange(None, Expect::Hello, "starting")? {
             Frame::Hello {
@@ -399,7 +425,7 @@ impl Bridge {
         }
         self.stdout.get_mut().deadline = Some(Instant::now() + self.timeout);
         match read_frame(&mut self.stdout, &expect, self.spec.obs_dim) {
-            Ok(Frame::Error(msg)) => Err(self.fail(&format!("reported while {what}:\n{msg}"))),
+            Ok(Frame::Error(msg)) => Err(self.fail(&format!("reported while {what}: {msg}"))),
             Ok(frame) => Ok(frame),
             Err(ReadError::TimedOut) => Err(self.fail(&format!(
                 "did not answer within {:.0} s while {what} (hung?)",
@@ -417,7 +443,9 @@ impl Bridge {
         }
     }
 
-    /// Kills and reaps the child, and builds the error message with its stderr tail.
+    /// Kills and reaps the child and builds the one-line error: the task, the step, `what`
+    /// happened, the exit status, the last line of the child's stderr and where its whole
+    /// stderr tail was written ([`log_file`]).
     fn fail(&mut self, what: &str) -> String {
         let _ = self.child.kill();
         let status = self.child.wait().ok();
@@ -435,17 +463,33 @@ impl Bridge {
             .collect();
         let tail = String::from_utf8_lossy(&tail);
         let status = status.map_or("unknown".into(), |s| s.to_string());
-        let msg = format!(
-            "{} (episode step {}): the simulator child {what}; it ended with {status}; its \
-             stderr ends with:\n{}",
-            self.name,
-            self.t,
-            if tail.trim().is_empty() {
-                "(nothing)"
-            } else {
-                tail.trim_end()
-            }
+        let what = what.split_whitespace().collect::<Vec<_>>().join(" ");
+        let head = format!(
+            "{} (episode step {}): the simulator child {what}; it ended with {status}",
+            self.name, self.t
         );
+        let last = tail.lines().rev().map(str::trim).find(|l| !l.is_empty());
+        let mut msg = head.clone();
+        if let Some(last) = last.filter(|l| !what.contains(l)) {
+            msg.push_str(&format!("; its stderr ends with: {last}"));
+        }
+        // A partial environment: the package to install, not the import's traceback.
+        if tail.contains("ModuleNotFoundError") || tail.contains("successrl_sim: cannot import") {
+            msg.push_str(&format!(
+                " ({} lacks a package of deep/python/requirements.txt: `make setup` makes the \
+                 simulator venv, or pip install -r it into SUCCESSRL_PYTHON's environment)",
+                self.python.display()
+            ));
+        }
+        let log = log_file();
+        let written = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .and_then(|mut f| writeln!(f, "{head}\nstderr:\n{}\n", tail.trim_end()));
+        if written.is_ok() {
+            msg.push_str(&format!("; full log: {}", log.display()));
+        }
         self.stdin = None;
         self.dead = Some(msg.clone());
         msg
@@ -594,7 +638,15 @@ fn read_frame(r: &mut impl Read, expect: &Expect, obs_dim: usize) -> Result<Fram
     };
     if let Expect::Hello = expect {
         let mut hello = [0u8; 12];
-        r.read_exact(&mut hello).map_err(eof)?;
+        r.read_exact(&mut hello[..5]).map_err(eof)?;
+        if hello[0] == ERROR && &hello[..4] != MAGIC {
+            // The child failed before its hello (building the environment) and says why.
+            let len = u32::from_le_bytes(hello[1..5].try_into().expect("4 bytes")) as usize;
+            let mut msg = vec![0u8; len.min(1 << 20)];
+            r.read_exact(&mut msg).map_err(eof)?;
+            return Ok(Frame::Error(String::from_utf8_lossy(&msg).into_owned()));
+        }
+        r.read_exact(&mut hello[5..]).map_err(eof)?;
         if &hello[..4] != MAGIC {
             return Err(ReadError::Other(format!(
                 "sent {:?} instead of the hello frame",

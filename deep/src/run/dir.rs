@@ -38,6 +38,8 @@ pub mod files {
     pub const GRADIENT_METRICS: &str = "task_gradients.csv";
     /// The calibration over training: one row per evaluation and task (`all`: pooled).
     pub const CALIBRATION: &str = "calibration.csv";
+    /// What a failed simulator child wrote to its stderr (its traceback), appended.
+    pub const SIMULATOR_LOG: &str = crate::env::bridge::LOG;
     /// The tables whose rows a resume drops after its checkpoint's step.
     pub const TABLES: [&str; 3] = [TASK_METRICS, GRADIENT_METRICS, CALIBRATION];
 

@@ -59,14 +59,15 @@ impl Evaluator {
     }
 
     /// Evaluation `index` of every task; observations are zero-padded to the agent's width
-    /// and only a task's own action dimensions reach its simulator.
+    /// and only a task's own action dimensions reach its simulator. `None`: a stop was
+    /// requested before it ended ([`lockstep_episodes`]).
     pub(crate) fn run(
         &mut self,
         agent: &Agent,
         set: &TaskSet,
         seed: u64,
         index: usize,
-    ) -> Result<Vec<TaskEval>, String> {
+    ) -> Result<Option<Vec<TaskEval>>, String> {
         let (width, episodes) = (set.agent_spec().obs_dim, self.episodes);
         let tasks = set.len();
         let mut returns = vec![vec![0.0; episodes]; tasks];
@@ -95,45 +96,55 @@ impl Evaluator {
             };
             let mut envs: Vec<&mut Box<dyn Environment>> =
                 chunk.iter_mut().map(|(_, env)| env).collect();
-            for (slot, ret, success) in lockstep_episodes(&mut envs, next, act)? {
+            let Some(done) = lockstep_episodes(&mut envs, next, act)? else {
+                return Ok(None);
+            };
+            for (slot, ret, success) in done {
                 returns[slot / episodes][slot % episodes] = ret;
                 successes[slot / episodes][slot % episodes] = success;
             }
         }
-        Ok(set
-            .tasks
-            .iter()
-            .enumerate()
-            .map(|(k, task)| {
-                let n = episodes as f64;
-                let mean = returns[k].iter().sum::<f64>() / n;
-                let std = (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-                let success = if set.spec(k).reports_success {
-                    successes[k].iter().filter(|s| **s).count() as f64 / n
-                } else {
-                    f64::NAN
-                };
-                TaskEval {
-                    task: task.name.clone(),
-                    mean_return: mean,
-                    return_std: std,
-                    success,
-                    score: task_score(task, mean, if success.is_nan() { 0.0 } else { success }),
-                }
-            })
-            .collect())
+        Ok(Some(
+            set.tasks
+                .iter()
+                .enumerate()
+                .map(|(k, task)| {
+                    let n = episodes as f64;
+                    let mean = returns[k].iter().sum::<f64>() / n;
+                    let std =
+                        (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+                    let success = if set.spec(k).reports_success {
+                        successes[k].iter().filter(|s| **s).count() as f64 / n
+                    } else {
+                        f64::NAN
+                    };
+                    TaskEval {
+                        task: task.name.clone(),
+                        mean_return: mean,
+                        return_std: std,
+                        success,
+                        score: task_score(task, mean, if success.is_nan() { 0.0 } else { success }),
+                    }
+                })
+                .collect(),
+        ))
     }
 }
+
+/// An episode's slot, return and success.
+pub(crate) type Ended = (usize, f64, bool);
 
 /// Steps `envs` in lockstep — every running one is sent its action before any is read,
 /// so simulators in child processes step at the same time — each running the episodes
 /// `next(k)` hands environment `k` (an episode's slot and reset seed) until it hands none,
-/// acting with `act(k, obs)`. Returns every episode's slot, return and success.
+/// acting with `act(k, obs)`. Returns every episode's slot, return and success, or `None`
+/// when a stop is requested ([`crate::stop_request`]) before the last episode ends: an
+/// episode of a slow simulator can take hours, and a run stops mid-episode.
 pub(crate) fn lockstep_episodes(
     envs: &mut [&mut Box<dyn Environment>],
     mut next: impl FnMut(usize) -> Option<(usize, u64)>,
     act: impl Fn(usize, &[f32]) -> Vec<f32>,
-) -> Result<Vec<(usize, f64, bool)>, String> {
+) -> Result<Option<Vec<Ended>>, String> {
     let mut done = Vec::new();
     // Per environment: the running episode's slot, return so far and observation.
     let mut running: Vec<Option<(usize, f64, Vec<f32>)>> = Vec::with_capacity(envs.len());
@@ -144,6 +155,9 @@ pub(crate) fn lockstep_episodes(
         });
     }
     while running.iter().any(Option::is_some) {
+        if crate::stop_request::requested().is_some() {
+            return Ok(None);
+        }
         for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
             if let Some((_, _, obs)) = slot {
                 env.send(&act(k, obs))?;
@@ -166,7 +180,7 @@ pub(crate) fn lockstep_episodes(
             }
         }
     }
-    Ok(done)
+    Ok(Some(done))
 }
 
 #[cfg(test)]
@@ -199,12 +213,15 @@ mod tests {
             let mut kept = Evaluator::new(&set, &c.train, None).unwrap();
             let sims = if set.is_single() { 2 } else { set.len() };
             assert_eq!(kept.sims.len(), sims);
-            let first = kept.run(&agent, &set, 1, 0).unwrap();
-            let second = kept.run(&agent, &set, 1, 1).unwrap();
+            let first = kept.run(&agent, &set, 1, 0).unwrap().unwrap();
+            let second = kept.run(&agent, &set, 1, 1).unwrap().unwrap();
             let mut fresh = Evaluator::new(&set, &c.train, None).unwrap();
             // Debug forms compare NaN (no success signal) as equal.
             let seen = |e: &[TaskEval]| format!("{e:?}");
-            assert_eq!(seen(&second), seen(&fresh.run(&agent, &set, 1, 1).unwrap()));
+            assert_eq!(
+                seen(&second),
+                seen(&fresh.run(&agent, &set, 1, 1).unwrap().unwrap())
+            );
             assert_ne!(
                 seen(&first),
                 seen(&second),

@@ -37,7 +37,8 @@ pub fn calibration_tasks(set: &TaskSet, rule: &Rule, bounds: TaskBounds) -> Vec<
 
 /// With `train.calibration_episodes` > 0, calibrates the live agent
 /// ([`calibration::over_training_options`]) and appends the rows to the run's
-/// `calibration.csv`; an error stops the run.
+/// `calibration.csv`. `Ok(false)`: a stop request came before it ended, and nothing was
+/// written; an error stops the run.
 pub(crate) fn calibrate(
     agent: &Agent,
     what: &Rollouts,
@@ -45,13 +46,15 @@ pub(crate) fn calibrate(
     seed: u64,
     eval: usize,
     out: &Path,
-) -> Result<(), String> {
+) -> Result<bool, String> {
     if t.calibration_episodes == 0 {
-        return Ok(());
+        return Ok(true);
     }
     let options = calibration::over_training_options(t, seed, eval);
-    calibration::calibrate_agent(agent, what, &options, &mut |_, _| {})
-        .and_then(|c| append_calibration(out, &c))
+    let stop = || crate::stop_request::requested().is_some();
+    calibration::calibrate_until(agent, what, &options, &mut |_, _| {}, &stop)
+        .and_then(|c| c.map(|c| append_calibration(out, &c)).transpose())
+        .map(|written| written.is_some())
         .map_err(|e| {
             let msg = format!("stopped calibrating at step {}: {e}", what.step);
             dir::stop(out, &msg)

@@ -26,6 +26,10 @@ pub(crate) struct LoopState {
     pub(crate) window: Window,
     #[serde(default)]
     pub(crate) clipped_rewards: u64,
+    /// The evaluation due at `step` has not ended: a stop request came during it, and a
+    /// resume runs it before the next step (absent from a state without one).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub(crate) eval_pending: bool,
 }
 
 impl LoopState {
@@ -45,6 +49,7 @@ impl LoopState {
             evals: 0,
             window: Window::default(),
             clipped_rewards: 0,
+            eval_pending: false,
         }
     }
 

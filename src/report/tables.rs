@@ -44,18 +44,26 @@ fn bold(row: &[Option<Cell>]) -> Vec<bool> {
         .collect()
 }
 
-/// Interval bounds as the paper prints them: whole numbers, one decimal below 10.
-fn bound(v: f64) -> String {
-    if v.abs() < 10.0 && v.fract().abs() > 1e-9 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.0}")
-    }
+/// An interval bound as the paper prints them (whole numbers, one decimal below 10),
+/// rounded outward: the lower bound down, the upper up, so that the printed interval
+/// holds the interval it stands for (nearest rounding printed `73.6 [74,74]` for a
+/// single seed's 73.6). The slack keeps a bound that is a printed number up to float
+/// noise (`73.000000000001`) from moving a whole step.
+fn bound(v: f64, upper: bool) -> String {
+    let decimals = usize::from(v.abs() < 10.0 && v.fract().abs() > 1e-9);
+    let scale = 10f64.powi(decimals as i32);
+    const SLACK: f64 = 1e-9;
+    let scaled = match upper {
+        true => (v * scale - SLACK).ceil(),
+        false => (v * scale + SLACK).floor(),
+    };
+    // `+ 0.0` prints −0 as 0.
+    format!("{:.*}", decimals, scaled / scale + 0.0)
 }
 
 fn text(c: &Cell) -> String {
     match c.ci {
-        Some((lo, hi)) => format!("{:.1} [{},{}]", c.mean, bound(lo), bound(hi)),
+        Some((lo, hi)) => format!("{:.1} [{},{}]", c.mean, bound(lo, false), bound(hi, true)),
         None => format!("{:.1}", c.mean),
     }
 }
@@ -226,6 +234,37 @@ mod tests {
             md.contains("| **Total** | **-3.0 [-4,-2]** | **-2.9 [-3.5,-2.5]** | -10.0 [-12,-8] |"),
             "{md}"
         );
+    }
+
+    /// Bounds round outward at the printed precision: the printed interval holds the
+    /// exact one (and the mean where the exact one does), printed numbers stay as they are.
+    #[test]
+    fn interval_bounds_round_outward() {
+        let cell = |mean: f64, lo: f64, hi: f64| {
+            text(&Cell {
+                mean,
+                ci: Some((lo, hi)),
+            })
+        };
+        assert_eq!(cell(73.6, 73.6, 73.6), "73.6 [73,74]");
+        assert_eq!(cell(50.0, 49.2, 50.8), "50.0 [49,51]");
+        assert_eq!(cell(5.0, 4.26, 5.74), "5.0 [4.2,5.8]");
+        assert_eq!(cell(-3.0, -3.25, -2.75), "-3.0 [-3.3,-2.7]");
+        assert_eq!(cell(-0.01, -0.04, -0.001), "-0.0 [-0.1,0.0]");
+        // Printed numbers, with float noise either way, stay.
+        assert_eq!(cell(73.0, 73.000000000001, 80.0 - 1e-12), "73.0 [73,80]");
+        assert_eq!(cell(2.0, 1.5 + 1e-13, 2.5 - 1e-13), "2.0 [1.5,2.5]");
+        // Whatever the values, the printed bounds hold the exact ones.
+        for i in 0..2000 {
+            let x = (i as f64 * 0.7071).sin() * 10f64.powi(i % 4);
+            let (lo, hi) = (x - 0.013 * (i % 7) as f64, x + 0.017 * (i % 5) as f64);
+            let low: f64 = bound(lo, false).parse().unwrap();
+            let high: f64 = bound(hi, true).parse().unwrap();
+            assert!(
+                low <= lo + 1e-9 && high >= hi - 1e-9,
+                "{lo} {hi}: {low} {high}"
+            );
+        }
     }
 
     #[test]

@@ -154,8 +154,8 @@ bench-learn: build setup $(SB3_PY)
 ##   pendulum-reward-scale: every rule on the native Pendulum at rewards × 0.01, × 1, × 100
 ##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation);
 ##   pendulum-multitask: one online multitask agent on four pendulums whose rewards span
-##     10⁴, TD / HL-Gauss / Distributional / two-hot / Ps⁺ (15 runs), with each task's share
-##     of the critic's gradient.
+##     10⁴, TD / HL-Gauss / Distributional / two-hot / Ps⁺ each on raw rewards and on the
+##     per-task reward map (30 runs), with each task's share of the critic's gradient.
 ## SCALE=paper: `paper-d4rl` (130 runs), `paper-exorl` (72) and `paper-mt80` (5 multitask
 ## runs), the protocol of Appendix A on the real simulators, which needs datasets in
 ## data/<suite>/<task> and data/mt80 (`successrl data import`) and far more compute.

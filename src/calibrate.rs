@@ -261,10 +261,12 @@ impl<'a> Reported<'a> {
 
 /// The percentile bootstrap of Appendix A.1 over episodes (rows within an episode are
 /// correlated, so episodes are the units), stratified by task. The bias is pooled over
-/// rows, a ratio the task-stratified mean of episode values cannot express directly: each
-/// episode's value is its bias sum scaled by `T·E_t/N` (`T` tasks, `E_t` episodes of its
-/// task, `N` rows), so the bootstrap's point estimate is exactly the pooled bias and each
-/// draw is the resampled episodes' bias sum over `N`.
+/// rows, `Σ (prediction − target) / S` with `S = Σ (1 − tail weight)`
+/// ([`successrl_deep::calibration::Summary::bias`]), a ratio the task-stratified mean of
+/// episode values cannot express directly: each episode's value is its sum of
+/// `prediction − target` scaled by `T·E_t/S` (`T` tasks, `E_t` episodes of its task), so
+/// the bootstrap's point estimate is exactly the pooled bias and each draw is the
+/// resampled episodes' sum over `S`.
 fn bias_interval(c: &Calibration, k: Option<u32>, seed: u64) -> Option<[f64; 2]> {
     bias_bootstrap(c, k, seed).map(|i| [i.lo, i.hi])
 }
@@ -279,10 +281,10 @@ fn bias_bootstrap(c: &Calibration, k: Option<u32>, seed: u64) -> Option<Interval
         return None;
     }
     let mut sums: HashMap<(u32, usize), f64> = HashMap::new();
-    let mut rows = 0.0;
+    let mut seen = 0.0;
     for r in c.rows.iter().filter(|r| tasks.contains(&r.task)) {
         *sums.entry((r.task, r.episode)).or_default() += r.prediction - r.mc_target;
-        rows += 1.0;
+        seen += 1.0 - r.tail_weight;
     }
     let values: Vec<Vec<f64>> = tasks
         .iter()
@@ -293,7 +295,7 @@ fn bias_bootstrap(c: &Calibration, k: Option<u32>, seed: u64) -> Option<Interval
                 .filter(|e| e.task == t)
                 .map(|e| e.episode)
                 .collect();
-            let scale = tasks.len() as f64 * eps.len() as f64 / rows;
+            let scale = tasks.len() as f64 * eps.len() as f64 / seen;
             eps.iter()
                 .map(|&e| scale * sums.get(&(t, e)).copied().unwrap_or(0.0))
                 .collect()

@@ -58,8 +58,16 @@ fn num(v: &Value, key: &str) -> f64 {
 
 /// What every summary must satisfy: finite numbers, probabilities (targets, ECE, shares)
 /// in `[0, 1]`, bins that hold every row, a bias inside its interval, and the rows of the
-/// CSV (of `task`, or all) behind it.
-fn check_summary(s: &Value, csv: &[(String, usize, usize, f64, f64, f64)], task: Option<&str>) {
+/// CSV (of `task`, or all) behind it. A multitask run's tasks are read in their own
+/// bounds, where a critic trained in the set's (union) construction can predict beyond
+/// `[0, 1]` (Theorem 4.4 carries its `V` there) and its truncated targets' tails with it:
+/// there (`!unit_targets`) targets and ECE are only finite.
+fn check_summary(
+    s: &Value,
+    csv: &[(String, usize, usize, f64, f64, f64)],
+    task: Option<&str>,
+    unit_targets: bool,
+) {
     let mine: Vec<_> = csv
         .iter()
         .filter(|r| task.is_none_or(|t| r.0 == t))
@@ -67,17 +75,26 @@ fn check_summary(s: &Value, csv: &[(String, usize, usize, f64, f64, f64)], task:
     assert_eq!(num(s, "rows") as usize, mine.len());
     for key in ["mean_target", "ece", "outside_unit", "mean_tail_weight"] {
         let v = num(s, key);
-        assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+        let unit = unit_targets || !matches!(key, "mean_target" | "ece");
+        assert!(
+            v.is_finite() && (!unit || (0.0..=1.0).contains(&v)),
+            "{key} = {v}"
+        );
     }
     for key in ["bias", "rmse", "mean_prediction", "mean_return"] {
         assert!(num(s, key).is_finite(), "{key}");
     }
+    // The whole bias: the rows' gaps over the share of their targets that is not the
+    // critic's own tail; the plain mean is what the rows show.
     let bias = num(s, "bias");
-    let pooled = mine.iter().map(|r| r.3 - r.4).sum::<f64>() / mine.len() as f64;
+    let gaps = mine.iter().map(|r| r.3 - r.4).sum::<f64>();
+    let pooled = gaps / mine.iter().map(|r| 1.0 - r.5).sum::<f64>();
     assert!(
         (bias - pooled).abs() < 1e-9,
         "bias {bias} vs the CSV's {pooled}"
     );
+    let shown = gaps / mine.len() as f64;
+    assert!((num(s, "raw_bias") - shown).abs() < 1e-9);
     let ci = s["bias_ci"].as_array().expect("an interval");
     let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
     assert!(
@@ -92,10 +109,16 @@ fn check_summary(s: &Value, csv: &[(String, usize, usize, f64, f64, f64)], task:
     assert_eq!(counted as usize, mine.len(), "bins hold every row");
     for b in bins.iter().filter(|b| b["count"].as_u64().unwrap() > 0) {
         let t = num(b, "mean_target");
-        assert!((0.0..=1.0).contains(&t), "{b}");
+        assert!(
+            t.is_finite() && (!unit_targets || (0.0..=1.0).contains(&t)),
+            "{b}"
+        );
     }
     for r in &mine {
-        assert!((0.0..=1.0).contains(&r.4), "MC target {r:?}");
+        assert!(
+            r.4.is_finite() && (!unit_targets || (0.0..=1.0).contains(&r.4)),
+            "MC target {r:?}"
+        );
         assert!(r.3.is_finite() && (0.0..=1.0).contains(&r.5), "{r:?}");
     }
 }
@@ -142,7 +165,7 @@ fn a_psplus_run_is_calibrated_in_success_units_and_a_seed_repeats_it() {
         (Some("psplus"), Some("stochastic"))
     );
     let overall = &s["overall"];
-    check_summary(overall, &csv, None);
+    check_summary(overall, &csv, None, true);
     assert_eq!(overall["bins"].as_array().unwrap().len(), 5);
     assert_eq!(
         num(overall, "outside_unit"),
@@ -185,7 +208,7 @@ fn a_psplus_run_is_calibrated_in_success_units_and_a_seed_repeats_it() {
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
     assert_eq!(s["policy"].as_str(), Some("deterministic"));
-    check_summary(&s["overall"], &rows(&out), None);
+    check_summary(&s["overall"], &rows(&out), None, true);
 }
 
 /// A TD critic's value mapped by Theorem 4.4 may leave `[0, 1]`: it is kept as is and the
@@ -202,7 +225,7 @@ fn a_td_run_is_mapped_to_success_units_and_the_share_outside_is_reported() {
     assert_eq!(s["rule"].as_str(), Some("td"));
     let csv = rows(&out);
     assert_eq!(csv.len(), 2 * 40);
-    check_summary(&s["overall"], &csv, None);
+    check_summary(&s["overall"], &csv, None, true);
     assert!(stdout(&o).contains("outside [0, 1]"), "{}", stdout(&o));
 }
 
@@ -230,7 +253,7 @@ fn a_suite_task_is_calibrated_through_the_bridge() {
     let csv = rows(&out);
     // 500-step episodes, rows at t = 0, 25, …, 475.
     assert_eq!(csv.len(), 2 * 20);
-    check_summary(&s["overall"], &csv, None);
+    check_summary(&s["overall"], &csv, None, true);
 }
 
 /// Reward −½ in `[−1, 0]` at every step; every other episode terminates after 5 steps,
@@ -331,7 +354,7 @@ fn an_own_environment_gets_the_terminal_and_the_truncated_tails() {
             "one tail per episode: {t:?}"
         );
     }
-    check_summary(&s["overall"], &rows(&out), None);
+    check_summary(&s["overall"], &rows(&out), None, true);
 }
 
 /// A two-task MT80 run (offline on synthetic data): one environment per task, a summary
@@ -371,7 +394,7 @@ fn a_multitask_run_is_calibrated_per_task_and_overall() {
     let out = run.join("calibration");
     let s = summary(&out);
     let csv = rows(&out);
-    check_summary(&s["overall"], &csv, None);
+    check_summary(&s["overall"], &csv, None, false);
     let per_task = s["tasks"].as_array().unwrap();
     let names: Vec<&str> = per_task
         .iter()
@@ -380,7 +403,7 @@ fn a_multitask_run_is_calibrated_per_task_and_overall() {
     assert_eq!(names, ["mt80/cartpole-balance", "mt80/mw-reach"]);
     let mut total = 0;
     for (t, name) in per_task.iter().zip(&names) {
-        check_summary(t, &csv, Some(name));
+        check_summary(t, &csv, Some(name), false);
         assert_eq!(num(t, "episodes"), 2.0);
         total += num(t, "rows") as usize;
     }

@@ -13,6 +13,12 @@
 //! truncated tail's `γ^{T−t}`-weighted critic error, which every row reports. The estimate
 //! needs no state snapshots, so it works on the simulator bridge, which cannot restore one.
 //!
+//! That tail hides part of a bias: a critic off by `b` everywhere has a tail off by `b`
+//! too, so row `t` shows `b(1 − γ^{T−t})` (43% of `b` hidden on average over a 200-step
+//! episode at γ = 0.99). [`summarise`] reports the offset that explains the rows,
+//! `Σ (prediction − G) / Σ (1 − tail weight)`, which is `b` for a constant offset and
+//! the plain mean where no target leans on the critic (terminated episodes).
+//!
 //! [`crate::run::trained::load`] reads a run's latest checkpoint (single-task or
 //! multitask), [`calibrate`]
 //! rolls the policy out and [`summarise`]s the rows: bias, RMSE, a reliability diagram
@@ -79,6 +85,29 @@ impl Options {
         }
         Ok(())
     }
+}
+
+/// A task whose `steps`-step episodes give every step's target a tail weight
+/// `γ^{T−t} ≥ γ^T` above `max_tail_weight` would keep no row and report no number:
+/// refused, naming `flag`, `task` and the weight (early terminations aside, which no
+/// limit can count on).
+pub fn check_rows_kept(
+    flag: &str,
+    max_tail_weight: f64,
+    task: &str,
+    steps: usize,
+    gamma: f64,
+) -> Result<(), String> {
+    let least = gamma.powi(steps.min(i32::MAX as usize) as i32);
+    if least > max_tail_weight {
+        return Err(format!(
+            "{flag} {max_tail_weight}: {task}'s {steps}-step episodes give every step's \
+             target at least γ^{steps} = {least:.3} from the critic's own tail, so its \
+             calibration would keep no row; raise it (1 keeps every row, and the bias is \
+             corrected for the tail)"
+        ));
+    }
+    Ok(())
 }
 
 /// How an episode ended, for the tail of its Monte Carlo targets.
@@ -180,8 +209,12 @@ pub struct Bin {
 pub struct Summary {
     pub rows: usize,
     pub episodes: usize,
-    /// Mean of `prediction − mc_target`: > 0 is over-estimation.
+    /// The critic's offset, `Σ (prediction − mc_target) / Σ (1 − tail_weight)`: a critic
+    /// off by `b` everywhere shows `b(1 − w)` on a row whose target takes weight `w` from
+    /// its own tail, so this is `b`, the whole bias (> 0 over-estimates).
     pub bias: f64,
+    /// Mean of `prediction − mc_target` (the part of the bias the rows show).
+    pub raw_bias: f64,
     /// Root mean square of `prediction − mc_target`; it includes the Monte Carlo
     /// target's own noise, so even a perfect critic has RMSE > 0.
     pub rmse: f64,
@@ -231,9 +264,9 @@ pub struct TaskEnv {
     /// The task's own action width (a multitask agent's actions are padded).
     pub action_dim: usize,
     /// The bounds the task's targets and predictions are read in: the critic's own
-    /// construction (`None`), or the task's own bounds where an online multitask run
-    /// posed each task in them (Ps⁺ learned them; a value critic's prediction is carried
-    /// there through `V` by Theorem 4.4, so every rule reads in the task's units).
+    /// construction (`None`, a single task), or the task's own bounds (every task of a
+    /// multitask set: learned there where its rewards were mapped, else the prediction is
+    /// carried there through `V` by Theorem 4.4, so every rule reads in the task's units).
     pub own: Option<Own>,
 }
 
@@ -313,6 +346,9 @@ pub(crate) fn calibrate_until(
     let (mut rows, mut episodes) = (Vec::new(), Vec::new());
     for (k, task) in loaded.tasks.iter().enumerate() {
         let mut env = env::make_with(&task.name, &task.options)?;
+        let (steps, gamma) = (env.spec().max_episode_steps, agent.head.ctx.gamma);
+        let cut = options.max_tail_weight;
+        check_rows_kept("--max-tail-weight", cut, &task.name, steps, gamma)?;
         for e in 0..options.episodes {
             let episode = rollout(
                 agent,
@@ -506,10 +542,13 @@ pub fn summarise(rows: &[Row], episodes: &[EpisodeRecord], bins: usize) -> Summa
         .filter_map(|b| Some(b.count as f64 / n * (b.mean_prediction? - b.mean_target?).abs()))
         .sum();
     let eps = episodes.len().max(1) as f64;
+    let shown: f64 = rows.iter().map(|r| r.prediction - r.mc_target).sum();
+    let seen: f64 = rows.iter().map(|r| 1.0 - r.tail_weight).sum();
     Summary {
         rows: rows.len(),
         episodes: episodes.len(),
-        bias: mean(&|r| r.prediction - r.mc_target),
+        bias: shown / seen,
+        raw_bias: mean(&|r| r.prediction - r.mc_target),
         rmse: mean(&|r| (r.prediction - r.mc_target).powi(2)).sqrt(),
         ece,
         mean_prediction: mean(&|r| r.prediction),
@@ -692,6 +731,46 @@ mod tests {
         assert_eq!(bins.iter().map(|b| b.count).sum::<usize>(), rows.len());
         assert!(bins[5].mean_prediction.is_none() && bins[5].count == 0);
         assert_eq!(bins[9].count, 1, "0.9 is the last bin's lower edge");
+    }
+
+    /// A critic off by a constant `b` from the true success probabilities reports `b` as
+    /// its bias, though each row's target carries `b` in its truncated tail (the rows show
+    /// only `b(1 − γ^{T−t})`): a deterministic 200-step episode at γ = 0.99, whose true
+    /// `P(s_t)` are its Monte Carlo targets with the true tail.
+    #[test]
+    fn a_constant_offset_is_reported_whole() {
+        let range = RewardRange::new(-16.3, 0.0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let rewards: Vec<f64> = (0..200).map(|_| -16.3 * rng.random::<f64>()).collect();
+        let (gamma, true_tail) = (0.99, 0.62);
+        let truth = mc_targets(
+            &rewards,
+            Ending::Truncated { tail: true_tail },
+            gamma,
+            range,
+        );
+        for b in [-0.25, -0.03, 0.0, 0.1] {
+            let targets = mc_targets(
+                &rewards,
+                Ending::Truncated {
+                    tail: true_tail + b,
+                },
+                gamma,
+                range,
+            );
+            let rows: Vec<Row> = (0..200)
+                .map(|t| Row {
+                    tail_weight: targets[t].tail_weight,
+                    ..row(0, 0, t, truth[t].target + b, targets[t].target)
+                })
+                .collect();
+            let s = summarise(&rows, &[], 10);
+            assert!((s.bias - b).abs() < 1e-12, "{b}: {}", s.bias);
+            // What the rows show alone: b times the mean share outside the tail, 1 − 43%.
+            let hidden = rows.iter().map(|r| r.tail_weight).sum::<f64>() / 200.0;
+            assert!((s.raw_bias - b * (1.0 - hidden)).abs() < 1e-12);
+            assert!((0.42..0.44).contains(&hidden), "{hidden}");
+        }
     }
 
     /// A critic that predicts its own Monte Carlo targets is calibrated: bias and ECE are

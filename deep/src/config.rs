@@ -58,20 +58,24 @@ pub struct AgentConfig {
     pub matmul_precision: MatmulPrecision,
     /// `true`: TD-MPC2's per-task discount from the episode length
     /// ([`crate::env::suites::tdmpc2_discount`], 0.95 on Meta-World, 0.99 on DMC) replaces
-    /// `gamma` on tasks whose suite defines one (MT80). The paper uses γ = 0.99 for every
-    /// agent and task (Appendix A.3), hence the default `false`.
+    /// `gamma` on a single-task run of a suite that defines one (an MT80 task); a
+    /// multitask agent has one γ for its tasks and refuses it. The paper uses γ = 0.99 for
+    /// every agent and task (Appendix A.3), hence the default `false`.
     #[serde(default)]
     pub task_discount: bool,
     /// Record the update once as a device graph and replay it (CUDA graphs on the `cuda`
     /// backend; ignored by backends without graphs; see [`crate::capture`]).
     #[serde(default)]
     pub capture_update: bool,
-    /// A multitask agent's success construction (Definition 4.3): `per-task` (each task in
-    /// its own reward bounds, its rewards carried into the set's range for the Ps⁺ rules)
-    /// or `union` (one construction over the union of the tasks' ranges); see
-    /// [`crate::task_set::TaskSet::reward_map`]. Absent: `union` for the offline protocol
-    /// (MT80) and `per-task` otherwise; a new multitask run records the choice in its
-    /// `config.toml`. Single-task runs have one task's bounds either way.
+    /// Where a multitask agent poses its tasks (Definition 4.3): `per-task` (each task in
+    /// its own reward bounds: its rewards carried into the set's range by the affine map
+    /// that keeps `(R₋ + r)/(R₋ + R₊)`, for every rule; for TD that is per-task reward
+    /// normalisation) or `union` (one construction over the union of the tasks' ranges,
+    /// raw rewards for every rule); see [`crate::task_set::TaskSet::reward_map`]. Absent:
+    /// `union` for the offline protocol (MT80); online, `per-task` for the Ps⁺ rules and
+    /// `union` for TD and the binned rules (the paper's agents). A new multitask run
+    /// records the choice in its `config.toml`. Single-task runs have one task's bounds
+    /// either way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub task_bounds: Option<TaskBounds>,
 }
@@ -80,9 +84,9 @@ pub struct AgentConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TaskBounds {
-    /// Each task's success construction in its own `[−R₋, R₊]`.
+    /// Each task in its own `[−R₋, R₊]`, its rewards mapped into the set's range.
     PerTask,
-    /// One construction over the union of the set's ranges.
+    /// One construction over the union of the set's ranges; raw rewards.
     Union,
 }
 

@@ -8,11 +8,10 @@
 //! ([`TaskSet::reward_map`], `agent.task_bounds`): every path of the loop, offline and
 //! online, takes a task's rewards through the same map.
 
-use crate::config::{Protocol, TaskBounds};
+use crate::config::{Protocol, RuleName, TaskBounds};
 use crate::dataset::Dataset;
 use crate::env::suites::{self, Task};
 use crate::env::{self, EnvOptions, EnvSpec};
-use crate::heads::Rule;
 use successrl_tabular::reward_range::RewardRange;
 
 /// The tasks of one suite that one agent trains on: `all`, TD-MPC2's `mt30` (MT80's 30
@@ -191,34 +190,38 @@ impl TaskSet {
         }
     }
 
-    /// `agent.task_bounds`, or where it is absent (configs written before the key) the
-    /// choice the protocol always made: one union construction offline (MT80), each
-    /// task in its own bounds otherwise.
-    pub fn bounds(configured: Option<TaskBounds>, protocol: Protocol) -> TaskBounds {
+    /// `agent.task_bounds`, or where it is absent the choice runs made before the key
+    /// existed: one union construction offline (MT80); online, each task in its own
+    /// bounds for the Ps⁺ rules (Definition 4.3 per task, Section 4.3) and raw rewards
+    /// (the union) for TD and the binned rules.
+    pub fn bounds(
+        configured: Option<TaskBounds>,
+        protocol: Protocol,
+        rule: RuleName,
+    ) -> TaskBounds {
+        let success_rule = matches!(
+            rule,
+            RuleName::PsPlus | RuleName::PsPlusLog | RuleName::PsPlusBeta
+        );
         configured.unwrap_or(match protocol {
             Protocol::Offline => TaskBounds::Union,
-            _ => TaskBounds::PerTask,
+            _ if success_rule => TaskBounds::PerTask,
+            _ => TaskBounds::Union,
         })
     }
 
-    /// Where task `k`'s rewards go before a rule sees them, for `rule` under `bounds`:
-    /// with per-task bounds the Ps⁺ rules pose every task in its own `[−R₋, R₊]`
-    /// (Definition 4.3 per task), so their rewards are carried from the task's range into
-    /// the set's by [`RewardRange::map_into`], which keeps each `(R₋ + r)/(R₋ + R₊)` and
-    /// so each success target of Eq. (6) exactly. TD regresses raw returns, and the
-    /// binned rules (HL-Gauss, Distributional, two-hot) have one support for the set (one
-    /// head), the union of the ranges: they see raw rewards, as every rule does under
-    /// union bounds. `None`: used as they are.
-    pub fn reward_map(
-        &self,
-        rule: &Rule,
-        bounds: TaskBounds,
-        k: usize,
-    ) -> Option<(RewardRange, RewardRange)> {
+    /// Where task `k`'s rewards go before the rule sees them under `bounds`, the same for
+    /// every rule: with per-task bounds each task is posed in its own `[−R₋, R₊]`, its
+    /// rewards carried from its range into the set's by [`RewardRange::map_into`], which
+    /// keeps each `(R₋ + r)/(R₋ + R₊)`. For the Ps⁺ rules that is Definition 4.3 per task
+    /// (each success target of Eq. (6) exactly); for TD it is per-task reward
+    /// normalisation by the known bounds; for the binned rules (one support for the set,
+    /// the union's value range) every task's values span the whole support. Under union
+    /// bounds every rule sees raw rewards. `None`: used as they are.
+    pub fn reward_map(&self, bounds: TaskBounds, k: usize) -> Option<(RewardRange, RewardRange)> {
         let own = self.tasks[k].reward;
         let shared = self.agent_spec().reward_range;
-        let success_rule = matches!(rule, Rule::PsPlus | Rule::PsPlusLog | Rule::BetaKl { .. });
-        (bounds == TaskBounds::PerTask && success_rule && own != shared).then_some((own, shared))
+        (bounds == TaskBounds::PerTask && own != shared).then_some((own, shared))
     }
 
     /// The view of multitask `data` that the set trains on ([`Dataset::select_tasks`]):
@@ -236,8 +239,16 @@ impl TaskSet {
 
 /// One task's score on 0–100. MT80 as TD-MPC2 scores it (`tdmpc2/evaluate.py`):
 /// Meta-World success rate × 100, DeepMind-Control return ÷ 10. A native task: its mean
-/// per-step termination-success probability `(R₋ + r)/(R₋ + R₊)` × 100 (Definition 4.3),
-/// which is free of the task's reward scale, so tasks of different scales average.
+/// per-step termination-success probability `p(r) = (R₋ + r)/(R₋ + R₊)` × 100 (Definition
+/// 4.3), which is free of the task's reward scale, so tasks of different scales average.
+///
+/// The mean runs over the task's whole time limit `T`. An episode that terminates at
+/// `τ < T` spends its remaining `T − τ` steps in Definition 4.3's absorbing outcome,
+/// reached from a terminal state with probability `R₋/(R₋ + R₊) = p(0)`: its score is
+/// `p(Σ r / T)`, the return over `T` with the missing steps at that terminal probability.
+/// It is the affine image of the return, so it ranks episodes as the MDP's own return
+/// does (where `R₊ = 0` an early end scores high: a terminal state's value 0 is the best
+/// such a task gives).
 pub fn task_score(task: &Task, mean_return: f64, success_rate: f64) -> f64 {
     match task.source.as_str() {
         "metaworld" => 100.0 * success_rate,
@@ -246,5 +257,75 @@ pub fn task_score(task: &Task, mean_return: f64, success_rate: f64) -> f64 {
             100.0 * task.reward.termination_success(per_step)
         }
         _ => mean_return / 10.0,
+    }
+}
+
+/// The [`task_score`] of a uniform-random policy (every action dimension uniform in
+/// `[−1, 1]`, as the warm-up acts) on environment `env_name` (`pendulum-r100`,
+/// `mt80/walker-walk`), over `episodes` episodes seeded from `seed`: the floor a learned
+/// agent's score is read against.
+pub fn random_policy_score(env_name: &str, episodes: usize, seed: u64) -> Result<f64, String> {
+    use rand::{Rng, SeedableRng};
+    let set = TaskSet::single(env_name, &EnvOptions::default())?;
+    let (env_name, options) = set.env_of(0);
+    let mut env = env::make_with(&env_name, options)?;
+    let action_dim = set.spec(0).action_dim;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (mut returns, mut successes) = (0.0, 0usize);
+    for e in 0..episodes {
+        env.reset(seed.wrapping_add(e as u64))?;
+        loop {
+            let action: Vec<f32> = (0..action_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let s = env.step(&action)?;
+            returns += s.reward;
+            if s.terminated || s.truncated {
+                successes += usize::from(s.success);
+                break;
+            }
+        }
+    }
+    let n = episodes.max(1) as f64;
+    Ok(task_score(&set.tasks[0], returns / n, successes as f64 / n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A native task scores its mean per-step success probability over the time limit,
+    /// and an episode that terminates early spends its remaining steps at Definition
+    /// 4.3's terminal success probability `R₋/(R₋ + R₊)`: recomputed step by step. A
+    /// uniform-random policy's score, the tables' floor, does not depend on the scale.
+    #[test]
+    fn native_scores_are_per_step_success_over_the_time_limit() {
+        let set = TaskSet::single("pendulum-r100", &EnvOptions::default()).unwrap();
+        let task = &set.tasks[0];
+        let t = task.episode_steps as f64;
+        let r = task.reward;
+        // Every step at the reward floor scores 0, at the ceiling 100.
+        let floor = task_score(task, r.lo * t, 0.0);
+        let ceiling = task_score(task, r.hi * t, 0.0);
+        assert!(
+            floor.abs() < 1e-9 && (ceiling - 100.0).abs() < 1e-9,
+            "{floor} {ceiling}"
+        );
+        // Ended after 37 steps of rewards r_k: the steps' own success probabilities, then
+        // the terminal state's for the rest of the limit.
+        let rewards: Vec<f64> = (0..37).map(|k| r.lo * (k as f64 / 37.0)).collect();
+        let p = |x: f64| (-r.lo + x) / (-r.lo + r.hi);
+        let by_step =
+            (rewards.iter().map(|&x| p(x)).sum::<f64>() + (t - 37.0) * r.terminal_success()) / t;
+        let score = task_score(task, rewards.iter().sum(), 0.0);
+        assert!(
+            (score - 100.0 * by_step).abs() < 1e-9,
+            "{score} vs {by_step}"
+        );
+        // The random floor is scale-free: the same at rewards × 0.01 and × 100.
+        let small = random_policy_score("pendulum-r0.01", 3, 7).unwrap();
+        let large = random_policy_score("pendulum-r100", 3, 7).unwrap();
+        assert!((small - large).abs() < 1e-9, "{small} {large}");
+        assert!((1.0..99.0).contains(&small), "{small}");
     }
 }

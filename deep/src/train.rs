@@ -168,6 +168,7 @@ fn train(
     let bounds = TaskSet::bounds(
         launch.config.agent.task_bounds,
         launch.config.train.protocol,
+        launch.config.agent.rule,
     );
     let mut config = launch.config.clone();
     if !set.is_single() {
@@ -184,8 +185,25 @@ fn train(
         None => None,
     };
     let agent_spec = set.agent_spec();
-    let rule = resolve_rule(&cfg.agent, &agent_spec)?.rule;
+    // A rule that cannot be resolved against the set (its supports) fails here too.
+    resolve_rule(&cfg.agent, &agent_spec)?;
     check_online_rows(cfg, set, &schedule)?;
+    if t.calibration_episodes > 0 {
+        for k in 0..set.len() {
+            let (flag, cut) = (
+                "train.calibration_max_tail_weight =",
+                t.calibration_max_tail_weight,
+            );
+            let steps = set.spec(k).max_episode_steps;
+            crate::calibration::check_rows_kept(
+                flag,
+                cut,
+                &set.spec(k).name,
+                steps,
+                cfg.agent.gamma,
+            )?;
+        }
+    }
 
     let dir = RunDir::open(out)?;
     // A simulator that fails writes its traceback beside the run's files.
@@ -195,9 +213,7 @@ fn train(
         video::remove_partial(&videos)?;
     }
     // Where each task's rewards go before the rule sees them, offline and online alike.
-    let maps: Vec<_> = (0..set.len())
-        .map(|k| set.reward_map(&rule, bounds, k))
-        .collect();
+    let maps: Vec<_> = (0..set.len()).map(|k| set.reward_map(bounds, k)).collect();
     let mut collector = match schedule.collects() {
         true => Some(Collector::new(set, cfg, &maps, seed)?),
         false => None,
@@ -222,7 +238,7 @@ fn train(
         false => Vec::new(),
     };
     let mut sources = Sources::new(cfg, set.len(), data, replays);
-    let calibration_tasks = hooks::calibration_tasks(set, &rule, bounds);
+    let calibration_tasks = hooks::calibration_tasks(set, bounds);
 
     // Fresh start or resume.
     let mut state = if resume {

@@ -1,6 +1,7 @@
 //! The online multitask loop on native tasks whose rewards differ in scale: every task in
 //! its own simulator and its own bounds, scores free of the scale, the critic's gradient
-//! read per task, a killed run resumed bit-identically.
+//! read per task, the per-task reward map given to TD as to Ps⁺ (`agent.task_bounds`), a
+//! killed run resumed bit-identically.
 
 mod common;
 
@@ -51,9 +52,15 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
     let tmp = tempfile::tempdir().unwrap();
     let mut replays = Vec::new();
     let mut shares = Vec::new();
-    for rule in ["td", "psplus"] {
-        let out = tmp.path().join(rule);
-        let summary = run_tasks(&spec(config(rule), &out, None), false, &mut |_| {}).unwrap();
+    // TD and Ps⁺ with the bounds they take by default (raw rewards for TD, each task in
+    // its own bounds for Ps⁺), then TD on the per-task map (the control arm).
+    for (arm, rule) in [("td", "td"), ("psplus", "psplus"), ("td-per-task", "td")] {
+        let out = tmp.path().join(arm);
+        let mut c = config(rule);
+        if arm == "td-per-task" {
+            c.agent.task_bounds = Some(successrl_deep::config::TaskBounds::PerTask);
+        }
+        let summary = run_tasks(&spec(c, &out, None), false, &mut |_| {}).unwrap();
         assert_eq!(summary.steps, 240);
 
         // Scores: each task's mean per-step success probability × 100 (Definition 4.3 in
@@ -94,7 +101,7 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
         // and so are the predictions, which TD's critic gives in V (Theorem 4.4).
         let loaded = successrl_deep::run::trained::load(&out, &Device::flex()).unwrap();
         let own: Vec<_> = loaded.tasks.iter().map(|t| t.own.unwrap()).collect();
-        assert_eq!(own[0].learned, rule == "psplus", "{rule}");
+        assert_eq!(own[0].learned, arm != "td", "{arm}");
         assert!((own[0].range.lo + 0.01 * WORST_REWARD).abs() < 1e-12);
         let options = calibration::Options {
             episodes: 1,
@@ -112,7 +119,8 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
         replays.push([load("replay.bin"), load("replay.1.bin")]);
     }
 
-    // TD's MSE grows with the scale: the × 100 task takes nearly all of the gradient.
+    // TD's MSE grows with the scale: on raw rewards the × 100 task takes nearly all of
+    // the gradient.
     // Ps⁺'s targets are the same probabilities for both: neither task dominates.
     assert!(shares[0] > 0.99, "TD's × 100 share {}", shares[0]);
     assert!(
@@ -120,12 +128,23 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
         "Ps⁺'s × 100 share {}",
         shares[1]
     );
+    // On the per-task map TD's targets are on one scale too: neither task dominates.
+    assert!(
+        (0.2..0.8).contains(&shares[2]),
+        "TD's × 100 share on the per-task map {}",
+        shares[2]
+    );
 
-    // The random warm-up is the same for both rules (same seed, same network shapes), so
+    // The random warm-up is the same for every run (same seed, same network shapes), so
     // the stored rewards show the map: Ps⁺ carries the × 0.01 task's rewards into the
     // set's bounds [−100 W, 0] (× 10⁴, which keeps every (R₋ + r)/(R₋ + R₊)); TD stores
-    // them raw. The × 100 task's bounds are the set's: stored alike.
-    let (td, ps) = (&replays[0], &replays[1]);
+    // them raw, and on the per-task map exactly as Ps⁺ does. The × 100 task's bounds are
+    // the set's: stored alike.
+    let (td, ps, td_mapped) = (&replays[0], &replays[1], &replays[2]);
+    for i in 0..100 {
+        assert_eq!(td_mapped[0].reward[i], ps[0].reward[i], "{i}");
+        assert_eq!(td_mapped[1].reward[i], ps[1].reward[i], "{i}");
+    }
     for i in 0..100 {
         let (raw, mapped) = (td[0].reward[i] as f64, ps[0].reward[i] as f64);
         assert!((-0.01 * WORST_REWARD..=0.0).contains(&raw), "raw {raw}");

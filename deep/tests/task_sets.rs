@@ -8,7 +8,7 @@ mod common;
 use common::csv_rows;
 use std::path::Path;
 use successrl_deep::backend::Device;
-use successrl_deep::config::{Config, TaskBounds};
+use successrl_deep::config::{Config, Protocol, RuleName, TaskBounds};
 use successrl_deep::dataset::{Dataset, synthetic};
 use successrl_deep::replay::Segments;
 use successrl_deep::run::files;
@@ -162,9 +162,11 @@ fn an_offline_multitask_run_reads_task_gradients_and_calibration() {
     assert_eq!(recorded.agent.task_bounds, Some(TaskBounds::Union));
 }
 
-/// Offline and online rewards take one map: with per-task bounds a Ps⁺ agent's data
-/// serves each task's rewards carried into the set's range exactly as the online loop
-/// stores them; under union bounds, and for TD, they are served as recorded.
+/// Offline and online rewards take one map, the same for every rule: with per-task
+/// bounds the data serves each task's rewards carried into the set's range exactly as the
+/// online loop stores them; under union bounds they are served as recorded. Absent, the
+/// bounds are the paper's agents': union offline, online per-task for Ps⁺ and union for
+/// TD.
 #[test]
 fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
     let tmp = tempfile::tempdir().unwrap();
@@ -172,22 +174,34 @@ fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
     write_data(&data);
     let set = set();
     let spec = set.agent_spec();
-    let psplus =
-        successrl_deep::agent::resolve_rule(&config("psplus", "offline", &data).agent, &spec)
-            .unwrap()
-            .rule;
-    let td = successrl_deep::agent::resolve_rule(&config("td", "offline", &data).agent, &spec)
-        .unwrap()
-        .rule;
-    let small = set.reward_map(&psplus, TaskBounds::PerTask, 0);
+    let small = set.reward_map(TaskBounds::PerTask, 0);
     assert_eq!(small, Some((set.tasks[0].reward, spec.reward_range)));
     assert_eq!(
-        set.reward_map(&psplus, TaskBounds::PerTask, 1),
+        set.reward_map(TaskBounds::PerTask, 1),
         None,
         "its own range is the set's"
     );
-    assert_eq!(set.reward_map(&psplus, TaskBounds::Union, 0), None);
-    assert_eq!(set.reward_map(&td, TaskBounds::PerTask, 0), None);
+    assert_eq!(set.reward_map(TaskBounds::Union, 0), None);
+    let default = |protocol, rule| TaskSet::bounds(None, protocol, rule);
+    assert_eq!(
+        default(Protocol::Offline, RuleName::PsPlus),
+        TaskBounds::Union
+    );
+    assert_eq!(
+        default(Protocol::Online, RuleName::PsPlus),
+        TaskBounds::PerTask
+    );
+    assert_eq!(
+        default(Protocol::Rlpd, RuleName::PsPlusBeta),
+        TaskBounds::PerTask
+    );
+    assert_eq!(default(Protocol::Online, RuleName::Td), TaskBounds::Union);
+    assert_eq!(
+        default(Protocol::Online, RuleName::HlGauss),
+        TaskBounds::Union
+    );
+    let chosen = TaskSet::bounds(Some(TaskBounds::PerTask), Protocol::Online, RuleName::Td);
+    assert_eq!(chosen, TaskBounds::PerTask);
 
     let raw = set.select(Dataset::open(&data).unwrap()).unwrap();
     let mut mapped = set.select(Dataset::open(&data).unwrap()).unwrap();

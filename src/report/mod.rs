@@ -384,6 +384,33 @@ fn rows(
     rows
 }
 
+/// Episodes of the uniform-random policy behind [`random_floor`].
+const RANDOM_EPISODES: usize = 10;
+
+/// What a uniform-random policy scores on each native task of a multitask suite
+/// ([`successrl_deep::task_set::random_policy_score`], [`RANDOM_EPISODES`] episodes,
+/// seed 0), as a table note: the floor the task scores are read against. Empty for
+/// other suites, or where a task cannot be simulated here.
+fn random_floor(suite: &Suite) -> String {
+    if suite.name != "native" || suite.set_tasks.is_empty() {
+        return String::new();
+    }
+    let scores: Option<Vec<String>> = suite
+        .set_tasks
+        .iter()
+        .map(|t| {
+            let s = successrl_deep::task_set::random_policy_score(t, RANDOM_EPISODES, 0);
+            s.ok().map(|s| format!("{s:.1} on {t}"))
+        })
+        .collect();
+    scores.map_or(String::new(), |s| {
+        format!(
+            "; a uniform-random policy scores {} ({RANDOM_EPISODES} episodes)",
+            s.join(", ")
+        )
+    })
+}
+
 /// Multitask runs task by task (an MT80 appendix table the paper does not have): each
 /// task's TD-MPC2 score at the last evaluation, and their mean (Table 6's number).
 fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
@@ -396,8 +423,9 @@ fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
             "native" => format!(
                 "{}: per-task score at the last evaluation of the multitask runs (the mean \
                  per-step success probability (R₋ + r)/(R₋ + R₊) × 100 in the task's own \
-                 bounds, Definition 4.3)",
-                suite.name
+                 bounds, Definition 4.3){}",
+                suite.name,
+                random_floor(suite)
             ),
             _ => format!(
                 "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
@@ -494,10 +522,14 @@ fn table(suite: &Suite, args: &ReportArgs) -> Table {
     } else {
         format!("{lo}–{hi}")
     };
-    let scored = if suite.name == "mt80" {
-        "TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10)"
-    } else {
-        "final return normalised per task (best run = 100)"
+    let scored = match suite.name.as_str() {
+        "mt80" => "TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10)".into(),
+        "native" if !suite.set_tasks.is_empty() => format!(
+            "final return (a multitask run's: its mean task score) normalised per task (best \
+             run = 100){}",
+            random_floor(suite)
+        ),
+        _ => "final return normalised per task (best run = 100)".to_string(),
     };
     Table {
         bold_max: true,

@@ -410,7 +410,7 @@ mod tests {
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
         assert_eq!(count("pendulum-reward-scale"), 72);
-        assert_eq!(count("pendulum-multitask"), 15);
+        assert_eq!(count("pendulum-multitask"), 30);
     }
 
     /// A native multitask spec runs one `--suite native --tasks` agent per rule and seed.
@@ -428,6 +428,16 @@ mod tests {
                 "{}",
                 r.command
             );
+        }
+        // Every rule in both arms of the control: raw rewards and the per-task map.
+        for arm in ["union", "per-task"] {
+            let key = format!("agent.task_bounds={arm}");
+            let arm_runs: Vec<&Run> = runs.iter().filter(|r| r.args.contains(&key)).collect();
+            assert_eq!(arm_runs.len(), 15, "{arm}");
+            for rule in ["td", "hl-gauss", "c51", "two-hot", "psplus"] {
+                let with = |r: &&&Run| r.args[..2] == ["--rule", rule];
+                assert_eq!(arm_runs.iter().filter(with).count(), 3, "{arm} {rule}");
+            }
         }
         let bad = "suite = \"native\"\nmultitask = true\ntasks = [\"pendulum\"]\n\
                    preset = \"pendulum\"\nseeds = 1\nout = \"r\"\n\

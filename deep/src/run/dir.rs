@@ -302,11 +302,13 @@ pub fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     let (mut saved, path) = read_config(out)?;
     // A multitask run records its `agent.task_bounds`; one started before the key existed
     // (or a config that leaves it to the run) has the protocol's choice.
-    let protocol = saved.train.protocol;
+    let (protocol, rule) = (saved.train.protocol, saved.agent.rule);
     let saved_bounds = &mut saved.agent.task_bounds;
     match (*saved_bounds, cfg.agent.task_bounds) {
-        (None, Some(_)) => *saved_bounds = Some(TaskSet::bounds(None, protocol)),
-        (Some(b), None) if b == TaskSet::bounds(None, cfg.train.protocol) => *saved_bounds = None,
+        (None, Some(_)) => *saved_bounds = Some(TaskSet::bounds(None, protocol, rule)),
+        (Some(b), None) if b == TaskSet::bounds(None, cfg.train.protocol, rule) => {
+            *saved_bounds = None
+        }
         _ => {}
     }
     match saved.agent.first_difference(&cfg.agent)? {

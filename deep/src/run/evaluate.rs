@@ -99,40 +99,43 @@ impl Evaluator {
             let Some(done) = lockstep_episodes(&mut envs, next, act)? else {
                 return Ok(None);
             };
-            for (slot, ret, success) in done {
-                returns[slot / episodes][slot % episodes] = ret;
-                successes[slot / episodes][slot % episodes] = success;
+            for e in done {
+                returns[e.slot / episodes][e.slot % episodes] = e.ret;
+                successes[e.slot / episodes][e.slot % episodes] = e.success;
             }
         }
-        Ok(Some(
-            set.tasks
-                .iter()
-                .enumerate()
-                .map(|(k, task)| {
-                    let n = episodes as f64;
-                    let mean = returns[k].iter().sum::<f64>() / n;
-                    let std =
-                        (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-                    let success = if set.spec(k).reports_success {
-                        successes[k].iter().filter(|s| **s).count() as f64 / n
-                    } else {
-                        f64::NAN
-                    };
-                    TaskEval {
-                        task: task.name.clone(),
-                        mean_return: mean,
-                        return_std: std,
-                        success,
-                        score: task_score(task, mean, if success.is_nan() { 0.0 } else { success }),
-                    }
+        set.tasks
+            .iter()
+            .enumerate()
+            .map(|(k, task)| {
+                let n = episodes as f64;
+                let mean = returns[k].iter().sum::<f64>() / n;
+                let std = (returns[k].iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+                let success = if set.spec(k).reports_success {
+                    successes[k].iter().filter(|s| **s).count() as f64 / n
+                } else {
+                    f64::NAN
+                };
+                let rate = if success.is_nan() { 0.0 } else { success };
+                Ok(TaskEval {
+                    task: task.name.clone(),
+                    mean_return: mean,
+                    return_std: std,
+                    success,
+                    score: task_score(task, mean, rate),
                 })
-                .collect(),
-        ))
+            })
+            .collect::<Result<Vec<_>, String>>()
+            .map(Some)
     }
 }
 
-/// An episode's slot, return and success.
-pub(crate) type Ended = (usize, f64, bool);
+/// An episode that ended: its slot, return and success.
+pub(crate) struct Ended {
+    pub(crate) slot: usize,
+    pub(crate) ret: f64,
+    pub(crate) success: bool,
+}
 
 /// Steps `envs` in lockstep — every running one is sent its action before any is read,
 /// so simulators in child processes step at the same time — each running the episodes
@@ -146,11 +149,16 @@ pub(crate) fn lockstep_episodes(
     act: impl Fn(usize, &[f32]) -> Vec<f32>,
 ) -> Result<Option<Vec<Ended>>, String> {
     let mut done = Vec::new();
-    // Per environment: the running episode's slot, return so far and observation.
-    let mut running: Vec<Option<(usize, f64, Vec<f32>)>> = Vec::with_capacity(envs.len());
+    // Per environment: the running episode (its return so far) and its observation.
+    let mut running: Vec<Option<(Ended, Vec<f32>)>> = Vec::with_capacity(envs.len());
+    let start = |slot| Ended {
+        slot,
+        ret: 0.0,
+        success: false,
+    };
     for (k, env) in envs.iter_mut().enumerate() {
         running.push(match next(k) {
-            Some((slot, reset)) => Some((slot, 0.0, env.reset(reset)?)),
+            Some((slot, reset)) => Some((start(slot), env.reset(reset)?)),
             None => None,
         });
     }
@@ -159,22 +167,23 @@ pub(crate) fn lockstep_episodes(
             return Ok(None);
         }
         for (k, (env, slot)) in envs.iter_mut().zip(&running).enumerate() {
-            if let Some((_, _, obs)) = slot {
+            if let Some((_, obs)) = slot {
                 env.send(&act(k, obs))?;
             }
         }
         for (k, (env, slot)) in envs.iter_mut().zip(running.iter_mut()).enumerate() {
-            let Some((episode, ret, obs)) = slot else {
+            let Some((episode, obs)) = slot else {
                 continue;
             };
             let s = env.receive()?;
-            *ret += s.reward;
+            episode.ret += s.reward;
             if s.terminated || s.truncated {
-                done.push((*episode, *ret, s.success));
-                *slot = match next(k) {
-                    Some((e, reset)) => Some((e, 0.0, env.reset(reset)?)),
+                episode.success = s.success;
+                let next_episode = match next(k) {
+                    Some((e, reset)) => Some((start(e), env.reset(reset)?)),
                     None => None,
                 };
+                done.push(std::mem::replace(slot, next_episode).expect("running").0);
             } else {
                 *obs = s.obs;
             }

@@ -7,18 +7,18 @@ use super::schedule::Sources;
 use crate::agent::Agent;
 use crate::calibration::{self, Calibration, Own, Rollouts, TaskEnv};
 use crate::config::{TaskBounds, TrainConfig};
-use crate::heads::Rule;
 use crate::task_set::TaskSet;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
-/// The tasks of `set` to roll out, each read in the bounds it was posed in: a set of one,
-/// and every task under union bounds, in the critic's own construction; under per-task
-/// bounds each task in its own (Ps⁺ learned them there where [`TaskSet::reward_map`] maps
-/// them; a value critic's prediction is carried there through `V` by Theorem 4.4, so
-/// every rule reads in the task's units).
-pub fn calibration_tasks(set: &TaskSet, rule: &Rule, bounds: TaskBounds) -> Vec<TaskEnv> {
+/// The tasks of `set` to roll out. A set of one is read in the critic's own
+/// construction; a larger set's every task in its own bounds, whatever `bounds` the
+/// agent was trained under, so that both arms of a bounds comparison are measured alike:
+/// where [`TaskSet::reward_map`] mapped a task's rewards the critic learned it there;
+/// otherwise its prediction (in the set's construction) is carried there through `V` by
+/// Theorem 4.4, so every rule reads in the task's units.
+pub fn calibration_tasks(set: &TaskSet, bounds: TaskBounds) -> Vec<TaskEnv> {
     (0..set.len())
         .map(|k| {
             let (name, options) = set.env_of(k);
@@ -26,9 +26,9 @@ pub fn calibration_tasks(set: &TaskSet, rule: &Rule, bounds: TaskBounds) -> Vec<
                 name,
                 options: options.clone(),
                 action_dim: set.spec(k).action_dim,
-                own: (!set.is_single() && bounds == TaskBounds::PerTask).then(|| Own {
+                own: (!set.is_single()).then(|| Own {
                     range: set.tasks[k].reward,
-                    learned: set.reward_map(rule, bounds, k).is_some(),
+                    learned: set.reward_map(bounds, k).is_some(),
                 }),
             }
         })

@@ -102,8 +102,8 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
     let (cfg, _) = read_config(run_dir)?;
     let spec = set.agent_spec();
     let agent = restored_agent(&dir, &cfg, &spec, &set.action_dims(), &state, device)?;
-    let bounds = TaskSet::bounds(cfg.agent.task_bounds, cfg.train.protocol);
-    let tasks = super::hooks::calibration_tasks(&set, &agent.head.rule, bounds);
+    let bounds = TaskSet::bounds(cfg.agent.task_bounds, cfg.train.protocol, cfg.agent.rule);
+    let tasks = super::hooks::calibration_tasks(&set, bounds);
     Ok(Loaded {
         agent,
         env: state.env,

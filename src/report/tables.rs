@@ -256,7 +256,7 @@ mod tests {
         assert_eq!(cell(2.0, 1.5 + 1e-13, 2.5 - 1e-13), "2.0 [1.5,2.5]");
         // Whatever the values, the printed bounds hold the exact ones.
         for i in 0..2000 {
-            let x = (i as f64 * 0.7071).sin() * 10f64.powi(i % 4);
+            let x = (i as f64 * 0.731).sin() * 10f64.powi(i % 4);
             let (lo, hi) = (x - 0.013 * (i % 7) as f64, x + 0.017 * (i % 5) as f64);
             let low: f64 = bound(lo, false).parse().unwrap();
             let high: f64 = bound(hi, true).parse().unwrap();

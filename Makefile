@@ -155,7 +155,7 @@ bench-learn: build setup $(SB3_PY)
 ##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation);
 ##   pendulum-multitask: one online multitask agent on four pendulums whose rewards span
 ##     10⁴, TD / HL-Gauss / Distributional / two-hot / Ps⁺ each on raw rewards and on the
-##     per-task reward map (30 runs), with each task's share of the critic's gradient.
+##     per-task reward map, TD also into a unit range (33 runs), with each task's gradient share.
 ## SCALE=paper: `paper-d4rl` (130 runs), `paper-exorl` (72) and `paper-mt80` (5 multitask
 ## runs), the protocol of Appendix A on the real simulators, which needs datasets in
 ## data/<suite>/<task> and data/mt80 (`successrl data import`) and far more compute.

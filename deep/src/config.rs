@@ -78,6 +78,14 @@ pub struct AgentConfig {
     /// either way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub task_bounds: Option<TaskBounds>,
+    /// `[lo, hi]`: with `task_bounds = "per-task"`, the range a multitask set's rewards
+    /// are carried into, which is also the critic's construction; absent, the union of the
+    /// tasks' bounds. The map keeps every `(R₋ + r)/(R₋ + R₊)`, so Ps⁺ learns the same
+    /// success function in any range and the binned rules a rescaled one; TD regresses
+    /// values of this range's scale, so `[-1.0, 0.0]` is per-task normalisation to unit
+    /// scale for tasks whose rewards are at most 0 ([`crate::task_set::TaskSet::posed_spec`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task_range: Option<[f64; 2]>,
 }
 
 /// `agent.task_bounds`.
@@ -514,6 +522,13 @@ impl Config {
             return Err(format!(
                 "agent.n_step = {}: the psplus-beta targets are 1-step (Appendix A.4)",
                 a.n_step
+            ));
+        }
+        if let Some([lo, hi]) = a.task_range
+            && successrl_tabular::reward_range::RewardRange::new(lo, hi).is_err()
+        {
+            return Err(format!(
+                "agent.task_range [{lo}, {hi}] must be finite with lo < hi"
             ));
         }
         if let Some([lo, hi]) = a.value_support

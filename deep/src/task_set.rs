@@ -8,7 +8,7 @@
 //! ([`TaskSet::reward_map`], `agent.task_bounds`): every path of the loop, offline and
 //! online, takes a task's rewards through the same map.
 
-use crate::config::{Protocol, RuleName, TaskBounds};
+use crate::config::{AgentConfig, Protocol, RuleName, TaskBounds};
 use crate::dataset::Dataset;
 use crate::env::suites::{self, Task};
 use crate::env::{self, EnvOptions, EnvSpec};
@@ -210,17 +210,48 @@ impl TaskSet {
         })
     }
 
+    /// The agent's facts for a run of `agent` posing its tasks under `bounds`:
+    /// [`TaskSet::agent_spec`], with the reward range `agent.task_range` where it is given
+    /// (per-task bounds of a multitask set only: the range the tasks are carried into).
+    pub fn posed_spec(&self, agent: &AgentConfig, bounds: TaskBounds) -> Result<EnvSpec, String> {
+        let mut spec = self.agent_spec();
+        if let Some([lo, hi]) = agent.task_range {
+            if self.is_single() {
+                return Err(
+                    "agent.task_range: a single-task run keeps its task's own range; \
+                            the key is for multitask sets"
+                        .into(),
+                );
+            }
+            if bounds != TaskBounds::PerTask {
+                return Err(
+                    "agent.task_range: the range the tasks are carried into needs \
+                            agent.task_bounds = \"per-task\""
+                        .into(),
+                );
+            }
+            spec.reward_range =
+                RewardRange::new(lo, hi).map_err(|e| format!("agent.task_range: {e}"))?;
+        }
+        Ok(spec)
+    }
+
     /// Where task `k`'s rewards go before the rule sees them under `bounds`, the same for
     /// every rule: with per-task bounds each task is posed in its own `[−R₋, R₊]`, its
-    /// rewards carried from its range into the set's by [`RewardRange::map_into`], which
+    /// rewards carried from its range into the agent's `shared` one ([`TaskSet::posed_spec`]:
+    /// the set's union unless `agent.task_range` says otherwise) by [`RewardRange::map_into`], which
     /// keeps each `(R₋ + r)/(R₋ + R₊)`. For the Ps⁺ rules that is Definition 4.3 per task
     /// (each success target of Eq. (6) exactly); for TD it is per-task reward
     /// normalisation by the known bounds; for the binned rules (one support for the set,
     /// the union's value range) every task's values span the whole support. Under union
     /// bounds every rule sees raw rewards. `None`: used as they are.
-    pub fn reward_map(&self, bounds: TaskBounds, k: usize) -> Option<(RewardRange, RewardRange)> {
+    pub fn reward_map(
+        &self,
+        bounds: TaskBounds,
+        shared: RewardRange,
+        k: usize,
+    ) -> Option<(RewardRange, RewardRange)> {
         let own = self.tasks[k].reward;
-        let shared = self.agent_spec().reward_range;
         (bounds == TaskBounds::PerTask && own != shared).then_some((own, shared))
     }
 

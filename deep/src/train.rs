@@ -184,7 +184,7 @@ fn train(
         Some(v) => Some(video::render(&env_name, v)?),
         None => None,
     };
-    let agent_spec = set.agent_spec();
+    let agent_spec = set.posed_spec(&cfg.agent, bounds)?;
     // A rule that cannot be resolved against the set (its supports) fails here too.
     resolve_rule(&cfg.agent, &agent_spec)?;
     check_online_rows(cfg, set, &schedule)?;
@@ -213,7 +213,9 @@ fn train(
         video::remove_partial(&videos)?;
     }
     // Where each task's rewards go before the rule sees them, offline and online alike.
-    let maps: Vec<_> = (0..set.len()).map(|k| set.reward_map(bounds, k)).collect();
+    let maps: Vec<_> = (0..set.len())
+        .map(|k| set.reward_map(bounds, agent_spec.reward_range, k))
+        .collect();
     let mut collector = match schedule.collects() {
         true => Some(Collector::new(set, cfg, &maps, seed)?),
         false => None,
@@ -238,7 +240,7 @@ fn train(
         false => Vec::new(),
     };
     let mut sources = Sources::new(cfg, set.len(), data, replays);
-    let calibration_tasks = hooks::calibration_tasks(set, bounds);
+    let calibration_tasks = hooks::calibration_tasks(set, bounds, agent_spec.reward_range);
 
     // Fresh start or resume.
     let mut state = if resume {

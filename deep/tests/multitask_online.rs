@@ -54,11 +54,21 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
     let mut shares = Vec::new();
     // TD and Ps⁺ with the bounds they take by default (raw rewards for TD, each task in
     // its own bounds for Ps⁺), then TD on the per-task map (the control arm).
-    for (arm, rule) in [("td", "td"), ("psplus", "psplus"), ("td-per-task", "td")] {
+    // TD on the per-task map into a unit range (`agent.task_range`) last.
+    let arms = [
+        ("td", "td"),
+        ("psplus", "psplus"),
+        ("td-per-task", "td"),
+        ("td-unit", "td"),
+    ];
+    for (arm, rule) in arms {
         let out = tmp.path().join(arm);
         let mut c = config(rule);
-        if arm == "td-per-task" {
+        if arm.starts_with("td-") {
             c.agent.task_bounds = Some(successrl_deep::config::TaskBounds::PerTask);
+        }
+        if arm == "td-unit" {
+            c.agent.task_range = Some([-1.0, 0.0]);
         }
         let summary = run_tasks(&spec(c, &out, None), false, &mut |_| {}).unwrap();
         assert_eq!(summary.steps, 240);
@@ -128,12 +138,14 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
         "Ps⁺'s × 100 share {}",
         shares[1]
     );
-    // On the per-task map TD's targets are on one scale too: neither task dominates.
-    assert!(
-        (0.2..0.8).contains(&shares[2]),
-        "TD's × 100 share on the per-task map {}",
-        shares[2]
-    );
+    // On the per-task map TD's targets are on one scale too: neither task dominates,
+    // whatever range they are carried into.
+    for share in &shares[2..] {
+        assert!(
+            (0.2..0.8).contains(share),
+            "TD's × 100 share on the per-task map {share}"
+        );
+    }
 
     // The random warm-up is the same for every run (same seed, same network shapes), so
     // the stored rewards show the map: Ps⁺ carries the × 0.01 task's rewards into the
@@ -144,6 +156,19 @@ fn each_task_keeps_its_own_bounds_and_gets_its_share_of_the_gradient() {
     for i in 0..100 {
         assert_eq!(td_mapped[0].reward[i], ps[0].reward[i], "{i}");
         assert_eq!(td_mapped[1].reward[i], ps[1].reward[i], "{i}");
+    }
+    // Into [−1, 0] every task's rewards are divided by its own R₋ (R₊ = 0): each
+    // (R₋ + r)/(R₋ + R₊) kept, both tasks on one unit scale.
+    let unit = &replays[3];
+    for (k, scale) in [(0, 0.01), (1, 100.0)] {
+        for i in 0..100 {
+            let (raw, mapped) = (td[k].reward[i] as f64, unit[k].reward[i] as f64);
+            let want = raw / (scale * WORST_REWARD);
+            assert!(
+                (mapped - want).abs() < 1e-5,
+                "task {k}, {i}: {raw} → {mapped}"
+            );
+        }
     }
     for i in 0..100 {
         let (raw, mapped) = (td[0].reward[i] as f64, ps[0].reward[i] as f64);

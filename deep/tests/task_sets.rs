@@ -174,14 +174,17 @@ fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
     write_data(&data);
     let set = set();
     let spec = set.agent_spec();
-    let small = set.reward_map(TaskBounds::PerTask, 0);
+    let small = set.reward_map(TaskBounds::PerTask, spec.reward_range, 0);
     assert_eq!(small, Some((set.tasks[0].reward, spec.reward_range)));
     assert_eq!(
-        set.reward_map(TaskBounds::PerTask, 1),
+        set.reward_map(TaskBounds::PerTask, spec.reward_range, 1),
         None,
         "its own range is the set's"
     );
-    assert_eq!(set.reward_map(TaskBounds::Union, 0), None);
+    assert_eq!(
+        set.reward_map(TaskBounds::Union, spec.reward_range, 0),
+        None
+    );
     let default = |protocol, rule| TaskSet::bounds(None, protocol, rule);
     assert_eq!(
         default(Protocol::Offline, RuleName::PsPlus),
@@ -202,6 +205,24 @@ fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
     );
     let chosen = TaskSet::bounds(Some(TaskBounds::PerTask), Protocol::Online, RuleName::Td);
     assert_eq!(chosen, TaskBounds::PerTask);
+    // agent.task_range replaces the range the tasks are carried into, per-task only.
+    let mut agent = config("td", "offline", &data).agent;
+    agent.task_range = Some([-1.0, 0.0]);
+    let unit = set
+        .posed_spec(&agent, TaskBounds::PerTask)
+        .unwrap()
+        .reward_range;
+    assert_eq!((unit.lo, unit.hi), (-1.0, 0.0));
+    assert_eq!(
+        set.reward_map(TaskBounds::PerTask, unit, 1),
+        Some((set.tasks[1].reward, unit)),
+        "mapped even where the task's range is the union"
+    );
+    let e = set.posed_spec(&agent, TaskBounds::Union).unwrap_err();
+    assert!(e.contains("per-task"), "{e}");
+    let single = TaskSet::single("pendulum", &Default::default()).unwrap();
+    let e = single.posed_spec(&agent, TaskBounds::PerTask).unwrap_err();
+    assert!(e.contains("single-task"), "{e}");
 
     let raw = set.select(Dataset::open(&data).unwrap()).unwrap();
     let mut mapped = set.select(Dataset::open(&data).unwrap()).unwrap();

@@ -410,7 +410,7 @@ mod tests {
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
         assert_eq!(count("pendulum-reward-scale"), 72);
-        assert_eq!(count("pendulum-multitask"), 30);
+        assert_eq!(count("pendulum-multitask"), 33);
     }
 
     /// A native multitask spec runs one `--suite native --tasks` agent per rule and seed.
@@ -433,10 +433,20 @@ mod tests {
         for arm in ["union", "per-task"] {
             let key = format!("agent.task_bounds={arm}");
             let arm_runs: Vec<&Run> = runs.iter().filter(|r| r.args.contains(&key)).collect();
-            assert_eq!(arm_runs.len(), 15, "{arm}");
+            // TD runs the per-task arm twice: into the union's range and a unit one.
+            assert_eq!(
+                arm_runs.len(),
+                if arm == "union" { 15 } else { 18 },
+                "{arm}"
+            );
             for rule in ["td", "hl-gauss", "c51", "two-hot", "psplus"] {
                 let with = |r: &&&Run| r.args[..2] == ["--rule", rule];
-                assert_eq!(arm_runs.iter().filter(with).count(), 3, "{arm} {rule}");
+                let runs = if arm == "per-task" && rule == "td" {
+                    6
+                } else {
+                    3
+                };
+                assert_eq!(arm_runs.iter().filter(with).count(), runs, "{arm} {rule}");
             }
         }
         let bad = "suite = \"native\"\nmultitask = true\ntasks = [\"pendulum\"]\n\

@@ -11,6 +11,7 @@ use crate::task_set::TaskSet;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
+use successrl_tabular::reward_range::RewardRange;
 
 /// The tasks of `set` to roll out. A set of one is read in the critic's own
 /// construction; a larger set's every task in its own bounds, whatever `bounds` the
@@ -18,7 +19,7 @@ use std::path::Path;
 /// where [`TaskSet::reward_map`] mapped a task's rewards the critic learned it there;
 /// otherwise its prediction (in the set's construction) is carried there through `V` by
 /// Theorem 4.4, so every rule reads in the task's units.
-pub fn calibration_tasks(set: &TaskSet, bounds: TaskBounds) -> Vec<TaskEnv> {
+pub fn calibration_tasks(set: &TaskSet, bounds: TaskBounds, shared: RewardRange) -> Vec<TaskEnv> {
     (0..set.len())
         .map(|k| {
             let (name, options) = set.env_of(k);
@@ -28,7 +29,7 @@ pub fn calibration_tasks(set: &TaskSet, bounds: TaskBounds) -> Vec<TaskEnv> {
                 action_dim: set.spec(k).action_dim,
                 own: (!set.is_single()).then(|| Own {
                     range: set.tasks[k].reward,
-                    learned: set.reward_map(bounds, k).is_some(),
+                    learned: set.reward_map(bounds, shared, k).is_some(),
                 }),
             }
         })

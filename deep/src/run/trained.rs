@@ -99,11 +99,13 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
         .split_once('/')
         .map_or(state.env.as_str(), |(s, _)| s);
     let set = TaskSet::parse(suite, &names.join(",")).map_err(named)?;
-    let (cfg, _) = read_config(run_dir)?;
-    let spec = set.agent_spec();
-    let agent = restored_agent(&dir, &cfg, &spec, &set.action_dims(), &state, device)?;
+    let (cfg, config) = read_config(run_dir)?;
     let bounds = TaskSet::bounds(cfg.agent.task_bounds, cfg.train.protocol, cfg.agent.rule);
-    let tasks = super::hooks::calibration_tasks(&set, bounds);
+    let spec = set
+        .posed_spec(&cfg.agent, bounds)
+        .map_err(|e| format!("{}: {e}", config.display()))?;
+    let agent = restored_agent(&dir, &cfg, &spec, &set.action_dims(), &state, device)?;
+    let tasks = super::hooks::calibration_tasks(&set, bounds, spec.reward_range);
     Ok(Loaded {
         agent,
         env: state.env,

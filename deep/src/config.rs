@@ -72,10 +72,10 @@ pub struct AgentConfig {
     /// that keeps `(R₋ + r)/(R₋ + R₊)`, for every rule; for TD that is per-task reward
     /// normalisation) or `union` (one construction over the union of the tasks' ranges,
     /// raw rewards for every rule); see [`crate::task_set::TaskSet::reward_map`]. Absent:
-    /// `union` for the offline protocol (MT80); online, `per-task` for the Ps⁺ rules and
-    /// `union` for TD and the binned rules (the paper's agents). A new multitask run
-    /// records the choice in its `config.toml`. Single-task runs have one task's bounds
-    /// either way.
+    /// `per-task` for the Ps⁺ rules and `union` for TD and the binned rules (the paper's
+    /// agents), offline and online alike ([`crate::task_set::TaskSet::bounds`]). A new
+    /// multitask run records the choice in its `config.toml`. Single-task runs have one
+    /// task's bounds either way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub task_bounds: Option<TaskBounds>,
     /// `[lo, hi]`: with `task_bounds = "per-task"`, the range a multitask set's rewards

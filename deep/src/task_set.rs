@@ -190,24 +190,34 @@ impl TaskSet {
         }
     }
 
-    /// `agent.task_bounds`, or where it is absent the choice runs made before the key
-    /// existed: one union construction offline (MT80); online, each task in its own
-    /// bounds for the Ps⁺ rules (Definition 4.3 per task, Section 4.3) and raw rewards
-    /// (the union) for TD and the binned rules.
-    pub fn bounds(
-        configured: Option<TaskBounds>,
-        protocol: Protocol,
-        rule: RuleName,
-    ) -> TaskBounds {
+    /// `agent.task_bounds` of a new run, or where it is absent one policy for every
+    /// protocol, offline and online: each task in its own bounds for the Ps⁺ rules
+    /// (Definition 4.3 posed per task, as Section 4.3 poses the construction of a task)
+    /// and raw rewards (the union) for TD and the binned rules, the paper's agents. A run
+    /// records the choice in its `config.toml`.
+    pub fn bounds(configured: Option<TaskBounds>, rule: RuleName) -> TaskBounds {
         let success_rule = matches!(
             rule,
             RuleName::PsPlus | RuleName::PsPlusLog | RuleName::PsPlusBeta
         );
-        configured.unwrap_or(match protocol {
-            Protocol::Offline => TaskBounds::Union,
-            _ if success_rule => TaskBounds::PerTask,
-            _ => TaskBounds::Union,
+        configured.unwrap_or(match success_rule {
+            true => TaskBounds::PerTask,
+            false => TaskBounds::Union,
         })
+    }
+
+    /// The bounds of a run whose stored `config.toml` was written before runs recorded
+    /// them (absent key): what such runs did, one union construction offline (MT80) and
+    /// [`TaskSet::bounds`]' choice online, so that they resume and calibrate as trained.
+    pub fn stored_bounds(
+        configured: Option<TaskBounds>,
+        protocol: Protocol,
+        rule: RuleName,
+    ) -> TaskBounds {
+        match (configured, protocol) {
+            (None, Protocol::Offline) => TaskBounds::Union,
+            _ => Self::bounds(configured, rule),
+        }
     }
 
     /// The agent's facts for a run of `agent` posing its tasks under `bounds`:

@@ -164,12 +164,22 @@ fn train(
     let (set, seed, out) = (launch.set, launch.seed, launch.out);
     let env_name = set.env_name();
     let schedule = Schedule::of(launch.config);
-    // A multitask run records where it posed its tasks (`agent.task_bounds`).
-    let bounds = TaskSet::bounds(
-        launch.config.agent.task_bounds,
-        launch.config.train.protocol,
-        launch.config.agent.rule,
-    );
+    // A multitask run records where it posed its tasks (`agent.task_bounds`); resumed
+    // without the key, it keeps what it recorded, or what a run whose config.toml
+    // predates the key did.
+    let agent = &launch.config.agent;
+    let recorded = match (resume, agent.task_bounds) {
+        (true, None) => crate::run::dir::read_config(out).ok().map(|(c, _)| c),
+        _ => None,
+    };
+    let bounds = match recorded {
+        Some(stored) => TaskSet::stored_bounds(
+            stored.agent.task_bounds,
+            stored.train.protocol,
+            stored.agent.rule,
+        ),
+        None => TaskSet::bounds(agent.task_bounds, agent.rule),
+    };
     let mut config = launch.config.clone();
     if !set.is_single() {
         config.agent.task_bounds = Some(bounds);

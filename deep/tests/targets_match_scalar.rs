@@ -476,3 +476,60 @@ fn beta_targets_match() {
     // Rows with v* = 0 (terminal, r = lo = 0, R₋ = 0) exercise the 0/0 → ν_floor case.
     assert!(certain > 0);
 }
+
+/// Definition 4.3 posed per task (`agent.task_bounds = "per-task"`): the tensor `n`-step
+/// Ps⁺ target on a task's rewards carried into the set's range by
+/// [`RewardRange::map_into`] is the scalar target of the task in its own bounds, on its
+/// raw rewards (segments of 1 to `N` steps without a terminal: a terminal state's success
+/// probability is its bounds' own, which the loaders check before mapping).
+#[test]
+fn per_task_n_step_targets_are_definition_4_3_per_task() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let r = |lo, hi| RewardRange::new(lo, hi).unwrap();
+    // (a task's own bounds, the set's): the pendulum at × 0.01 in the × 100 one's, a DMC
+    // task in MT80's union, a two-sided task in a wider two-sided range.
+    let pairs = [
+        (r(-0.162_7, 0.0), r(-1627.0, 0.0)),
+        (r(0.0, 2.0), r(0.0, 20.0)),
+        (r(-1.0, 3.0), r(-5.0, 10.0)),
+    ];
+    for (own, shared) in pairs {
+        for gamma in GAMMAS {
+            let lengths: Vec<usize> = (0..ROWS).map(|_| rng.random_range(1..=N)).collect();
+            let raw: Vec<Vec<f32>> = (0..ROWS)
+                .map(|_| {
+                    (0..N)
+                        .map(|_| rng.random_range(own.lo..own.hi) as f32)
+                        .collect()
+                })
+                .collect();
+            let mapped = raw.iter().map(|row| {
+                row.iter()
+                    .map(|&x| own.map_into(&shared, x.into()) as f32)
+                    .collect::<Vec<f32>>()
+            });
+            let mask = lengths.iter().map(|&j| {
+                (0..N)
+                    .map(|k| if k < j { 1.0 } else { 0.0 })
+                    .collect::<Vec<f32>>()
+            });
+            let next = uniform(&mut rng, 0.0, 1.0);
+            let got = read(tensor::psplus_n_step(
+                t2(mapped, N),
+                t2(mask, N),
+                flags(&[false; ROWS]),
+                t1(&next),
+                gamma,
+                shared,
+            ));
+            let want: Vec<f64> = (0..ROWS)
+                .map(|b| {
+                    let segment: Vec<f64> =
+                        raw[b][..lengths[b]].iter().map(|&x| x.into()).collect();
+                    scalar::psplus_n_step(&segment, false, next[b].into(), gamma, own)
+                })
+                .collect();
+            assert_close("per-task psplus_n_step", &got, &want, TOL, absolute);
+        }
+    }
+}

@@ -185,25 +185,24 @@ fn offline_rewards_take_the_same_per_task_map_as_online_ones() {
         set.reward_map(TaskBounds::Union, spec.reward_range, 0),
         None
     );
-    let default = |protocol, rule| TaskSet::bounds(None, protocol, rule);
-    assert_eq!(
-        default(Protocol::Offline, RuleName::PsPlus),
-        TaskBounds::Union
-    );
-    assert_eq!(
-        default(Protocol::Online, RuleName::PsPlus),
-        TaskBounds::PerTask
-    );
-    assert_eq!(
-        default(Protocol::Rlpd, RuleName::PsPlusBeta),
-        TaskBounds::PerTask
-    );
-    assert_eq!(default(Protocol::Online, RuleName::Td), TaskBounds::Union);
-    assert_eq!(
-        default(Protocol::Online, RuleName::HlGauss),
-        TaskBounds::Union
-    );
-    let chosen = TaskSet::bounds(Some(TaskBounds::PerTask), Protocol::Online, RuleName::Td);
+    // Absent, one policy offline and online: per-task for Ps⁺, the union for the others;
+    // a stored config written before runs recorded the key keeps the union offline.
+    for protocol in [Protocol::Offline, Protocol::Online, Protocol::Rlpd] {
+        assert_eq!(TaskSet::bounds(None, RuleName::PsPlus), TaskBounds::PerTask);
+        assert_eq!(
+            TaskSet::bounds(None, RuleName::PsPlusBeta),
+            TaskBounds::PerTask
+        );
+        assert_eq!(TaskSet::bounds(None, RuleName::Td), TaskBounds::Union);
+        assert_eq!(TaskSet::bounds(None, RuleName::HlGauss), TaskBounds::Union);
+        let stored = TaskSet::stored_bounds(None, protocol, RuleName::PsPlus);
+        let legacy = match protocol {
+            Protocol::Offline => TaskBounds::Union,
+            _ => TaskBounds::PerTask,
+        };
+        assert_eq!(stored, legacy, "{protocol:?}");
+    }
+    let chosen = TaskSet::bounds(Some(TaskBounds::PerTask), RuleName::Td);
     assert_eq!(chosen, TaskBounds::PerTask);
     // agent.task_range replaces the range the tasks are carried into, per-task only.
     let mut agent = config("td", "offline", &data).agent;

@@ -305,8 +305,8 @@ pub fn check_same_agent(out: &Path, cfg: &Config) -> Result<(), String> {
     let (protocol, rule) = (saved.train.protocol, saved.agent.rule);
     let saved_bounds = &mut saved.agent.task_bounds;
     match (*saved_bounds, cfg.agent.task_bounds) {
-        (None, Some(_)) => *saved_bounds = Some(TaskSet::bounds(None, protocol, rule)),
-        (Some(b), None) if b == TaskSet::bounds(None, cfg.train.protocol, rule) => {
+        (None, Some(_)) => *saved_bounds = Some(TaskSet::stored_bounds(None, protocol, rule)),
+        (Some(b), None) if b == TaskSet::stored_bounds(None, cfg.train.protocol, rule) => {
             *saved_bounds = None
         }
         _ => {}

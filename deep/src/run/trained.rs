@@ -100,7 +100,7 @@ pub fn load(run_dir: &Path, device: &Device) -> Result<Loaded, String> {
         .map_or(state.env.as_str(), |(s, _)| s);
     let set = TaskSet::parse(suite, &names.join(",")).map_err(named)?;
     let (cfg, config) = read_config(run_dir)?;
-    let bounds = TaskSet::bounds(cfg.agent.task_bounds, cfg.train.protocol, cfg.agent.rule);
+    let bounds = TaskSet::stored_bounds(cfg.agent.task_bounds, cfg.train.protocol, cfg.agent.rule);
     let spec = set
         .posed_spec(&cfg.agent, bounds)
         .map_err(|e| format!("{}: {e}", config.display()))?;

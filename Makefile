@@ -152,7 +152,8 @@ bench-learn: build setup $(SB3_PY)
 ## runs), which also give the report its agents' labels and column order.
 ## SCALE=embedded (default), on a CPU (the book, "Reproducing the paper"):
 ##   pendulum-reward-scale: every rule on the native Pendulum at rewards × 0.01, × 1, × 100
-##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation);
+##     (72 runs of 10k steps, the critic's calibration recorded after every evaluation),
+##     and Ps⁺ and HL-Gauss started at V = 0 (18 runs, the initialisation ablation);
 ##   pendulum-multitask: one online multitask agent on four pendulums whose rewards span
 ##     10⁴, TD / HL-Gauss / Distributional / two-hot / Ps⁺ each on raw rewards and on the
 ##     per-task reward map, TD also into a unit range (33 runs), with each task's gradient share.

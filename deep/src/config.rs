@@ -86,6 +86,23 @@ pub struct AgentConfig {
     /// scale for tasks whose rewards are at most 0 ([`crate::task_set::TaskSet::posed_spec`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub task_range: Option<[f64; 2]>,
+    /// Where the critic's prediction starts: absent or `default`, the small output draw
+    /// (Ps⁺ at `P = 0.5`, a binned rule at the middle of its support, TD at `V ≈ 0`);
+    /// `value-zero`, every rule at `V = 0` as TD (output biases from
+    /// [`crate::heads::Head::value_zero_outputs`]), the ablation of the bounded critics'
+    /// early under-estimation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critic_output_init: Option<OutputInit>,
+}
+
+/// `agent.critic_output_init`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputInit {
+    /// The output layer's own draw.
+    Default,
+    /// The biases of a prediction `V = 0`.
+    ValueZero,
 }
 
 /// `agent.task_bounds`.

@@ -33,6 +33,11 @@ impl Critic {
         }
     }
 
+    /// Every member's output bias ([`Mlp::set_output_bias`]).
+    pub fn set_output_bias(&mut self, bias: &[f32]) {
+        self.net.set_output_bias(bias);
+    }
+
     /// The seeds' critics (each of one ensemble size and shape) as one population critic.
     pub fn stack(critics: Vec<Self>) -> Self {
         assert!(!critics.is_empty(), "stacking needs at least one critic");

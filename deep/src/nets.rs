@@ -271,6 +271,16 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// Every member's output bias set to `bias` (one value per output): a critic that
+    /// starts at a chosen prediction (`agent.critic_output_init`). The output weights keep
+    /// their small draw, so the start is that prediction up to them.
+    pub fn set_output_bias(&mut self, bias: &[f32]) {
+        let members = self.output.bias.val().dims()[0];
+        let device = self.output.bias.val().device();
+        let data = TensorData::new(bias.repeat(members), [members, 1, bias.len()]);
+        self.output.bias = Param::from_data(data, &device);
+    }
+
     /// `members` networks from `inputs` to `outputs`. Residual: the output layer starts
     /// small (`U(±1e-3)`) so initial critics and actors sit near their neutral outputs;
     /// plain: `U(±1/√in)` there too, as `nn.Linear`. Member by member, the weights are

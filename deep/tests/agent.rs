@@ -838,3 +838,38 @@ fn a_population_names_the_seed_of_a_non_finite_loss() {
     let e = Agent::population(&c.agent, &spec, &TASKS, &Device::flex(), none).err();
     assert_eq!(e.as_deref(), Some("a population needs at least one seed"));
 }
+
+/// `agent.critic_output_init = "value-zero"` starts every rule's critic at `V = 0`, where
+/// TD's starts: on the pendulum (rewards ≤ 0) that is success 1, against Ps⁺'s 0.5 from
+/// its own draw; the β-KL critic refuses it. Read through each rule's own success readout,
+/// on random states and actions.
+#[test]
+fn a_value_zero_start_puts_every_critic_at_v_0() {
+    let spec = Pendulum::new().spec().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let rows = 64;
+    let obs: Vec<f32> = (0..rows * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let actions: Vec<f32> = (0..rows).map(|_| rng.random_range(-1.0..1.0)).collect();
+    for rule in RULES {
+        let mut config = small_config(rule);
+        config.agent.critic_output_init = Some(successrl_deep::config::OutputInit::ValueZero);
+        let made = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng);
+        if rule == "psplus-beta" {
+            let e = made.err().expect("β-KL refuses the start");
+            assert!(e.contains("critic_output_init"), "{e}");
+            continue;
+        }
+        let agent = made.unwrap();
+        let p = agent.critic_success(&obs, &actions, 0);
+        // Within a bin (about 2 points here) of 1; Ps⁺'s logit is clamped at 1 − 1e-3.
+        let worst = p.iter().map(|p| (1.0 - p).abs()).fold(0.0, f64::max);
+        assert!(worst < 0.03, "{rule}: {worst}");
+        let mut plain = small_config(rule);
+        plain.agent.critic_output_init = None;
+        let drawn = Agent::new(&plain.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+        let mean = drawn.critic_success(&obs, &actions, 0).iter().sum::<f64>() / rows as f64;
+        if rule.starts_with("psplus") {
+            assert!((mean - 0.5).abs() < 0.05, "{rule}'s own start {mean}");
+        }
+    }
+}

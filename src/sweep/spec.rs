@@ -409,7 +409,7 @@ mod tests {
         assert_eq!(count("paper-exorl"), 72);
         assert_eq!(count("paper-mt80"), 5);
         assert_eq!(count("embedded"), 21);
-        assert_eq!(count("pendulum-reward-scale"), 72);
+        assert_eq!(count("pendulum-reward-scale"), 90);
         assert_eq!(count("pendulum-multitask"), 33);
     }
 

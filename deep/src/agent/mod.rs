@@ -202,6 +202,11 @@ impl Agent {
         };
         let (obs, act) = (spec.obs_dim + embed, spec.action_dim);
         let precision = config.matmul_precision.precision()?;
+        // The critic's start (`agent.critic_output_init`), checked before any draw.
+        let start = match config.critic_output_init {
+            Some(crate::config::OutputInit::ValueZero) => Some(head.value_zero_outputs()?),
+            _ => None,
+        };
         let (mut actors, mut critics, mut embeddings) = (vec![], vec![], vec![]);
         for rng in rngs.iter_mut() {
             actors.push(Actor::new(
@@ -212,7 +217,7 @@ impl Agent {
                 rng,
                 &train_device,
             ));
-            critics.push(Critic::new(
+            let mut critic = Critic::new(
                 obs + act,
                 head.outputs(),
                 config.critics,
@@ -220,7 +225,11 @@ impl Agent {
                 precision,
                 rng,
                 &train_device,
-            ));
+            );
+            if let Some(bias) = &start {
+                critic.set_output_bias(bias);
+            }
+            critics.push(critic);
             if tasks > 1 {
                 embeddings.push(TaskEmbedding::new(tasks, embed, rng, &train_device));
             }

@@ -72,6 +72,30 @@ pub struct Head {
 }
 
 impl Head {
+    /// A critic member's raw outputs whose prediction is `V = 0`, i.e. the success level
+    /// `R₋/(R₋ + R₊)` (Theorem 4.4), where TD's critic starts: Ps⁺'s logit of it, clamped
+    /// to `[1e-3, 1 − 1e-3]` (on a task with `R₊ = 0` it is 1), the binned rules'
+    /// log-probabilities of 0's projection onto their support (floored at 1e-6), TD's 0.
+    /// For `agent.critic_output_init = "value-zero"`.
+    pub fn value_zero_outputs(&self) -> Result<Vec<f32>, String> {
+        use successrl_tabular::targets::{hl_gauss_project, two_hot};
+        let p = self.ctx.range.terminal_success().clamp(1e-3, 1.0 - 1e-3);
+        let logs = |q: Vec<f64>| q.iter().map(|q| q.max(1e-6).ln() as f32).collect();
+        Ok(match self.rule {
+            Rule::Td => vec![0.0],
+            Rule::PsPlus | Rule::PsPlusLog => vec![(p / (1.0 - p)).ln() as f32],
+            Rule::HlGauss { support, sigma } => logs(hl_gauss_project(0.0, support, sigma)),
+            Rule::C51 { support } | Rule::TwoHot { support } => logs(two_hot(0.0, support)),
+            Rule::BetaKl { .. } => {
+                return Err(
+                    "agent.critic_output_init = \"value-zero\": the β-KL critic's \
+                            two channels have no such start here; use \"default\""
+                        .into(),
+                );
+            }
+        })
+    }
+
     /// Every rule has a deep head.
     pub fn new(rule: Rule, ctx: Ctx) -> Self {
         Self { rule, ctx }

@@ -323,14 +323,15 @@ fn a_stop_request_ends_an_evaluation_mid_episode_and_the_resume_runs_it() {
     assert!(o.status.success(), "{}", stderr(&o));
 
     // The evaluation's simulator is the second process to reset: its first reset starts
-    // the evaluation at step 100, which then takes a second at least.
+    // the evaluation at step 100, which then takes three seconds at least (a margin for a
+    // loaded machine between seeing the reset and signalling).
     let resets = dir.join("resets.log");
     let mut child = Command::new(&bin);
     child
         .args(args("run"))
         .current_dir(&dir)
         .env("PYTHONPATH", ".")
-        .env("POINT_SLOW", "0.01")
+        .env("POINT_SLOW", "0.03")
         .env("POINT_RESETS", &resets)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped());

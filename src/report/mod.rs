@@ -107,9 +107,11 @@ pub fn run(args: &ReportArgs) -> CliResult {
         args.seed
     ));
     for suite in &suites {
+        // Simulated once for the two tables that print it.
+        let floor = random_floor(suite);
         let tables = [
-            (String::new(), Some(table(suite, args))),
-            ("-tasks".to_string(), per_task_table(suite, args)),
+            (String::new(), Some(table(suite, &floor, args))),
+            ("-tasks".to_string(), per_task_table(suite, &floor, args)),
             ("-d4rl-score".to_string(), reference_table(suite, args)),
             (
                 "-calibration-bias".to_string(),
@@ -413,7 +415,8 @@ fn random_floor(suite: &Suite) -> String {
 
 /// Multitask runs task by task (an MT80 appendix table the paper does not have): each
 /// task's TD-MPC2 score at the last evaluation, and their mean (Table 6's number).
-fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
+/// `floor`: [`random_floor`]'s note.
+fn per_task_table(suite: &Suite, floor: &str, args: &ReportArgs) -> Option<Table> {
     if suite.set_tasks.is_empty() {
         return None;
     }
@@ -423,9 +426,8 @@ fn per_task_table(suite: &Suite, args: &ReportArgs) -> Option<Table> {
             "native" => format!(
                 "{}: per-task score at the last evaluation of the multitask runs (the mean \
                  per-step success probability (R₋ + r)/(R₋ + R₊) × 100 in the task's own \
-                 bounds, Definition 4.3){}",
+                 bounds, Definition 4.3){floor}",
                 suite.name,
-                random_floor(suite)
             ),
             _ => format!(
                 "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
@@ -499,7 +501,8 @@ fn calibration_table(suite: &Suite, args: &ReportArgs, ece: bool) -> Option<Tabl
     })
 }
 
-fn table(suite: &Suite, args: &ReportArgs) -> Table {
+/// `floor`: [`random_floor`]'s note.
+fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
     let total_label = if suite.name == "mt80" {
         "Normalized score"
     } else {
@@ -526,8 +529,7 @@ fn table(suite: &Suite, args: &ReportArgs) -> Table {
         "mt80" => "TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10)".into(),
         "native" if !suite.set_tasks.is_empty() => format!(
             "final return (a multitask run's: its mean task score) normalised per task (best \
-             run = 100){}",
-            random_floor(suite)
+             run = 100){floor}"
         ),
         _ => "final return normalised per task (best run = 100)".to_string(),
     };

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 8's starting point: gradient updates/s of the CUDA build at the paper's three
+# The GPU starting point: gradient updates/s of the CUDA build at the paper's three
 # update configurations (bench presets d4rl, exorl, mt80; rule psplus), with PyTorch eager
 # (fp32, then TF32) doing the same update on the same GPU in the same run.
 # Usage: benches/gpu_presets.sh BINARY OUTDIR. Each measurement has a time limit (rc 124).

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 8's bench: gradient updates/s and peak GPU memory at the paper's three update
+# The GPU update bench: gradient updates/s and peak GPU memory at the paper's three update
 # configurations (bench presets d4rl, exorl, mt80) for Ps+ and C51 with 204 bins, the CUDA
 # build and PyTorch doing the same update on the same GPU in the same call.
 # Usage: benches/gpu_update.sh BINARY OUTDIR [PRESETS] [RULES]. $VARIANTS picks what runs

@@ -9,7 +9,7 @@ SIM_PY := $(SIM_VENV)/bin/python
 SB3_VENV := .venv-sb3
 SB3_PY := $(SB3_VENV)/bin/python
 
-.PHONY: build build-tch setup system-packages install test docs book lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn clean
+.PHONY: build build-tch setup system-packages install test docs book lint doc verify bench-setup bench bench-update bench-bridge bench-sb3-setup bench-learn metaworld-versions clean
 
 build:
 	$(CARGO) build --release
@@ -49,6 +49,7 @@ test: system-packages setup $(SB3_PY) book
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_dmc_custom.py
 	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_datasets.py
 	$(SIM_PY) deep/python/tests/test_own.py
+	MUJOCO_GL=disable $(SIM_PY) deep/python/tests/test_metaworld_versions.py
 	$(CARGO) test --workspace
 
 ## The Debian packages the tests need beyond the toolchain (Slurm and munge for the Slurm
@@ -145,6 +146,27 @@ bench-learn: build setup $(SB3_PY)
 	./target/release/successrl bench learn --tasks halfcheetah,hopper --steps 100000 --seeds 3 \
 	  --rules td --configs sb3,paper --with sb3 --jobs 2 --python $(SB3_PY) \
 	  --runs figures/bench-learn/runs --out figures/bench-learn
+
+## Meta-World v2 against v3 (the suites chapter, figures/metaworld-v2-v3): records v2
+## episodes from Meta-World's scripted policies under Meta-World v2 (the last v2 commit,
+## on the `mujoco` bindings; a clone from GitHub, installed editable because that commit's
+## wheel lacks its assets) and compares every transition, and every episode replayed open
+## loop, with the installed v3. Not part of `make figures`: it needs GitHub.
+MW2_VENV := .venv-mw2
+MW2_COMMIT := a9230609408d6e741b6fca1d71e7823bf9589435
+MW2_SRC := $(TOOLS)/Metaworld-v2
+MW2_DATA ?= runs/metaworld-v2
+metaworld-versions: setup
+	test -d $(MW2_SRC) || git clone --quiet https://github.com/Farama-Foundation/Metaworld.git $(MW2_SRC)
+	git -C $(MW2_SRC) checkout --quiet $(MW2_COMMIT)
+	test -x $(MW2_VENV)/bin/python || python3 -m venv $(MW2_VENV)
+	$(MW2_VENV)/bin/pip install --quiet "mujoco==2.3.7" "numpy<2" "gymnasium==1.0.0" imageio scipy
+	$(MW2_VENV)/bin/pip install --quiet --no-deps -e $(MW2_SRC)
+	MUJOCO_GL=disable $(MW2_VENV)/bin/python deep/python/metaworld_versions.py record --out $(MW2_DATA) --episodes 4
+	MUJOCO_GL=disable $(SIM_PY) deep/python/metaworld_versions.py replay --data $(MW2_DATA) \
+	  --csv figures/metaworld-v2-v3/results.csv
+	MUJOCO_GL=disable $(MW2_VENV)/bin/python deep/python/metaworld_versions.py replay --version 2 \
+	  --data $(MW2_DATA) --csv figures/metaworld-v2-v3/control-v2-v2.csv
 
 ## `make figures`: the tabular figures, the deep experiments and the report (Tables 4–6
 ## layout, Figures 2–4, and each experiment's tables and figures) from those runs. The

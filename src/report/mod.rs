@@ -108,7 +108,7 @@ pub fn run(args: &ReportArgs) -> CliResult {
     ));
     for suite in &suites {
         // Simulated once for the two tables that print it.
-        let floor = random_floor(suite);
+        let floor = table_note(suite);
         let tables = [
             (String::new(), Some(table(suite, &floor, args))),
             ("-tasks".to_string(), per_task_table(suite, &floor, args)),
@@ -413,9 +413,28 @@ fn random_floor(suite: &Suite) -> String {
     })
 }
 
+/// Table 6's note on the Meta-World version. The MT80 tasks here run Meta-World v3 (the
+/// only Meta-World on the registry); TD-MPC2's data and the published baselines come
+/// from v2. Measured by `make metaworld-versions` (`figures/metaworld-v2-v3/`, the book's
+/// suites chapter); a test recomputes these numbers from its table.
+const METAWORLD_VERSION_NOTE: &str = "; its Meta-World tasks run Meta-World v3, TD-MPC2's \
+    data and the external baselines v2: the same actions from the same placements change \
+    the episode success rate of 20 of the 50 tasks (42.0% → 39.5% over 600 \
+    scripted-policy episodes), and button-press-topdown-wall's reward changed definition \
+    (figures/metaworld-v2-v3)";
+
+/// The note of a suite's score tables: the random floor ([`random_floor`]) on the native
+/// multitask suite, the Meta-World version on MT80, else nothing.
+fn table_note(suite: &Suite) -> String {
+    match suite.name.as_str() {
+        "mt80" => METAWORLD_VERSION_NOTE.to_string(),
+        _ => random_floor(suite),
+    }
+}
+
 /// Multitask runs task by task (an MT80 appendix table the paper does not have): each
 /// task's TD-MPC2 score at the last evaluation, and their mean (Table 6's number).
-/// `floor`: [`random_floor`]'s note.
+/// `floor`: [`table_note`]'s note.
 fn per_task_table(suite: &Suite, floor: &str, args: &ReportArgs) -> Option<Table> {
     if suite.set_tasks.is_empty() {
         return None;
@@ -431,7 +450,7 @@ fn per_task_table(suite: &Suite, floor: &str, args: &ReportArgs) -> Option<Table
             ),
             _ => format!(
                 "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
-                 DMC return ÷ 10) of the multitask runs",
+                 DMC return ÷ 10) of the multitask runs{floor}",
                 suite.name
             ),
         },
@@ -501,7 +520,7 @@ fn calibration_table(suite: &Suite, args: &ReportArgs, ece: bool) -> Option<Tabl
     })
 }
 
-/// `floor`: [`random_floor`]'s note.
+/// `floor`: [`table_note`]'s note.
 fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
     let total_label = if suite.name == "mt80" {
         "Normalized score"
@@ -526,7 +545,9 @@ fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
         format!("{lo}–{hi}")
     };
     let scored = match suite.name.as_str() {
-        "mt80" => "TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10)".into(),
+        "mt80" => {
+            format!("TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10){floor}")
+        }
         "native" if !suite.set_tasks.is_empty() => format!(
             "final return (a multitask run's: its mean task score) normalised per task (best \
              run = 100){floor}"
@@ -541,5 +562,50 @@ fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
         ),
         agents: suite.agents.iter().map(|a| a.label.clone()).collect(),
         rows,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::METAWORLD_VERSION_NOTE;
+
+    /// The MT80 note's numbers are those of the measurement it cites.
+    #[test]
+    fn the_meta_world_version_note_quotes_its_measurement() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/figures/metaworld-v2-v3/results.csv"
+        );
+        let mut reader = csv::Reader::from_path(path).expect("the measurement's table");
+        let head = reader.headers().expect("a header").clone();
+        let col = |name: &str| head.iter().position(|h| h == name).expect(name);
+        let (s2, s3, tr) = (
+            col("episode_success_v2"),
+            col("episode_success_v3"),
+            col("transitions"),
+        );
+        let (mut tasks, mut changed, mut episodes) = (0usize, 0usize, 0usize);
+        let (mut sum2, mut sum3) = (0.0, 0.0);
+        for row in reader.records() {
+            let row = row.expect("a row");
+            let f = |i: usize| row[i].parse::<f64>().expect("a number");
+            tasks += 1;
+            changed += usize::from(f(s2) != f(s3));
+            // Every task has the same episodes, so the mean of means is the mean.
+            sum2 += f(s2);
+            sum3 += f(s3);
+            episodes += row[tr].parse::<usize>().expect("a count") / 100;
+        }
+        let quoted = format!(
+            "success rate of {changed} of the {tasks} tasks ({:.1}% → {:.1}% over {episodes} \
+             scripted-policy",
+            100.0 * sum2 / tasks as f64,
+            100.0 * sum3 / tasks as f64
+        );
+        let note = METAWORLD_VERSION_NOTE
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ");
+        assert!(note.contains(&quoted), "{note}\nlacks\n{quoted}");
     }
 }

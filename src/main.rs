@@ -22,6 +22,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use theory::{generate, solve, targets, verify};
 
+/// mimalloc keeps freed memory for reuse; glibc's malloc unmaps burn-flex's large
+/// intermediate tensors and page-faults them back in on every update (Cargo.toml).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "successrl",

@@ -51,6 +51,8 @@ TASKS = (
 ).split()
 
 STEPS, REPEAT = 100, 2
+# What a recording holds, per episode.
+KEYS = ("obs", "action", "reward", "success", "state", "rand_vec", "noise")
 # Action noise of the recorded episodes: a near-expert, a mediocre and a random-like policy.
 NOISE = (0.1, 0.5, 2.0)
 
@@ -141,7 +143,7 @@ def record(version, name, episodes_per_noise, seed):
     env, placer = make(version, name, seed), make(version, name, seed)
     policy = policy_for(version, name)
     rng = np.random.default_rng(seed)
-    out = {k: [] for k in ("obs", "action", "reward", "success", "state", "rand_vec", "noise")}
+    out = {k: [] for k in KEYS}
     for noise in NOISE:
         for e in range(episodes_per_noise):
             # Drawn on a second instance, so the recording env only ever sees `reset`, as
@@ -220,6 +222,10 @@ def main(argv=None):
     p.add_argument("--version", type=int, default=3)
     p.add_argument("--tasks", nargs="*", default=TASKS)
     a = ap.parse_args(argv)
+    if not a.tasks:
+        sys.exit("metaworld_versions: --tasks names no task")
+    if a.cmd == "record" and a.episodes < 1:
+        sys.exit(f"metaworld_versions: --episodes {a.episodes}: at least 1 episode per noise level")
     for name in a.tasks:
         if name not in TASKS:
             sys.exit(f"metaworld_versions: {name!r} is not one of MT80's Meta-World tasks")
@@ -234,8 +240,12 @@ def main(argv=None):
         path = os.path.join(a.data, f"{name}.npz")
         if not os.path.exists(path):
             sys.exit(f"metaworld_versions: {path}: no recording of task {name}")
-        with np.load(path) as f:
-            rows.append(replay(a.version, name, dict(f)))
+        try:
+            with np.load(path) as f:
+                data = {k: f[k] for k in KEYS}
+        except (OSError, ValueError, KeyError) as e:
+            sys.exit(f"metaworld_versions: {path}: not a recording of this script ({e})")
+        rows.append(replay(a.version, name, data))
         print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
     os.makedirs(os.path.dirname(os.path.abspath(a.csv)), exist_ok=True)
     with open(a.csv, "w", newline="") as f:

@@ -56,9 +56,14 @@ def check_a_changed_recording_is_reported():
 
 def check_bad_input_is_one_line():
     with tempfile.TemporaryDirectory() as d:
+        with open(os.path.join(d, "push.npz"), "w") as f:
+            f.write("not an archive")
         for args, fragment in (
             (["replay", "--data", d, "--csv", os.path.join(d, "x.csv"), "--tasks", "no-such"], "'no-such'"),
             (["replay", "--data", d, "--csv", os.path.join(d, "x.csv"), "--tasks", "reach"], "no recording of task reach"),
+            (["replay", "--data", d, "--csv", os.path.join(d, "x.csv"), "--tasks", "push"], "not a recording"),
+            (["replay", "--data", d, "--csv", os.path.join(d, "x.csv"), "--tasks"], "names no task"),
+            (["record", "--out", d, "--episodes", "0", "--tasks", "reach"], "at least 1 episode"),
         ):
             p = subprocess.run([sys.executable, SCRIPT, *args], capture_output=True, text=True)
             lines = p.stderr.strip().splitlines()

@@ -35,22 +35,23 @@ import argparse
 import csv
 import os
 import sys
+import tomllib
 
 import numpy as np
 
-# TD-MPC2's 50 Meta-World tasks of MT80, in its order (tasks 30-79).
-TASKS = (
-    "assembly basketball button-press-topdown button-press-topdown-wall button-press "
-    "button-press-wall coffee-button coffee-pull coffee-push dial-turn disassemble door-open "
-    "door-close drawer-close drawer-open faucet-open faucet-close hammer handle-press-side "
-    "handle-press handle-pull-side handle-pull lever-pull peg-insert-side peg-unplug-side "
-    "pick-out-of-hole pick-place pick-place-wall plate-slide plate-slide-side plate-slide-back "
-    "plate-slide-back-side push-back push push-wall reach reach-wall shelf-place soccer "
-    "stick-push stick-pull sweep-into sweep window-open window-close bin-picking box-close "
-    "door-lock door-unlock hand-insert"
-).split()
 
-STEPS, REPEAT = 100, 2
+def _mt80_metaworld():
+    """MT80's Meta-World task ids in TD-MPC2's order, their episode length and action
+    repeat, from the runner's task registry (deep/src/env/tasks.toml), their one home."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src", "env", "tasks.toml")
+    with open(path, "rb") as f:
+        mt80 = tomllib.load(f)["suites"]["mt80"]
+    tasks = tuple(t["id"] for t in mt80["tasks"] if t["source"] == "metaworld")
+    defaults = mt80["defaults"]["metaworld"]
+    return tasks, defaults["episode_steps"], defaults["action_repeat"]
+
+
+TASKS, STEPS, REPEAT = _mt80_metaworld()
 # What a recording holds, per episode.
 KEYS = ("obs", "action", "reward", "success", "state", "rand_vec", "noise")
 # Action noise of the recorded episodes: a near-expert, a mediocre and a random-like policy.

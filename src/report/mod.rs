@@ -107,11 +107,11 @@ pub fn run(args: &ReportArgs) -> CliResult {
         args.seed
     ));
     for suite in &suites {
-        // Simulated once for the two tables that print it.
-        let floor = table_note(suite);
+        // Once for the two tables that print it (the native floor is simulated).
+        let note = table_note(suite);
         let tables = [
-            (String::new(), Some(table(suite, &floor, args))),
-            ("-tasks".to_string(), per_task_table(suite, &floor, args)),
+            (String::new(), Some(table(suite, &note, args))),
+            ("-tasks".to_string(), per_task_table(suite, &note, args)),
             ("-d4rl-score".to_string(), reference_table(suite, args)),
             (
                 "-calibration-bias".to_string(),
@@ -434,8 +434,8 @@ fn table_note(suite: &Suite) -> String {
 
 /// Multitask runs task by task (an MT80 appendix table the paper does not have): each
 /// task's TD-MPC2 score at the last evaluation, and their mean (Table 6's number).
-/// `floor`: [`table_note`]'s note.
-fn per_task_table(suite: &Suite, floor: &str, args: &ReportArgs) -> Option<Table> {
+/// `note`: [`table_note`]'s.
+fn per_task_table(suite: &Suite, note: &str, args: &ReportArgs) -> Option<Table> {
     if suite.set_tasks.is_empty() {
         return None;
     }
@@ -445,12 +445,12 @@ fn per_task_table(suite: &Suite, floor: &str, args: &ReportArgs) -> Option<Table
             "native" => format!(
                 "{}: per-task score at the last evaluation of the multitask runs (the mean \
                  per-step success probability (R₋ + r)/(R₋ + R₊) × 100 in the task's own \
-                 bounds, Definition 4.3){floor}",
+                 bounds, Definition 4.3){note}",
                 suite.name,
             ),
             _ => format!(
                 "{}: per-task TD-MPC2 score at the last evaluation (Meta-World success × 100, \
-                 DMC return ÷ 10) of the multitask runs{floor}",
+                 DMC return ÷ 10) of the multitask runs{note}",
                 suite.name
             ),
         },
@@ -520,8 +520,8 @@ fn calibration_table(suite: &Suite, args: &ReportArgs, ece: bool) -> Option<Tabl
     })
 }
 
-/// `floor`: [`table_note`]'s note.
-fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
+/// `note`: [`table_note`]'s.
+fn table(suite: &Suite, note: &str, args: &ReportArgs) -> Table {
     let total_label = if suite.name == "mt80" {
         "Normalized score"
     } else {
@@ -546,11 +546,11 @@ fn table(suite: &Suite, floor: &str, args: &ReportArgs) -> Table {
     };
     let scored = match suite.name.as_str() {
         "mt80" => {
-            format!("TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10){floor}")
+            format!("TD-MPC2 normalised score (Meta-World success × 100, DMC return ÷ 10){note}")
         }
         "native" if !suite.set_tasks.is_empty() => format!(
             "final return (a multitask run's: its mean task score) normalised per task (best \
-             run = 100){floor}"
+             run = 100){note}"
         ),
         _ => "final return normalised per task (best run = 100)".to_string(),
     };

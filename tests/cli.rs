@@ -737,15 +737,35 @@ fn bench_update_seeds_times_a_population_update() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
 }
 
-/// `bench layer-norm` is a CUDA check: on the CPU backend it says so in one line (exit 2),
-/// and `SUCCESSRL_LAYER_NORM` refuses a value it does not know, for any command.
+/// `bench layer-norm` on flex: the fused form equals the composed one exactly (every
+/// difference printed is zero) and is timed; `SUCCESSRL_LAYER_NORM` refuses a value it
+/// does not know, for any command.
 #[test]
-fn bench_layer_norm_needs_cuda_and_the_implementation_variable_is_checked() {
-    let out = successrl(&["bench", "layer-norm", "--backend", "flex"]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.starts_with("error: ") && err.contains("cuda"), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+fn bench_layer_norm_on_flex_and_the_implementation_variable_is_checked() {
+    let args = [
+        "bench",
+        "layer-norm",
+        "--backend",
+        "flex",
+        "--preset",
+        "pendulum",
+    ];
+    let out = successrl(&[&args[..], &["--reps", "2"]].concat());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let differences: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("max |fused - composed|"))
+        .collect();
+    assert_eq!(differences.len(), 8, "{text}");
+    for line in differences {
+        assert!(line.contains("composed| 0.000e0"), "{line}");
+    }
+    assert_eq!(text.matches("speed-up").count(), 2, "{text}");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_successrl"))
         .args(["tasks"])
         .env("SUCCESSRL_LAYER_NORM", "quick")

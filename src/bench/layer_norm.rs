@@ -1,5 +1,5 @@
 //! `successrl bench layer-norm`: one LayerNorm's forward and backward pass alone (and one
-//! of `ReLU(LN(x))`), the fused CUDA kernels against the composed form on the same inputs:
+//! of `ReLU(LN(x))`), the fused kernels (flex's or CUDA's) against the composed form on the same inputs:
 //! the largest differences of the output and the three gradients (the check), and each
 //! one's time (the benchmark), at a preset's shapes.
 
@@ -23,7 +23,7 @@ pub struct LayerNormBench {
     /// Override the members (critics side by side).
     #[arg(long)]
     members: Option<usize>,
-    /// Backend: the fused kernels need cuda.
+    /// Backend: the fused kernels run on flex (bit for bit the composed form) and cuda.
     #[arg(long, default_value = "cuda")]
     backend: String,
     /// Untimed passes of each first (kernel compilation).
@@ -33,7 +33,8 @@ pub struct LayerNormBench {
     #[arg(long, default_value_t = 50)]
     reps: usize,
     /// Largest difference allowed, relative to the composed form's largest magnitude of
-    /// each quantity; exit 1 if any exceeds it.
+    /// each quantity; exit 1 if any exceeds it. On flex the fused form is the composed
+    /// one's arithmetic, so there any difference at all fails.
     #[arg(long, default_value_t = 1e-4)]
     tolerance: f64,
 }
@@ -65,6 +66,7 @@ pub fn run(args: &LayerNormBench) -> CliResult {
         "layer-norm {} backend {}: {members} member(s), rows {rows}, width {width}, {} reps",
         args.preset, args.backend, args.reps
     );
+    let exact = successrl_deep::layer_norm::on_flex(&device);
     // The LayerNorm alone and with the ReLU after it (the networks' `LN → ReLU`).
     let mut within = true;
     for (relu, form) in [(false, "LN"), (true, "ReLU(LN)")] {
@@ -82,15 +84,23 @@ pub fn run(args: &LayerNormBench) -> CliResult {
             "{form:<8} forward+backward  composed {composed:.1} us  fused {fused:.1} us  speed-up {:.2}x",
             composed / fused
         );
-        within &= relative.iter().all(|r| *r <= args.tolerance);
+        within &= match exact {
+            true => c.max_difference == [0.0; 4],
+            false => relative.iter().all(|r| *r <= args.tolerance),
+        };
     }
     match within {
         true => Ok(ExitCode::SUCCESS),
         false => {
-            eprintln!(
-                "layer-norm: a difference exceeds --tolerance {}",
-                args.tolerance
-            );
+            match exact {
+                true => {
+                    eprintln!("layer-norm: on flex the fused form differs from the composed one")
+                }
+                false => eprintln!(
+                    "layer-norm: a difference exceeds --tolerance {}",
+                    args.tolerance
+                ),
+            }
             Ok(ExitCode::from(1))
         }
     }

@@ -12,11 +12,8 @@
 //! where the output is `≤ 0`, as burn's `relu_backward` does: that removes the ReLU's two
 //! kernels forward and two backward.
 
-use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
-use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Cube, backend_extension};
+use super::autodiff::{FusedLayerNorm, NormKernels};
+use burn::backend::Cube;
 use burn_backend::cubecl::dtype_to_storage_type;
 use burn_backend::{Shape, TensorMetadata};
 use burn_cubecl::kernel::untile;
@@ -212,37 +209,10 @@ fn empty_like(like: &CubeTensor, shape: Shape) -> CubeTensor {
     empty_device_dtype(like.client.clone(), like.device.clone(), shape, like.dtype)
 }
 
-/// The forward and input-gradient kernels, on the concrete backend; [`FusedLayerNorm`] is
-/// their differentiable entry point.
-pub trait NormKernels: Backend {
-    /// `t` laid out in rows (the kernels' layout): a tensor stored in a matrix product's
-    /// tiles is rewritten, any other returned as it is.
-    fn rows(t: FloatTensor<Self>) -> FloatTensor<Self>;
-
-    /// `(y, μ, r)` for `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`; `μ`, `r` are `[E, B, 1]`;
-    /// `y` is `ReLU(LN(x))` if `relu`.
-    fn norm_forward(
-        x: FloatTensor<Self>,
-        gamma: FloatTensor<Self>,
-        beta: FloatTensor<Self>,
-        epsilon: f32,
-        relu: bool,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
-
-    /// `(∂L/∂x, ∂L/∂y·x̂, ∂L/∂(γx̂ + β))` from the forward pass's `x`, `γ`, `μ`, `r` and
-    /// `∂L/∂y`, with the forward output `y` when it was `ReLU(LN(x))` (the third is then
-    /// `∂L/∂y` masked by the ReLU; without `y` it is `∂L/∂y` itself).
-    fn norm_backward(
-        x: FloatTensor<Self>,
-        gamma: FloatTensor<Self>,
-        mean: FloatTensor<Self>,
-        rstd: FloatTensor<Self>,
-        dy: FloatTensor<Self>,
-        relu_output: Option<FloatTensor<Self>>,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
-}
-
+/// The row statistics are `μ` and `r = 1/√(σ² + ε)`, `[E, B, 1]` each.
 impl NormKernels for Cube {
+    type Stats = (CubeTensor, CubeTensor);
+
     fn rows(t: CubeTensor) -> CubeTensor {
         untile(t)
     }
@@ -253,7 +223,7 @@ impl NormKernels for Cube {
         beta: CubeTensor,
         epsilon: f32,
         relu: bool,
-    ) -> (CubeTensor, CubeTensor, CubeTensor) {
+    ) -> (CubeTensor, Self::Stats) {
         // The kernels read rows: a tensor stored in a matmul's tiles is laid out again.
         let (x, gamma, beta) = (untile(x), untile(gamma), untile(beta));
         let [e, b, w] = x.shape().dims::<3>();
@@ -277,14 +247,13 @@ impl NormKernels for Cube {
             relu,
             dtype,
         );
-        (y, mean, rstd)
+        (y, (mean, rstd))
     }
 
     fn norm_backward(
         x: CubeTensor,
         gamma: CubeTensor,
-        mean: CubeTensor,
-        rstd: CubeTensor,
+        (mean, rstd): Self::Stats,
         dy: CubeTensor,
         relu_output: Option<CubeTensor>,
     ) -> (CubeTensor, CubeTensor, CubeTensor) {
@@ -322,21 +291,6 @@ impl NormKernels for Cube {
     }
 }
 
-/// The fused LayerNorm as a backend operation: burn's `Dispatch` routes a CubeCL tensor to
-/// [`Cube`] and a tracked one to the [`Autodiff`] implementation with its own backward pass.
-#[backend_extension(Cube, Autodiff)]
-pub trait FusedLayerNorm: Backend {
-    /// `(x − μ)/√(σ² + ε)·γ + β` over the last axis of `x` `[E, B, W]`, `γ`, `β` `[E, 1, W]`,
-    /// then its ReLU if `relu` (one kernel for both).
-    fn fused_layer_norm(
-        x: FloatTensor<Self>,
-        gamma: FloatTensor<Self>,
-        beta: FloatTensor<Self>,
-        epsilon: f32,
-        relu: bool,
-    ) -> FloatTensor<Self>;
-}
-
 impl FusedLayerNorm for Cube {
     fn fused_layer_norm(
         x: CubeTensor,
@@ -346,75 +300,5 @@ impl FusedLayerNorm for Cube {
         relu: bool,
     ) -> CubeTensor {
         Self::norm_forward(x, gamma, beta, epsilon, relu).0
-    }
-}
-
-/// What the backward pass keeps: `x`, `γ`, `μ`, `r` (the forward kernel's outputs, so
-/// nothing is recomputed but `x̂`), and the output `y` when it went through the ReLU (its
-/// mask).
-type Saved<B> = (
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    Option<FloatTensor<B>>,
-);
-
-#[derive(Debug)]
-struct FusedLayerNormBackward;
-
-impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
-    type State = Saved<B>;
-
-    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [x_node, gamma_node, beta_node] = ops.parents;
-        let dy = grads.consume::<B>(&ops.node);
-        let (x, gamma, mean, rstd, relu_output) = ops.state;
-        let (dx, dy_xhat, d_beta) = B::norm_backward(x, gamma, mean, rstd, dy, relu_output);
-        if let Some(node) = gamma_node {
-            grads.register::<B>(node.id, B::float_sum_dim(dy_xhat, 1));
-        }
-        if let Some(node) = beta_node {
-            grads.register::<B>(node.id, B::float_sum_dim(d_beta, 1));
-        }
-        if let Some(node) = x_node {
-            grads.register::<B>(node.id, dx);
-        }
-    }
-}
-
-impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
-    fn fused_layer_norm(
-        x: FloatTensor<Self>,
-        gamma: FloatTensor<Self>,
-        beta: FloatTensor<Self>,
-        epsilon: f32,
-        relu: bool,
-    ) -> FloatTensor<Self> {
-        // Compute-bound in checkpointing's sense: the state is kept, never recomputed.
-        match FusedLayerNormBackward
-            .prepare::<C>([x.node(), gamma.node(), beta.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                // Laid out as rows once, for the forward kernel and the saved state both.
-                let (xp, gp) = (B::rows(x.into_primitive()), B::rows(gamma.into_primitive()));
-                let (y, mean, rstd) =
-                    B::norm_forward(xp.clone(), gp.clone(), beta.into_primitive(), epsilon, relu);
-                let relu_output = relu.then(|| y.clone());
-                prep.finish((xp, gp, mean, rstd, relu_output), y)
-            }
-            OpsKind::UnTracked(prep) => {
-                let (y, _, _) = B::norm_forward(
-                    x.into_primitive(),
-                    gamma.into_primitive(),
-                    beta.into_primitive(),
-                    epsilon,
-                    relu,
-                );
-                prep.finish(y)
-            }
-        }
     }
 }

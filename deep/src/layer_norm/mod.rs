@@ -2,57 +2,57 @@
 //! networks of Appendix A.2–A.3 ([`crate::nets::LayerNorm`]), in two implementations of
 //! the same arithmetic:
 //!
-//! - [`composed`]: burn's tensor operations, on every backend (the default of builds
-//!   without the fused kernels, and of every non-CUDA device);
-//! - fused (`cuda` builds without burn's `fusion`, where it is the default on CUDA
-//!   devices): one CubeCL kernel forward and one backward per LayerNorm (and the ReLU
-//!   after it, [`forward_relu`]), where the composed form is about twenty small kernels
-//!   (BENCHMARKS.md, "Where the time goes"); it makes the GPU's update 1.3–1.7× faster
-//!   (BENCHMARKS.md, "Lever 3 measured"). It sums in another order, so it agrees with
-//!   [`composed`] to rounding, not bit for bit; `successrl bench layer-norm` checks and
-//!   times the two against each other.
+//! - [`composed`]: burn's tensor operations, on every backend (about ten tensor passes
+//!   forward and twenty-five backward per LayerNorm, each with its autodiff node);
+//! - fused (the default where it runs): one pass forward and three backward per LayerNorm
+//!   (and the ReLU after it, [`forward_relu`]), as a backend operation with its own
+//!   backward pass (`autodiff.rs`), on two backends:
+//!   - flex, the CPU backend (`flex.rs`): the composed form's arithmetic **bit for bit**
+//!     (its sums are flex's own); it makes the pendulum preset's update about 1.5× faster
+//!     (BENCHMARKS.md, "The CPU levers, one by one");
+//!   - CUDA, in `cuda` builds without burn's `fusion` (`cube.rs`): one CubeCL kernel
+//!     forward and one backward; it sums in another order, so it agrees with [`composed`]
+//!     to rounding, not bit for bit; it makes the GPU's update 1.3–1.7× faster
+//!     (BENCHMARKS.md, "Lever 3 measured"); `successrl bench layer-norm` checks and times
+//!     the two against each other.
 //!
 //! [`select`] picks the implementation for the process; the CLI reads it from the
 //! environment variable `SUCCESSRL_LAYER_NORM` (`composed` or `fused`).
 
+mod autodiff;
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 mod cube;
+mod flex;
 #[cfg(feature = "probes")]
 pub mod probe;
 
 use burn::tensor::Tensor;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Whether this build has the fused kernels: `cuda` without burn's operation fusion (which
-/// wraps the CubeCL backend in another type, for which they are not implemented).
-pub const FUSED_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")));
+/// Whether this build has the CUDA fused kernels: `cuda` without burn's operation fusion
+/// (which wraps the CubeCL backend in another type, for which they are not implemented).
+/// The flex kernels are in every build.
+pub const CUBE_FUSED_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")));
 
 /// The environment variable the CLI reads [`Implementation`] from.
 pub const ENV: &str = "SUCCESSRL_LAYER_NORM";
 
-/// How [`forward`] computes a LayerNorm ([`Implementation::Fused`] by default where
-/// [`FUSED_BUILT`], else [`Implementation::Composed`]).
+/// How [`forward`] computes a LayerNorm ([`Implementation::Fused`] by default).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Implementation {
     /// burn's tensor operations ([`composed`]), on every backend.
     Composed,
-    /// The CubeCL kernels on `cuda` devices; [`composed`] on the others.
+    /// The fused operation on flex and (where [`CUBE_FUSED_BUILT`]) CUDA devices;
+    /// [`composed`] on the others.
     Fused,
 }
 
 impl Implementation {
-    /// The value of [`ENV`]: `composed` or `fused` (`fused` only in a `cuda` build).
+    /// The value of [`ENV`]: `composed` or `fused`.
     pub fn parse(value: &str) -> Result<Self, String> {
         match value {
             "composed" => Ok(Self::Composed),
-            "fused" if FUSED_BUILT => Ok(Self::Fused),
-            "fused" if cfg!(feature = "fusion") => Err(format!(
-                "{ENV}=fused: the fused LayerNorm kernels are not built with burn's operation \
-                 fusion (`--features fusion`); rebuild without it"
-            )),
-            "fused" => Err(format!(
-                "{ENV}=fused: the fused LayerNorm is a CUDA kernel; rebuild with `--features cuda`"
-            )),
+            "fused" => Ok(Self::Fused),
             other => Err(format!("{ENV}={other}: expected `composed` or `fused`")),
         }
     }
@@ -67,25 +67,28 @@ impl Implementation {
 }
 
 /// The implementation [`forward`] runs on `device` for f32 tensors: the selected one, or
-/// the composed form where the fused kernels do not run (every non-CUDA device).
+/// the composed form where the fused kernels do not run (devices other than flex and, in
+/// builds with [`CUBE_FUSED_BUILT`], CUDA).
 pub fn in_effect(device: &crate::backend::Device) -> Implementation {
-    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-    if selected() == Implementation::Fused && on_cube(device) {
-        return Implementation::Fused;
+    match selected() == Implementation::Fused && fused_runs_on(device) {
+        true => Implementation::Fused,
+        false => Implementation::Composed,
     }
-    let _ = device;
-    Implementation::Composed
 }
 
-static FUSED: AtomicBool = AtomicBool::new(FUSED_BUILT);
+/// Whether `device` (or the device under its autodiff) is one the fused kernels run on.
+pub(crate) fn fused_runs_on(device: &crate::backend::Device) -> bool {
+    on_flex(device) || (CUBE_FUSED_BUILT && on_cube(device))
+}
+
+static FUSED: AtomicBool = AtomicBool::new(true);
 
 /// Sets the implementation [`forward`] uses from now on, in the whole process.
 pub fn select(implementation: Implementation) {
     FUSED.store(implementation == Implementation::Fused, Ordering::Relaxed);
 }
 
-/// The implementation [`select`] last set (before: fused where [`FUSED_BUILT`], else
-/// composed).
+/// The implementation [`select`] last set (before: fused).
 pub fn selected() -> Implementation {
     match FUSED.load(Ordering::Relaxed) {
         true => Implementation::Fused,
@@ -114,7 +117,6 @@ fn normalise(
     epsilon: f64,
     relu: bool,
 ) -> Tensor<3> {
-    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
     if in_effect(&x.device()) == Implementation::Fused && fused_applies(&x, &gamma, &beta) {
         return fused_kernels(x, gamma, beta, epsilon, relu);
     }
@@ -139,10 +141,9 @@ pub fn composed_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f
     burn::tensor::activation::relu(composed(x, gamma, beta, epsilon))
 }
 
-/// Whether the fused kernels can take `x` with `γ` and `β` (on a CubeCL device, tracked by
-/// autodiff or not): non-empty f32 tensors, `γ` and `β` `[E, 1, W]` for `x` `[E, B, W]`
-/// (the kernels broadcast nothing, where the composed form would).
-#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+/// Whether the fused kernels can take `x` with `γ` and `β` (on a device they run on,
+/// tracked by autodiff or not): non-empty f32 tensors, `γ` and `β` `[E, 1, W]` for `x`
+/// `[E, B, W]` (the kernels broadcast nothing, where the composed form would).
 pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool {
     let [e, b, w] = x.dims();
     let f32 = |t: &Tensor<3>| t.dtype() == burn::tensor::DType::F32;
@@ -154,30 +155,42 @@ pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool
         && f32(beta)
 }
 
-/// Whether `device` (or the device under its autodiff) is a CubeCL one, where the fused
-/// kernels run.
-#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+/// Whether `device` (or the device under its autodiff) is a CubeCL one, where the CUDA fused
+/// kernels run (in builds with [`CUBE_FUSED_BUILT`]).
 pub fn on_cube(device: &crate::backend::Device) -> bool {
-    matches!(
+    #[cfg(feature = "cuda")]
+    return matches!(
         device.clone().inner().as_dispatch(),
         burn::backend::DispatchDevice::Cube(_)
+    );
+    #[cfg(not(feature = "cuda"))]
+    {
+        let _ = device;
+        false
+    }
+}
+
+/// Whether `device` (or the device under its autodiff) is flex, where the flex fused
+/// kernels run.
+pub fn on_flex(device: &crate::backend::Device) -> bool {
+    matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Flex(_)
     )
 }
 
 /// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must be on a
-/// CubeCL device ([`on_cube`]) and satisfy [`fused_applies`].
-#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+/// device it runs on (flex, or CubeCL in builds with [`CUBE_FUSED_BUILT`]) and satisfy
+/// [`fused_applies`].
 pub fn fused(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
     fused_kernels(x, gamma, beta, epsilon, false)
 }
 
 /// [`fused`] with the ReLU in the same kernels: [`composed_relu`]'s arithmetic.
-#[cfg(all(feature = "cuda", not(feature = "fusion")))]
 pub fn fused_relu(x: Tensor<3>, gamma: Tensor<3>, beta: Tensor<3>, epsilon: f64) -> Tensor<3> {
     fused_kernels(x, gamma, beta, epsilon, true)
 }
 
-#[cfg(all(feature = "cuda", not(feature = "fusion")))]
 fn fused_kernels(
     x: Tensor<3>,
     gamma: Tensor<3>,
@@ -185,8 +198,8 @@ fn fused_kernels(
     epsilon: f64,
     relu: bool,
 ) -> Tensor<3> {
+    use autodiff::FusedLayerNorm;
     use burn::backend::Dispatch;
-    use cube::FusedLayerNorm;
     let y = <Dispatch as FusedLayerNorm>::fused_layer_norm(
         x.into_dispatch(),
         gamma.into_dispatch(),
@@ -201,40 +214,22 @@ fn fused_kernels(
 mod tests {
     use super::*;
 
-    /// Nothing in the tests calls [`select`], so this is the build's default.
+    /// Nothing in the tests calls [`select`], so this is the build's default: fused, in
+    /// effect on flex (and on CUDA devices where its kernels are built).
     #[test]
-    fn fused_is_the_default_where_it_is_built() {
-        let expected = match FUSED_BUILT {
-            true => Implementation::Fused,
-            false => Implementation::Composed,
-        };
-        assert_eq!(selected(), expected);
-        // The CPU backend runs the composed form whatever is selected.
+    fn fused_is_the_default() {
+        assert_eq!(selected(), Implementation::Fused);
         let cpu = crate::backend::Device::flex();
-        assert_eq!(in_effect(&cpu), Implementation::Composed);
-        for choice in [Implementation::Composed, Implementation::Fused] {
-            assert_eq!(
-                Implementation::parse(choice.name()).is_ok(),
-                choice == Implementation::Composed || FUSED_BUILT
-            );
-        }
+        assert_eq!(in_effect(&cpu), Implementation::Fused);
+        assert!(on_flex(&cpu) && !on_cube(&cpu));
     }
 
     #[test]
     fn the_environment_value_is_checked() {
-        assert_eq!(
-            Implementation::parse("composed"),
-            Ok(Implementation::Composed)
-        );
+        for choice in [Implementation::Composed, Implementation::Fused] {
+            assert_eq!(Implementation::parse(choice.name()), Ok(choice));
+        }
         let err = Implementation::parse("fast").unwrap_err();
         assert!(err.contains("SUCCESSRL_LAYER_NORM=fast"), "{err}");
-        match FUSED_BUILT {
-            true => assert_eq!(Implementation::parse("fused"), Ok(Implementation::Fused)),
-            false => assert!(
-                Implementation::parse("fused")
-                    .unwrap_err()
-                    .contains("rebuild")
-            ),
-        }
     }
 }

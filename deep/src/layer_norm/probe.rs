@@ -185,7 +185,7 @@ pub fn compare(
     })
 }
 
-/// [`compare`] of the composed LayerNorm with the fused one, on a `cuda` device; with
+/// [`compare`] of the composed LayerNorm with the fused one, on a flex or `cuda` device; with
 /// `relu`, of `ReLU(LN(x))` (the composed form then burn's `relu`, against the fused
 /// kernels with their ReLU).
 #[allow(clippy::too_many_arguments)]
@@ -198,8 +198,7 @@ pub fn fused_against_composed(
     reps: usize,
     device: &Device,
 ) -> Result<Comparison, String> {
-    #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-    if super::on_cube(device) {
+    if super::fused_runs_on(device) {
         let (reference, candidate): (Norm, Norm) = match relu {
             false => (super::composed, super::fused),
             true => (super::composed_relu, super::fused_relu),
@@ -209,7 +208,7 @@ pub fn fused_against_composed(
         );
     }
     let _ = (relu, members, rows, width, warmup, reps, device);
-    Err("the fused LayerNorm runs on the cuda backend only (`--backend cuda` of a `--features cuda` build)".into())
+    Err("the fused LayerNorm runs on the flex and cuda backends only (`--backend cuda` of a `--features cuda` build without `fusion`)".into())
 }
 
 #[cfg(test)]
@@ -287,11 +286,13 @@ mod tests {
         assert!(pre.iter().any(|v| *v > 0.5) && pre.iter().any(|v| *v < -0.5));
     }
 
+    /// On flex the fused LayerNorm is the composed one's arithmetic: no difference at all.
     #[test]
-    fn the_fused_comparison_refuses_a_cpu_device() {
+    fn the_fused_comparison_on_flex_finds_no_difference() {
         for relu in [false, true] {
-            let err = fused_against_composed(relu, 1, 4, 8, 0, 1, &Device::flex()).unwrap_err();
-            assert!(err.contains("cuda"), "{err}");
+            let c = fused_against_composed(relu, 2, 16, 64, 0, 1, &Device::flex()).unwrap();
+            assert_eq!(c.max_difference, [0.0; 4], "{c:?}");
+            assert!(c.max_reference.iter().all(|m| *m > 0.1), "{c:?}");
         }
     }
 

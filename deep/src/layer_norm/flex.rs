@@ -23,7 +23,7 @@ use super::autodiff::{FusedLayerNorm, NormKernels};
 use burn::backend::Flex;
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::tensor::{Shape, TensorData};
+use burn::tensor::TensorData;
 use burn_backend::TensorMetadata;
 use burn_backend::ops::FloatTensorOps;
 
@@ -65,38 +65,18 @@ impl NormKernels for Flex {
     ) -> (FlexTensor, Self::Stats) {
         let (x, gamma, beta) = (contiguous(x), contiguous(gamma), contiguous(beta));
         let [e, b, w] = dims(&x);
+        let len = e * b * w;
         let mean = Flex::float_mean_dim(x.clone(), 2);
         let (xs, ms) = (values(&x), values(&mean));
-        let mut squares = vec![0.0f32; e * b * w];
-        for ((row, out), &m) in xs.chunks_exact(w).zip(squares.chunks_exact_mut(w)).zip(ms) {
-            // Slices of one length, so that the loop is vectorised without bounds checks.
-            let (row, out) = (&row[..w], &mut out[..w]);
-            for i in 0..w {
-                let c = row[i] - m;
-                out[i] = c * c;
-            }
-        }
+        let mut squares = vec![0.0f32; len];
+        passes::squares(xs, ms, w, &mut squares);
         let var = Flex::float_mean_dim(tensor(squares, [e, b, w]), 2);
         // The scalar as the composed `add_scalar(ε)` passes it (f64, rounded to f32 by flex).
         let var_eps = Flex::float_add_scalar(var, f64::from(epsilon).into());
         let sd = Flex::float_sqrt(var_eps.clone());
         let (ss, gs, bs) = (values(&sd), values(&gamma), values(&beta));
-        let mut y = vec![0.0f32; e * b * w];
-        for (r, (row, out)) in xs.chunks_exact(w).zip(y.chunks_exact_mut(w)).enumerate() {
-            let member = r / b;
-            let (g, bt) = (&gs[member * w..][..w], &bs[member * w..][..w]);
-            let (row, out) = (&row[..w], &mut out[..w]);
-            let (m, s) = (ms[r], ss[r]);
-            for i in 0..w {
-                out[i] = (row[i] - m) / s * g[i] + bt[i];
-            }
-            if relu {
-                // flex's `relu`: NaN passes.
-                for v in out.iter_mut() {
-                    *v = if v.is_nan() || *v > 0.0 { *v } else { 0.0 };
-                }
-            }
-        }
+        let mut y = vec![0.0f32; len];
+        passes::outputs(xs, ms, ss, gs, bs, b, w, relu, &mut y);
         (tensor(y, [e, b, w]), (mean, sd, var_eps))
     }
 
@@ -113,81 +93,228 @@ impl NormKernels for Flex {
         let len = e * b * w;
         let (xs, ms, ss, gs) = (values(&x), values(&mean), values(&sd), values(&gamma));
         let dys = values(&dy);
-        // Pass 1: the ReLU's mask, `d·n` (for ∂L/∂γ), `d·γ` and its term of ∂L/∂s.
-        let mut masked = relu_output.as_ref().map(|y| {
-            // flex's `relu_backward`: the gradient passes where the output is > 0 or NaN.
-            let ys = values(y);
-            ys.iter()
-                .zip(dys)
-                .map(|(&out, &d)| if out.is_nan() || out > 0.0 { d } else { 0.0 })
-                .collect::<Vec<f32>>()
+        let masked = relu_output.as_ref().map(|y| {
+            let mut masked = vec![0.0f32; len];
+            passes::relu_mask(values(y), dys, &mut masked);
+            masked
         });
         let ds: &[f32] = masked.as_deref().unwrap_or(dys);
+        // `d·n` (for ∂L/∂γ), `d·γ` and its term of ∂L/∂s.
         let mut d_n = vec![0.0f32; len];
-        let mut d_gamma_n = vec![0.0f32; len];
+        let mut dx = vec![0.0f32; len];
         let mut s_terms = vec![0.0f32; len];
-        for r in 0..e * b {
-            let g = &gs[(r / b) * w..][..w];
-            let (m, s) = (ms[r], ss[r]);
-            let s2 = s * s;
-            let row = r * w..(r + 1) * w;
-            let (xr, dr) = (&xs[row.clone()][..w], &ds[row.clone()][..w]);
-            let nr = &mut d_n[row.clone()][..w];
-            let gr = &mut d_gamma_n[row.clone()][..w];
-            let sr = &mut s_terms[row][..w];
-            for i in 0..w {
-                let c = xr[i] - m;
-                let d = dr[i];
-                nr[i] = d * (c / s);
-                let dg = d * g[i];
-                gr[i] = dg;
-                sr[i] = dg * (-c / s2);
-            }
-        }
-        let d_sd = values(&Flex::float_sum_dim(tensor(s_terms, [e, b, w]), 2)).to_vec();
-        let inv_w = (1.0 / w as f64) as f32;
-        let ves = values(&var_eps);
+        passes::terms(xs, ds, ms, ss, gs, b, w, &mut d_n, &mut dx, &mut s_terms);
+        let d_sd = Flex::float_sum_dim(tensor(s_terms, [e, b, w]), 2);
         // ∂L/∂σ² per row, through burn's `mean_dim` backward (a sum over its size-1 axis).
-        let d_var: Vec<f32> = d_sd
+        let d_var: Vec<f32> = values(&d_sd)
             .iter()
-            .zip(ves)
+            .zip(values(&var_eps))
             .map(|(&g, &v)| g * (v.powf(-0.5) / 2.0))
             .collect();
         let d_var = Flex::float_sum_dim(tensor(d_var, [e, b, 1]), 2);
-        let dvs = values(&d_var);
-        // Pass 2: ∂L/∂c, and its negation for the mean's sum.
-        let mut dx = d_gamma_n;
+        let inv_w = (1.0 / w as f64) as f32;
+        // ∂L/∂c into `dx` (which held `d·γ`), and its negation for the mean's sum.
         let mut neg = vec![0.0f32; len];
-        for r in 0..e * b {
-            let (m, rs, q) = (ms[r], 1.0 / ss[r], inv_w * dvs[r]);
-            let row = r * w..(r + 1) * w;
-            let xr = &xs[row.clone()][..w];
-            let (dr, nr) = (&mut dx[row.clone()][..w], &mut neg[row][..w]);
-            for i in 0..w {
-                let a = dr[i] * rs;
-                let bb = q * (xr[i] - m);
-                let dc = bb + (bb + a);
-                dr[i] = dc;
-                nr[i] = -dc;
-            }
-        }
+        passes::centred(xs, ms, ss, values(&d_var), inv_w, w, &mut dx, &mut neg);
         let d_mean = Flex::float_sum_dim(tensor(neg, [e, b, w]), 2);
         let d_mean = Flex::float_sum_dim(d_mean, 2);
-        let dms = values(&d_mean);
-        // Pass 3: the mean's path.
-        for (r, row) in dx.chunks_exact_mut(w).enumerate() {
-            let q = inv_w * dms[r];
-            for v in row {
-                *v += q;
-            }
-        }
-        let d_beta = match masked.take() {
+        passes::mean_path(values(&d_mean), inv_w, w, &mut dx);
+        let d_beta = match masked {
             Some(masked) => tensor(masked, [e, b, w]),
             None => dy,
         };
-        let shape = Shape::new([e, b, w]);
-        debug_assert_eq!(d_beta.shape(), shape);
         (tensor(dx, [e, b, w]), tensor(d_n, [e, b, w]), d_beta)
+    }
+}
+
+/// The element-wise passes over rows `w` wide (row `r` of `x` `[E, B, W]` is member `r / B`'s).
+/// Each is compiled for the baseline x86-64 (SSE2) and for AVX2 and AVX-512, picked at run
+/// time by what the CPU has: the same IEEE operations in the same order in every lane width
+/// (Rust contracts nothing into FMA), so every version gives the same bits; the wider ones
+/// are faster. The row loops index slices cut to one length so they vectorise.
+mod passes {
+    /// The tests' choice of the widest version to run (0 baseline, 1 AVX2, 2 AVX-512, the
+    /// default); every choice gives the same bits, so other tests running meanwhile see no
+    /// difference.
+    #[cfg(test)]
+    pub static WIDEST: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(2);
+
+    /// The widest version the dispatch may pick: AVX-512 outside the tests.
+    #[allow(dead_code)]
+    fn widest() -> u8 {
+        #[cfg(test)]
+        return WIDEST.load(std::sync::atomic::Ordering::Relaxed);
+        #[cfg(not(test))]
+        2
+    }
+
+    /// `fn name(args) body` as the baseline `portable` version and, on x86-64, AVX2 and
+    /// AVX-512 copies of it, with the dispatch.
+    macro_rules! multiversioned {
+        ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+            $(#[$doc])*
+            #[allow(clippy::too_many_arguments)]
+            pub fn $name($($arg: $ty),*) {
+                #[inline(always)]
+                #[allow(clippy::too_many_arguments)]
+                fn portable($($arg: $ty),*) $body
+                #[cfg(target_arch = "x86_64")]
+                {
+                    #[target_feature(enable = "avx512f")]
+                    #[allow(clippy::too_many_arguments)]
+                    unsafe fn avx512($($arg: $ty),*) {
+                        portable($($arg),*)
+                    }
+                    #[target_feature(enable = "avx2")]
+                    #[allow(clippy::too_many_arguments)]
+                    unsafe fn avx2($($arg: $ty),*) {
+                        portable($($arg),*)
+                    }
+                    let widest = widest();
+                    if widest >= 2 && std::arch::is_x86_feature_detected!("avx512f") {
+                        // SAFETY: the CPU has AVX-512F (checked just above).
+                        return unsafe { avx512($($arg),*) };
+                    }
+                    if widest >= 1 && std::arch::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU has AVX2 (checked just above).
+                        return unsafe { avx2($($arg),*) };
+                    }
+                }
+                portable($($arg),*)
+            }
+        };
+    }
+
+    multiversioned! {
+        /// `(x − μ)²` (the composed `centred.square()`, which burn computes as `c·c`).
+        fn squares(xs: &[f32], ms: &[f32], w: usize, out: &mut [f32]) {
+            for ((row, out), &m) in xs.chunks_exact(w).zip(out.chunks_exact_mut(w)).zip(ms) {
+                let (row, out) = (&row[..w], &mut out[..w]);
+                for i in 0..w {
+                    let c = row[i] - m;
+                    out[i] = c * c;
+                }
+            }
+        }
+    }
+
+    multiversioned! {
+        /// `y = ((x − μ)/s)·γ + β`, then flex's `relu` if `relu` (NaN passes).
+        fn outputs(
+            xs: &[f32],
+            ms: &[f32],
+            ss: &[f32],
+            gs: &[f32],
+            bs: &[f32],
+            b: usize,
+            w: usize,
+            relu: bool,
+            out: &mut [f32],
+        ) {
+            for (r, (row, out)) in xs.chunks_exact(w).zip(out.chunks_exact_mut(w)).enumerate() {
+                let member = r / b;
+                let (g, bt) = (&gs[member * w..][..w], &bs[member * w..][..w]);
+                let (row, out) = (&row[..w], &mut out[..w]);
+                let (m, s) = (ms[r], ss[r]);
+                for i in 0..w {
+                    out[i] = (row[i] - m) / s * g[i] + bt[i];
+                }
+                if relu {
+                    for v in out.iter_mut() {
+                        *v = if v.is_nan() || *v > 0.0 { *v } else { 0.0 };
+                    }
+                }
+            }
+        }
+    }
+
+    multiversioned! {
+        /// flex's `relu_backward`: the gradient passes where the output is > 0 or NaN.
+        fn relu_mask(ys: &[f32], dys: &[f32], out: &mut [f32]) {
+            let n = out.len();
+            let (ys, dys) = (&ys[..n], &dys[..n]);
+            for i in 0..n {
+                let y = ys[i];
+                out[i] = if y.is_nan() || y > 0.0 { dys[i] } else { 0.0 };
+            }
+        }
+    }
+
+    multiversioned! {
+        /// `d·n`, `d·γ` and `(d·γ)·((−c)/(s·s))` (the divide's gradient to `s`, before its
+        /// row sum).
+        fn terms(
+            xs: &[f32],
+            ds: &[f32],
+            ms: &[f32],
+            ss: &[f32],
+            gs: &[f32],
+            b: usize,
+            w: usize,
+            d_n: &mut [f32],
+            d_g: &mut [f32],
+            s_terms: &mut [f32],
+        ) {
+            for (r, (m, s)) in ms.iter().zip(ss).enumerate() {
+                let g = &gs[(r / b) * w..][..w];
+                let s2 = s * s;
+                let row = r * w..(r + 1) * w;
+                let (xr, dr) = (&xs[row.clone()][..w], &ds[row.clone()][..w]);
+                let nr = &mut d_n[row.clone()][..w];
+                let gr = &mut d_g[row.clone()][..w];
+                let sr = &mut s_terms[row][..w];
+                for i in 0..w {
+                    let c = xr[i] - m;
+                    let d = dr[i];
+                    nr[i] = d * (c / s);
+                    let dg = d * g[i];
+                    gr[i] = dg;
+                    sr[i] = dg * (-c / s2);
+                }
+            }
+        }
+    }
+
+    multiversioned! {
+        /// `∂L/∂c = b + (b + a)` in place of `dx`'s `d·γ`, with `a = (d·γ)·(1/s)` (the
+        /// divide's) and `b = ((1/W)·∂L/∂σ²)·c` (each operand of `c·c`), and its negation
+        /// (the subtraction's gradient to `μ`, before its row sum).
+        fn centred(
+            xs: &[f32],
+            ms: &[f32],
+            ss: &[f32],
+            d_var: &[f32],
+            inv_w: f32,
+            w: usize,
+            dx: &mut [f32],
+            neg: &mut [f32],
+        ) {
+            for (r, ((m, s), dv)) in ms.iter().zip(ss).zip(d_var).enumerate() {
+                let (rs, q) = (1.0 / s, inv_w * dv);
+                let row = r * w..(r + 1) * w;
+                let xr = &xs[row.clone()][..w];
+                let (dr, nr) = (&mut dx[row.clone()][..w], &mut neg[row][..w]);
+                for i in 0..w {
+                    let a = dr[i] * rs;
+                    let bb = q * (xr[i] - m);
+                    let dc = bb + (bb + a);
+                    dr[i] = dc;
+                    nr[i] = -dc;
+                }
+            }
+        }
+    }
+
+    multiversioned! {
+        /// `∂L/∂x = ∂L/∂c + (1/W)·∂L/∂μ` (the mean's path).
+        fn mean_path(d_mean: &[f32], inv_w: f32, w: usize, dx: &mut [f32]) {
+            for (row, dm) in dx.chunks_exact_mut(w).zip(d_mean) {
+                let q = inv_w * dm;
+                for v in row {
+                    *v += q;
+                }
+            }
+        }
     }
 }
 
@@ -299,7 +426,22 @@ mod tests {
         }
     }
 
-    /// The check above can fail: a LayerNorm that differs by one rounding (`x̂` as
+    /// Every lane width gives the same bits (on a CPU that has them; the baseline always).
+    #[test]
+    fn every_version_of_the_passes_gives_the_same_bits() {
+        use std::sync::atomic::Ordering;
+        let shape = [2, 19, 70];
+        let d = draws(2, 19, 70, 5);
+        let reference = pass(composed_relu, &d, shape, true);
+        for widest in [0, 1, 2] {
+            super::passes::WIDEST.store(widest, Ordering::Relaxed);
+            let got = pass(fused_relu, &d, shape, true);
+            super::passes::WIDEST.store(2, Ordering::Relaxed);
+            assert!(got == reference, "version {widest} differs");
+        }
+    }
+
+    /// The bit-for-bit check can fail: a LayerNorm that differs by one rounding (`x̂` as
     /// `(x − μ)·(1/s)`) is told apart.
     #[test]
     fn a_one_rounding_difference_is_seen() {

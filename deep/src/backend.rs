@@ -16,6 +16,15 @@ pub const COMPILED: &[&str] = &[
     "tch-cuda",
 ];
 
+/// Whether `device` (or the device under its autodiff) is flex, burn's CPU backend (where
+/// the project's own CPU passes run: the fused LayerNorm, C51's projection weights).
+pub fn is_flex(device: &Device) -> bool {
+    matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Flex(_)
+    )
+}
+
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
 /// feature), `cuda` (with the `cuda` feature; GPU 0), or burn's LibTorch backend `tch`
 /// (CPU) / `tch-cuda` (GPU 0) with the `tch` feature.

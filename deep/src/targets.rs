@@ -146,8 +146,8 @@ pub fn c51_n_step(
         .div_scalar(dz);
     let atoms = row((0..k).map(|i| i as f64), &device);
     let tz_atoms = (offset + discount * atoms.clone()).clamp(0.0, (k - 1) as f64);
-    // w[b, j, i] = clip(1 − |Tz_j − z_i|/Δz, 0, 1); m[b, i] = Σ_j p[b, j] w[b, j, i].
-    let weights = split_weights(tz_atoms.unsqueeze_dim::<3>(2) - atoms.unsqueeze_dim::<3>(0));
+    // m[b, i] = Σ_j p[b, j] w[b, j, i].
+    let weights = projection_weights(tz_atoms, atoms, crate::backend::is_flex(&device));
     next_probs
         .unsqueeze_dim::<3>(1)
         .matmul(weights)
@@ -236,6 +236,30 @@ pub fn beta_target(
     }
 }
 
+/// C51's weights `w[b, j, i] = clip(1 − |Tz_j − z_i|/Δz, 0, 1)` `[B, K, K]` from `Tz` in
+/// atom units `[B, K]` and the atoms `0, 1, …, K−1` `[1, K]`: [`split_weights`] of the
+/// offsets. With `one_pass` (flex, untracked inputs: the target is never differentiated)
+/// the same `f32` operations in one pass over the `B·K²` weights on the host, where the
+/// tensor form is five passes each allocating `B·K²` floats (about a fifth of the pendulum
+/// C51 update, BENCHMARKS.md); bit for bit the tensor form (tested), but for the sign bit
+/// of a NaN (a NaN target gives NaN weights either way).
+fn projection_weights(tz_atoms: Tensor<2>, atoms: Tensor<2>, one_pass: bool) -> Tensor<3> {
+    let [rows, k] = tz_atoms.dims();
+    let host = |t: &Tensor<2>| t.clone().into_data().try_into_vec::<f32>().ok();
+    if one_pass && !tz_atoms.is_require_grad() {
+        if let (Some(tz), Some(at)) = (host(&tz_atoms), host(&atoms)) {
+            let mut w = Vec::with_capacity(rows * k * k);
+            for &t in &tz {
+                // flex's sub, abs, neg, add_scalar(1), clamp(0, 1), in that order.
+                w.extend(at.iter().map(|&a| (-(t - a).abs() + 1.0).clamp(0.0, 1.0)));
+            }
+            let data = burn::tensor::TensorData::new(w, [rows, k, k]);
+            return Tensor::from_data(data, &tz_atoms.device());
+        }
+    }
+    split_weights(tz_atoms.unsqueeze_dim::<3>(2) - atoms.unsqueeze_dim::<3>(0))
+}
+
 /// `clip(1 − |d|, 0, 1)` elementwise, `d` a point's offset from an atom in atom units: the
 /// share of the point's mass that atom gets (C51's projection, two-hot).
 fn split_weights<const D: usize>(offset: Tensor<D>) -> Tensor<D> {
@@ -263,4 +287,40 @@ fn discounted_segment(x: Tensor<2>, mask: Tensor<2>, gamma: f64) -> (Tensor<1>, 
     let j = inside.float().sum_dim(1).squeeze_dim::<1>(1);
     let discount = Tensor::<1>::full([rows], gamma, &device).powf(j);
     (total, discount)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::Device;
+    use burn::tensor::TensorData;
+
+    /// C51's one-pass weights are the tensor form's bit for bit, at the support's ends,
+    /// on atoms, between them and for a NaN target; and the comparison can fail.
+    #[test]
+    fn one_pass_projection_weights_equal_the_tensor_form() {
+        let device = Device::flex();
+        let k = 11;
+        let mut tz: Vec<f32> = (0..7 * k).map(|i| (i as f32 * 0.37) % 10.0).collect();
+        tz[..4].copy_from_slice(&[0.0, 10.0, 3.0, 2.5]);
+        tz[5] = f32::NAN;
+        let tz = Tensor::<2>::from_data(TensorData::new(tz, [7, k]), &device);
+        let atoms = row((0..k).map(|i| i as f64), &device);
+        let bits = |t: Tensor<3>| -> Vec<u32> {
+            let v: Vec<f32> = t.into_data().try_into_vec().unwrap();
+            v.into_iter().map(f32::to_bits).collect()
+        };
+        let tensor_form = bits(projection_weights(tz.clone(), atoms.clone(), false));
+        let one_pass = bits(projection_weights(tz.clone(), atoms.clone(), true));
+        assert_eq!(tensor_form.len(), 7 * k * k);
+        for (i, (&a, &b)) in tensor_form.iter().zip(&one_pass).enumerate() {
+            let (u, v) = (f32::from_bits(a), f32::from_bits(b));
+            // A NaN stays NaN (its sign bit is not kept by the compiler's arithmetic).
+            assert!(a == b || (u.is_nan() && v.is_nan()), "{i}: {u} against {v}");
+        }
+        assert!(f32::from_bits(one_pass[5 * k]).is_nan());
+        // One rounding apart (the offset scaled by 1 + 2⁻²³) is told apart.
+        let nudged = tz.mul_scalar(1.0 + f64::from(f32::EPSILON));
+        assert!(bits(projection_weights(nudged, atoms, false)) != tensor_form);
+    }
 }

@@ -173,10 +173,7 @@ pub fn on_cube(device: &crate::backend::Device) -> bool {
 /// Whether `device` (or the device under its autodiff) is flex, where the flex fused
 /// kernels run.
 pub fn on_flex(device: &crate::backend::Device) -> bool {
-    matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Flex(_)
-    )
+    crate::backend::is_flex(device)
 }
 
 /// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must be on a

@@ -246,16 +246,17 @@ pub fn beta_target(
 fn projection_weights(tz_atoms: Tensor<2>, atoms: Tensor<2>, one_pass: bool) -> Tensor<3> {
     let [rows, k] = tz_atoms.dims();
     let host = |t: &Tensor<2>| t.clone().into_data().try_into_vec::<f32>().ok();
-    if one_pass && !tz_atoms.is_require_grad() {
-        if let (Some(tz), Some(at)) = (host(&tz_atoms), host(&atoms)) {
-            let mut w = Vec::with_capacity(rows * k * k);
-            for &t in &tz {
-                // flex's sub, abs, neg, add_scalar(1), clamp(0, 1), in that order.
-                w.extend(at.iter().map(|&a| (-(t - a).abs() + 1.0).clamp(0.0, 1.0)));
-            }
-            let data = burn::tensor::TensorData::new(w, [rows, k, k]);
-            return Tensor::from_data(data, &tz_atoms.device());
+    if one_pass
+        && !tz_atoms.is_require_grad()
+        && let (Some(tz), Some(at)) = (host(&tz_atoms), host(&atoms))
+    {
+        let mut w = Vec::with_capacity(rows * k * k);
+        for &t in &tz {
+            // flex's sub, abs, neg, add_scalar(1), clamp(0, 1), in that order.
+            w.extend(at.iter().map(|&a| (-(t - a).abs() + 1.0).clamp(0.0, 1.0)));
         }
+        let data = burn::tensor::TensorData::new(w, [rows, k, k]);
+        return Tensor::from_data(data, &tz_atoms.device());
     }
     split_weights(tz_atoms.unsqueeze_dim::<3>(2) - atoms.unsqueeze_dim::<3>(0))
 }

@@ -5,7 +5,7 @@
 //! SIMD summation order is flex's. What it removes is the composed form's ~10 tensor passes
 //! forward and ~25 backward per LayerNorm, each allocating its output and recording an
 //! autodiff node: at the pendulum preset the LayerNorms were about half of the update's time
-//! (BENCHMARKS.md, "The CPU levers, one by one").
+//! (BENCHMARKS.md, "Lever 4").
 //!
 //! The composed backward pass, as burn 0.22's autodiff runs it (nodes deepest first), with
 //! `c = x − μ`, `s = √(σ² + ε)`, `n = c/s`, `d` = `∂L/∂y` (masked by the ReLU when there is

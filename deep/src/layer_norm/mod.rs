@@ -4,12 +4,13 @@
 //!
 //! - [`composed`]: burn's tensor operations, on every backend (about ten tensor passes
 //!   forward and twenty-five backward per LayerNorm, each with its autodiff node);
-//! - fused (the default where it runs): one pass forward and three backward per LayerNorm
-//!   (and the ReLU after it, [`forward_relu`]), as a backend operation with its own
-//!   backward pass (`autodiff.rs`), on two backends:
-//!   - flex, the CPU backend (`flex.rs`): the composed form's arithmetic **bit for bit**
-//!     (its sums are flex's own); it makes the pendulum preset's update about 1.5× faster
-//!     (BENCHMARKS.md, "The CPU levers, one by one");
+//! - fused (the default where it runs): the LayerNorm and the ReLU after it
+//!   ([`forward_relu`]) as one backend operation with its own backward pass
+//!   (`autodiff.rs`), on two backends:
+//!   - flex, the CPU backend (`flex.rs`): two element-wise passes forward and three
+//!     backward (four with the ReLU), the composed form's arithmetic **bit for bit** (its
+//!     sums are flex's own); it makes the pendulum preset's update 1.3–1.5× faster
+//!     (BENCHMARKS.md, "Lever 4");
 //!   - CUDA, in `cuda` builds without burn's `fusion` (`cube.rs`): one CubeCL kernel
 //!     forward and one backward; it sums in another order, so it agrees with [`composed`]
 //!     to rounding, not bit for bit; it makes the GPU's update 1.3–1.7× faster

@@ -7,6 +7,11 @@
 //! autodiff node: at the pendulum preset the LayerNorms were about half of the update's time
 //! (BENCHMARKS.md, "Lever 4").
 //!
+//! Bit for bit where the LayerNorm's input feeds nothing else in the graph (in the networks
+//! it is a dense layer's output): `∂L/∂x` is registered once here, where the composed form
+//! adds its two parts to whatever else `x` receives one at a time, which with a third
+//! contribution can round differently.
+//!
 //! The composed backward pass, as burn 0.22's autodiff runs it (nodes deepest first), with
 //! `c = x − μ`, `s = √(σ² + ε)`, `n = c/s`, `d` = `∂L/∂y` (masked by the ReLU when there is
 //! one), `W` the row's width:

@@ -25,6 +25,21 @@ pub fn is_flex(device: &Device) -> bool {
     )
 }
 
+/// Whether `device` (or the device under its autodiff) is a CubeCL one (CUDA here; always
+/// false in builds without the `cuda` feature).
+pub fn is_cube(device: &Device) -> bool {
+    #[cfg(feature = "cuda")]
+    return matches!(
+        device.clone().inner().as_dispatch(),
+        burn::backend::DispatchDevice::Cube(_)
+    );
+    #[cfg(not(feature = "cuda"))]
+    {
+        let _ = device;
+        false
+    }
+}
+
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
 /// feature), `cuda` (with the `cuda` feature; GPU 0), or burn's LibTorch backend `tch`
 /// (CPU) / `tch-cuda` (GPU 0) with the `tch` feature.

@@ -66,7 +66,7 @@ pub fn run(args: &LayerNormBench) -> CliResult {
         "layer-norm {} backend {}: {members} member(s), rows {rows}, width {width}, {} reps",
         args.preset, args.backend, args.reps
     );
-    let exact = successrl_deep::layer_norm::on_flex(&device);
+    let exact = successrl_deep::backend::is_flex(&device);
     // The LayerNorm alone and with the ReLU after it (the networks' `LN → ReLU`).
     let mut within = true;
     for (relu, form) in [(false, "LN"), (true, "ReLU(LN)")] {

@@ -79,7 +79,8 @@ pub fn in_effect(device: &crate::backend::Device) -> Implementation {
 
 /// Whether `device` (or the device under its autodiff) is one the fused kernels run on.
 pub(crate) fn fused_runs_on(device: &crate::backend::Device) -> bool {
-    on_flex(device) || (CUBE_FUSED_BUILT && on_cube(device))
+    use crate::backend::{is_cube, is_flex};
+    is_flex(device) || (CUBE_FUSED_BUILT && is_cube(device))
 }
 
 static FUSED: AtomicBool = AtomicBool::new(true);
@@ -156,27 +157,6 @@ pub fn fused_applies(x: &Tensor<3>, gamma: &Tensor<3>, beta: &Tensor<3>) -> bool
         && f32(beta)
 }
 
-/// Whether `device` (or the device under its autodiff) is a CubeCL one, where the CUDA fused
-/// kernels run (in builds with [`CUBE_FUSED_BUILT`]).
-pub fn on_cube(device: &crate::backend::Device) -> bool {
-    #[cfg(feature = "cuda")]
-    return matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Cube(_)
-    );
-    #[cfg(not(feature = "cuda"))]
-    {
-        let _ = device;
-        false
-    }
-}
-
-/// Whether `device` (or the device under its autodiff) is flex, where the flex fused
-/// kernels run.
-pub fn on_flex(device: &crate::backend::Device) -> bool {
-    crate::backend::is_flex(device)
-}
-
 /// The fused LayerNorm (see the module's documentation); `x`, `γ` and `β` must be on a
 /// device it runs on (flex, or CubeCL in builds with [`CUBE_FUSED_BUILT`]) and satisfy
 /// [`fused_applies`].
@@ -219,7 +199,7 @@ mod tests {
         assert_eq!(selected(), Implementation::Fused);
         let cpu = crate::backend::Device::flex();
         assert_eq!(in_effect(&cpu), Implementation::Fused);
-        assert!(on_flex(&cpu) && !on_cube(&cpu));
+        assert!(crate::backend::is_flex(&cpu) && !crate::backend::is_cube(&cpu));
     }
 
     #[test]

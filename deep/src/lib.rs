@@ -50,6 +50,7 @@ pub mod matmul_probe;
 pub mod nets;
 pub mod noise;
 pub mod params;
+pub mod phase_marks;
 pub mod platform;
 pub mod replay;
 pub mod run;

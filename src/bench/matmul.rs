@@ -26,7 +26,9 @@ pub struct MatmulBench {
     /// Independent layers per product, as one batched product (an ensemble or population).
     #[arg(long, default_value_t = 1)]
     members: usize,
-    /// Backend: flex (CPU), ndarray, cuda, tch (LibTorch CPU), tch-cuda (LibTorch GPU).
+    /// Backend: flex (CPU), ndarray, cuda, tch (LibTorch CPU), tch-cuda (LibTorch GPU), or
+    /// cublaslt (a CUDA build: NVIDIA's cuBLASLt on CUDA device 0, replayed from a CUDA
+    /// graph; the products a dense layer could run at cuBLAS rate).
     #[arg(long, default_value = "flex")]
     backend: String,
     /// Number format of the operands: f32 or bf16 (the product of a bf16 dense layer).
@@ -80,22 +82,13 @@ pub fn run(args: &MatmulBench) -> CliResult {
         successrl_tabular::memory::product(&[args.members, rows.max(width), width, 4, 4]),
     )
     .map_err(CliError)?;
-    let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let names = ["forward X·W", "input grad dY·Wᵀ", "weight grad Xᵀ·dY"];
     let precision = match args.precision.as_str() {
         "bf16" => Precision::Bf16,
         _ => Precision::F32,
     };
-    let ours = time_products(
-        args.members,
-        rows,
-        width,
-        precision,
-        args.warmup,
-        args.reps,
-        &device,
-    )
-    .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
+    let (ours, errors) = products(args, rows, width, precision)
+        .map_err(|e| CliError::new(format!("backend {}: {e}", args.backend)))?;
     let torch = match &args.python {
         Some(py) => Some(torch(py, args, rows, width)?),
         None => None,
@@ -110,10 +103,13 @@ pub fn run(args: &MatmulBench) -> CliResult {
         .enumerate()
     {
         let tflops = 2.0 * (args.members * m * k * n) as f64 / seconds / 1e12;
-        let line = format!(
+        let mut line = format!(
             "{:<18} [{m}x{k}]·[{k}x{n}]  successrl {tflops:>8.2} TFLOP/s",
             names[i]
         );
+        if let Some(e) = errors {
+            line.push_str(&format!("  (max error {:.1e} of max |C|)", e[i]));
+        }
         match &torch {
             Some(t) => println!(
                 "{line}  pytorch {:>8.2} TFLOP/s  ratio {:.2}",
@@ -127,6 +123,43 @@ pub fn run(args: &MatmulBench) -> CliResult {
         println!("pytorch {} on {}", t.torch, args.torch_device);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Seconds per product on the asked backend, and for cuBLASLt each product's error
+/// against an f64 product on the host.
+fn products(
+    args: &MatmulBench,
+    rows: usize,
+    width: usize,
+    precision: Precision,
+) -> Result<([f64; 3], Option<[f64; 3]>), String> {
+    if args.backend == "cublaslt" {
+        #[cfg(feature = "cuda")]
+        {
+            let m = successrl_deep::matmul_probe::cublaslt::time_products(
+                args.members,
+                rows,
+                width,
+                precision,
+                args.warmup,
+                args.reps,
+            )?;
+            return Ok((m.seconds, Some(m.relative_error)));
+        }
+        #[cfg(not(feature = "cuda"))]
+        return Err("cuBLASLt needs a CUDA build (cargo build --release --features cuda)".into());
+    }
+    let device = successrl_deep::backend::device(&args.backend)?;
+    let s = time_products(
+        args.members,
+        rows,
+        width,
+        precision,
+        args.warmup,
+        args.reps,
+        &device,
+    )?;
+    Ok((s, None))
 }
 
 fn torch(

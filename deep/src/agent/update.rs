@@ -18,6 +18,7 @@ use super::population::{seed_means, total};
 use super::{Agent, NonFinite, UpdateStats};
 use crate::heads::{Head, Next, Target, combine};
 use crate::params::{GradSquares, gradient_square_sum, polyak};
+use crate::phase_marks::{self, Phase};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::optim::GradientsParams;
@@ -90,17 +91,23 @@ impl Agent {
         let means = |rows: Tensor<1>| seed_means(rows, seeds);
 
         // 1. Critic: the rule's loss on targets from the target critics.
+        let device = b.obs.device();
+        let mark = |phase| phase_marks::mark(phase, &device);
+        mark(Phase::CriticLoss);
         let (critic_loss, value, target) = self.critic_objective(&b);
         // Only non-autodiff values outlive a backward pass: a graph still held would hold
         // the parameters too, and a parameter held twice is copied, not updated in place.
         let critic_loss_value = critic_loss.clone().inner();
+        mark(Phase::CriticBackward);
         let grads = GradientsParams::from_grads(total(critic_loss).backward(), &self.online);
+        mark(Phase::CriticStep);
         let critic_squares = by_value(&mut self.online, |online| {
             self.critic_opt.step(online, &grads, clip, keep)
         });
         drop(grads);
 
         // 2. Actor: maximise the readout at a reparameterised sample minus α log π.
+        mark(Phase::ActorLoss);
         let obs_in = self.inputs(b.obs.clone(), &b.task, false);
         let sample = self
             .actor
@@ -118,13 +125,16 @@ impl Agent {
         let entropy = sample.log_prob.clone().inner().neg();
         let actor_loss = means(sample.log_prob * alpha.clone() - readout);
         let actor_loss_value = actor_loss.clone().inner();
+        mark(Phase::ActorBackward);
         let grads = GradientsParams::from_grads(total(actor_loss).backward(), &self.actor);
+        mark(Phase::ActorStep);
         let actor_squares = by_value(&mut self.actor, |actor| {
             self.actor_opt.step(actor, &grads, clip, keep)
         });
         drop(grads);
 
         // 3. Temperature: the dual step on α (H − H̄) per task.
+        mark(Phase::Temperature);
         let alpha_live = self
             .temperature
             .log_alpha
@@ -140,11 +150,13 @@ impl Agent {
         drop(grads);
 
         // 4. Polyak-averaged target critics.
+        mark(Phase::Polyak);
         let tau = self.config.tau;
         by_value(&mut self.target, |target| {
             (polyak(target, &self.online.critic, tau, keep), ())
         });
 
+        mark(Phase::Outputs);
         let mut scalars = vec![
             critic_loss_value,
             actor_loss_value,

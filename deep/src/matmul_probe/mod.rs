@@ -8,6 +8,9 @@
 //! instrument, not the library's API, hence the non-default `probes` feature, which only
 //! the CLI turns on.
 
+#[cfg(feature = "cuda")]
+pub mod cublaslt;
+
 use crate::backend::Device;
 use crate::nets::{Dense, Precision};
 use burn::tensor::{FloatDType, Tensor};

@@ -116,7 +116,7 @@ impl Adam {
             None => Tensor::cat(norm.flat, 0),
             // torch.nn.utils.clip_grad_norm_: scale by min(1, max / (‖g‖ + 1e-6)).
             Some(max) if groups == 1 => {
-                let total = squares.clone().sum().sqrt();
+                let total = fixed_order_sum(squares.clone()).sqrt();
                 Tensor::cat(norm.flat, 0) * clip_coefficient(total, max)
             }
             // Each group on its own norm: squares are `[parameter, group]`.
@@ -414,6 +414,9 @@ impl ModuleVisitor for GradNorm<'_> {
                 "{path}: the first axis must split into {k} groups"
             );
             self.squares.push(match k {
+                1 if crate::backend::is_cube(&g.device()) => {
+                    fixed_order_sum(g.clone().reshape([n]).square())
+                }
                 1 => g.clone().square().sum(),
                 _ => group_sums(g.clone().reshape([n]).square(), k),
             });
@@ -430,7 +433,20 @@ impl ModuleVisitor for GradNorm<'_> {
 pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Option<Tensor<1>> {
     let mut norm = GradNorm::new(grads, 1);
     module.visit(&mut norm);
-    (!norm.squares.is_empty()).then(|| Tensor::cat(norm.squares, 0).sum())
+    (!norm.squares.is_empty()).then(|| fixed_order_sum(Tensor::cat(norm.squares, 0)))
+}
+
+/// `Σ x` in an order fixed from run to run. burn-cubecl sums a whole tensor in one kernel
+/// whose blocks add their partial sums atomically, in whatever order they finish, so on
+/// CUDA a gradient's norm (and, where clipping engages, every parameter after the step)
+/// varies in its last bits from run to run; there the two-stage [`group_sums`] (one thread
+/// per output) gives the same bits every time (BENCHMARKS.md, "MT80's graph against the
+/// eager update"). Other backends keep their one-pass sum, whose order is already fixed.
+fn fixed_order_sum(x: Tensor<1>) -> Tensor<1> {
+    match crate::backend::is_cube(&x.device()) {
+        true => group_sums(x, 1),
+        false => x.sum(),
+    }
 }
 
 /// The sums of `k` equal consecutive blocks of `x`, in two stages: chunks (the largest

@@ -42,6 +42,32 @@ pub trait NormKernels: Backend {
         dy: FloatTensor<Self>,
         relu_output: Option<FloatTensor<Self>>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// `Σ_rows t` of `t` `[E, B, W]` as `[E, 1, W]` (the gain and offset gradients): burn's
+    /// `sum_dim`, unless the backend has a faster order of its own.
+    fn column_sum(t: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_sum_dim(t, 1)
+    }
+}
+
+/// [`NormKernels::column_sum`] in two stages: partial sums of chunks of up to 64 rows, then
+/// the sum of the partial sums. burn-cubecl without autotuning reduces an axis with one
+/// thread per output, so one pass over a 4096-row batch would run `E·W` threads of 4096
+/// serial additions (about 0.5 ms a sum at MT80's shapes on an H100, BENCHMARKS.md "Kernels
+/// per update"); two stages run `E·W·B/64` threads of 64, then `E·W` of `B/64`. The order of
+/// the additions differs from one pass (rounding only), and is fixed from run to run.
+pub fn two_stage_column_sum<B: Backend>(t: FloatTensor<B>) -> FloatTensor<B> {
+    let [e, b, w] = t.shape().dims::<3>();
+    let chunk = (1..=b.min(64))
+        .rev()
+        .find(|&c| b.is_multiple_of(c))
+        .expect("1 divides");
+    if chunk == 1 || chunk == b {
+        return B::float_sum_dim(t, 1);
+    }
+    let t = B::float_reshape(t, [e, b / chunk, chunk, w].into());
+    let partial = B::float_reshape(B::float_sum_dim(t, 2), [e, b / chunk, w].into());
+    B::float_sum_dim(partial, 1)
 }
 
 /// The fused LayerNorm as a backend operation (see the module's documentation).
@@ -80,11 +106,12 @@ impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
         let (x, gamma, stats, relu_output) = ops.state;
         let rows = x.shape().dims::<3>()[1];
         let (dx, dy_xhat, d_beta) = B::norm_backward(x, gamma, stats, dy, relu_output);
-        // The column sums over the batch are burn's, as its broadcast gradients are (which
-        // sum only where the batch axis is broadcast: with one row the gradient is as is).
+        // The column sums over the batch: burn's on flex, as its broadcast gradients are
+        // (the composed form's bits), in two stages on CubeCL ([`two_stage_column_sum`]);
+        // only where the batch axis is broadcast (with one row the gradient is as is).
         let column_sum = |t| match rows {
             1 => t,
-            _ => B::float_sum_dim(t, 1),
+            _ => B::column_sum(t),
         };
         if let Some(node) = gamma_node {
             grads.register::<B>(node.id, column_sum(dy_xhat));
@@ -129,6 +156,61 @@ impl<B: NormKernels, C: CheckpointStrategy> FusedLayerNorm for Autodiff<B, C> {
                     relu,
                 );
                 prep.finish(y)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::two_stage_column_sum;
+    use burn::backend::Flex;
+    use burn::backend::flex::FlexTensor;
+    use burn::tensor::TensorData;
+    use burn_backend::ops::FloatTensorOps;
+
+    fn column_sums(values: &[f32], [e, b, w]: [usize; 3], two_stage: bool) -> Vec<f32> {
+        let t = FlexTensor::from_data(TensorData::new(values.to_vec(), [e, b, w]));
+        let s = match two_stage {
+            true => two_stage_column_sum::<Flex>(t),
+            false => Flex::float_sum_dim(t, 1),
+        };
+        assert_eq!(
+            burn_backend::TensorMetadata::shape(&s).dims::<3>(),
+            [e, 1, w]
+        );
+        s.into_data().try_into_vec().expect("f32 values")
+    }
+
+    /// The two-stage sum is `Σ_rows` of each member's column: exact on small integers
+    /// (every order gives the same sum), within f32 rounding on values of mixed sign, at
+    /// batch sizes with a 64-row chunk (256), a smaller divisor (96: 48), none (67: prime,
+    /// one pass) and one chunk (64).
+    #[test]
+    fn two_stages_sum_the_columns() {
+        for (e, b, w) in [(2, 256, 5), (1, 96, 3), (3, 67, 2), (1, 64, 4)] {
+            let n = e * b * w;
+            let ints: Vec<f32> = (0..n).map(|i| ((i * 7919) % 13) as f32 - 6.0).collect();
+            assert_eq!(
+                column_sums(&ints, [e, b, w], true),
+                column_sums(&ints, [e, b, w], false),
+                "{e}x{b}x{w}"
+            );
+            let mixed: Vec<f32> = (0..n).map(|i| ((i as f32) * 0.37).sin() * 1e3).collect();
+            let (two, one) = (
+                column_sums(&mixed, [e, b, w], true),
+                column_sums(&mixed, [e, b, w], false),
+            );
+            let exact: Vec<f64> = (0..e * w)
+                .map(|k| {
+                    let (m, c) = (k / w, k % w);
+                    (0..b).map(|r| f64::from(mixed[(m * b + r) * w + c])).sum()
+                })
+                .collect();
+            for ((t, o), x) in two.iter().zip(&one).zip(&exact) {
+                let tol = 1e-6 * 1e3 * b as f64;
+                assert!((f64::from(*t) - x).abs() < tol, "{e}x{b}x{w}: {t} vs {x}");
+                assert!((f64::from(*o) - x).abs() < tol, "{e}x{b}x{w}: {o} vs {x}");
             }
         }
     }

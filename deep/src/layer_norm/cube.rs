@@ -3,7 +3,7 @@
 //! kernels forward and more backward, and burn 0.22 (without autotune) reduces each row with a
 //! single thread. Here one cube of [`BLOCK`] units normalises one row, with its two sums
 //! reduced in shared memory; the gain and offset gradients are column sums over the batch,
-//! which stay burn's `sum_dim`.
+//! burn's `sum_dim` in two stages (`autodiff::two_stage_column_sum`).
 //!
 //! The backward pass is the standard one for biased variance (Ba, Kiros and Hinton, 2016):
 //! with `x̂ = (x − μ)·r`, `r = 1/√(σ² + ε)` and `g = ∂L/∂y · γ`,
@@ -215,6 +215,10 @@ impl NormKernels for Cube {
 
     fn rows(t: CubeTensor) -> CubeTensor {
         untile(t)
+    }
+
+    fn column_sum(t: CubeTensor) -> CubeTensor {
+        super::autodiff::two_stage_column_sum::<Self>(t)
     }
 
     fn norm_forward(

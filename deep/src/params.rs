@@ -101,7 +101,7 @@ impl Adam {
         keep: bool,
     ) -> (M, GradSquares) {
         let groups = self.groups;
-        let mut norm = GradNorm::new(grads, groups);
+        let mut norm = GradNorm::new(grads, groups, clip.is_some());
         module.visit(&mut norm);
         if norm.flat.is_empty() {
             let none = GradSquares {
@@ -373,6 +373,9 @@ fn assign_into<const D: usize, K: Basic>(
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
     groups: usize,
+    /// The sums reach the parameters (clipping is on): sum in a fixed order
+    /// ([`fixed_order_sum`]); otherwise they are only reported.
+    fixed_order: bool,
     path: Vec<String>,
     squares: Vec<Tensor<1>>,
     paths: Vec<String>,
@@ -382,10 +385,11 @@ struct GradNorm<'a> {
 }
 
 impl<'a> GradNorm<'a> {
-    fn new(grads: &'a GradientsParams, groups: usize) -> Self {
+    fn new(grads: &'a GradientsParams, groups: usize, fixed_order: bool) -> Self {
         Self {
             grads,
             groups,
+            fixed_order,
             path: Vec::new(),
             squares: Vec::new(),
             paths: Vec::new(),
@@ -414,7 +418,7 @@ impl ModuleVisitor for GradNorm<'_> {
                 "{path}: the first axis must split into {k} groups"
             );
             self.squares.push(match k {
-                1 if crate::backend::is_cube(&g.device()) => {
+                1 if self.fixed_order && crate::backend::is_cube(&g.device()) => {
                     fixed_order_sum(g.clone().reshape([n]).square())
                 }
                 1 => g.clone().square().sum(),
@@ -431,17 +435,19 @@ impl ModuleVisitor for GradNorm<'_> {
 /// `‖g‖²` of `module`'s gradients in `grads` (one value, on the device), without a step:
 /// the same traversal as [`Adam::step`]'s norm. `None` where no parameter has a gradient.
 pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Option<Tensor<1>> {
-    let mut norm = GradNorm::new(grads, 1);
+    let mut norm = GradNorm::new(grads, 1, false);
     module.visit(&mut norm);
-    (!norm.squares.is_empty()).then(|| fixed_order_sum(Tensor::cat(norm.squares, 0)))
+    (!norm.squares.is_empty()).then(|| Tensor::cat(norm.squares, 0).sum())
 }
 
 /// `Σ x` in an order fixed from run to run. burn-cubecl sums a whole tensor in one kernel
 /// whose blocks add their partial sums atomically, in whatever order they finish, so on
-/// CUDA a gradient's norm (and, where clipping engages, every parameter after the step)
-/// varies in its last bits from run to run; there the two-stage [`group_sums`] (one thread
-/// per output) gives the same bits every time (BENCHMARKS.md, "MT80's graph against the
-/// eager update"). Other backends keep their one-pass sum, whose order is already fixed.
+/// CUDA a gradient's norm, and where clipping engages every parameter after the step,
+/// varied in its last bits from run to run (ExORL's and MT80's updates, which clip; D4RL's
+/// do not); there the two-stage [`group_sums`] (one thread per output) gives the same bits
+/// every time (BENCHMARKS.md, "Kernels per update"). It is slower than the atomic sum at
+/// D4RL's shapes, so norms that are only reported keep that one. Other backends keep their
+/// one-pass sum, whose order is already fixed.
 fn fixed_order_sum(x: Tensor<1>) -> Tensor<1> {
     match crate::backend::is_cube(&x.device()) {
         true => group_sums(x, 1),

@@ -56,10 +56,7 @@ pub trait NormKernels: Backend {
 /// serial additions (about 0.5 ms a sum at MT80's shapes on an H100, BENCHMARKS.md "Kernels
 /// per update"); two stages run `E·W·B/64` threads of 64, then `E·W` of `B/64`. The order of
 /// the additions differs from one pass (rounding only), and is fixed from run to run.
-#[cfg_attr(
-    not(all(feature = "cuda", not(feature = "fusion"))),
-    allow(dead_code)
-)]
+#[cfg_attr(not(all(feature = "cuda", not(feature = "fusion"))), allow(dead_code))]
 pub fn two_stage_column_sum<B: Backend>(t: FloatTensor<B>) -> FloatTensor<B> {
     let [e, b, w] = t.shape().dims::<3>();
     let chunk = (1..=b.min(64))

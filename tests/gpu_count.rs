@@ -1,0 +1,83 @@
+//! `benches/gpu_count.py` (the kernel count of BENCHMARKS.md) on a profile in Nsight
+//! Compute's raw CSV layout: it counts the last complete update between the phase marks,
+//! puts each kernel in its phase and kind, converts the time unit, and refuses a profile
+//! without marks.
+
+use std::path::Path;
+use std::process::Command;
+
+const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/gpu_count.py");
+
+/// A profile of `updates` updates: per phase 1–9 its marker, then (phase 2 only) a product
+/// of 4 µs and a reduction of 2 µs, and in every phase an element-wise kernel of 1 µs; the
+/// last update has one extra product in phase 1 so that "the last complete update" is
+/// told from the others. Times in microseconds (the units row says `usecond`).
+fn profile(dir: &Path, updates: usize, marks: bool) -> std::path::PathBuf {
+    let mut rows = vec![
+        r#""ID","Process ID","Kernel Name","Grid Size","gpu__time_duration.sum""#.to_string(),
+        r#""","","","","usecond""#.to_string(),
+    ];
+    let mut id = 0;
+    let mut k = |name: &str, grid: usize, t: f64| {
+        rows.push(format!(r#""{id}","1","{name}","({grid}, 1, 1)","{t}""#));
+        id += 1;
+    };
+    for u in 0..updates {
+        for phase in 1..=9 {
+            if marks {
+                k("phase_mark_kernel_f_f32_1", phase, 9.0);
+            }
+            if phase == 1 && u + 2 == updates {
+                k("matmul_entry_lhs_f32_extra", 8, 4.0);
+            }
+            if phase == 2 {
+                k("matmul_entry_lhs_f32_7", 16, 4.0);
+                k("reduce_kernel_in_f32_3", 4, 2.0);
+            }
+            k("kernel_binop_c_f32_n_4", 2, 1.0);
+        }
+    }
+    let path = dir.join("profile.csv");
+    let mut text = String::from("==PROF== Connected to process 1\n");
+    text.push_str(&rows.join("\n"));
+    std::fs::write(&path, text + "\n").unwrap();
+    path
+}
+
+fn run(path: &Path) -> (bool, String) {
+    let o = Command::new("python3")
+        .arg(SCRIPT)
+        .arg(path)
+        .arg("--markdown")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    (o.status.success(), text)
+}
+
+#[test]
+fn the_last_complete_update_is_counted_by_phase_and_kind() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, out) = run(&profile(dir.path(), 3, true));
+    assert!(ok, "{out}");
+    // The second of three updates (the last complete one) has the extra product: 9
+    // element-wise + 2 + 1 kernels, 9·1 + 4 + 2 + 4 µs; the marks are not counted.
+    assert!(
+        out.contains("kernels per update: 12; kernel time 19.0 us"),
+        "{out}"
+    );
+    assert!(out.contains("| critic loss | 2 | 5 | 1 / 4 |"), "{out}");
+    assert!(
+        out.contains("| critic backward | 3 | 7 | 1 / 4 | 1 / 2 | 1 / 1 |"),
+        "{out}"
+    );
+    assert!(out.contains("| **all** | **12** | **19** |"), "{out}");
+}
+
+#[test]
+fn a_profile_without_marks_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, out) = run(&profile(dir.path(), 3, false));
+    assert!(!ok, "{out}");
+    assert!(out.contains("SUCCESSRL_PHASE_MARKS=1"), "{out}");
+}

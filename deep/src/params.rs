@@ -418,9 +418,7 @@ impl ModuleVisitor for GradNorm<'_> {
                 "{path}: the first axis must split into {k} groups"
             );
             self.squares.push(match k {
-                1 if self.fixed_order && crate::backend::is_cube(&g.device()) => {
-                    fixed_order_sum(g.clone().reshape([n]).square())
-                }
+                1 if self.fixed_order => fixed_order_sum(g.clone().square()),
                 1 => g.clone().square().sum(),
                 _ => group_sums(g.clone().reshape([n]).square(), k),
             });
@@ -448,9 +446,12 @@ pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Op
 /// every time (BENCHMARKS.md, "Kernels per update"). It is slower than the atomic sum at
 /// D4RL's shapes, so norms that are only reported keep that one. Other backends keep their
 /// one-pass sum, whose order is already fixed.
-fn fixed_order_sum(x: Tensor<1>) -> Tensor<1> {
+fn fixed_order_sum<const D: usize>(x: Tensor<D>) -> Tensor<1> {
     match crate::backend::is_cube(&x.device()) {
-        true => group_sums(x, 1),
+        true => {
+            let n = x.dims().iter().product::<usize>();
+            group_sums(x.reshape([n]), 1)
+        }
         false => x.sum(),
     }
 }

@@ -129,6 +129,20 @@ fn man_pages(out: &std::path::Path) -> error::CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How an implementation choice is set ([`successrl_deep::implementation`]).
+type Select = fn(successrl_deep::implementation::Implementation);
+
+/// The choice its environment variable names, if it is set.
+fn choose((env, select): (&str, Select)) -> Result<(), String> {
+    if let Some(value) = std::env::var_os(env) {
+        select(successrl_deep::implementation::Implementation::parse(
+            env,
+            &value.to_string_lossy(),
+        )?);
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     // `successrl tasks | head`: end quietly when the reader goes away, as Unix tools do,
     // instead of panicking on the broken pipe (Rust ignores SIGPIPE by default).
@@ -138,16 +152,21 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
-    // Which LayerNorm the networks run (the fused CUDA kernels or the composed form),
-    // for every command: an implementation choice, not a hyper-parameter.
-    if let Some(value) = std::env::var_os(successrl_deep::layer_norm::ENV) {
-        match successrl_deep::layer_norm::Implementation::parse(&value.to_string_lossy()) {
-            Ok(choice) => successrl_deep::layer_norm::select(choice),
-            Err(message) => {
-                eprintln!("error: {message}");
-                return ExitCode::from(2);
-            }
-        }
+    // Which LayerNorm and dense products the networks run (the fused operations or burn's
+    // composed ones), for every command: implementation choices, not hyper-parameters.
+    let (norm, dense) = (
+        (
+            successrl_deep::layer_norm::ENV,
+            successrl_deep::layer_norm::select as Select,
+        ),
+        (
+            successrl_deep::dense::ENV,
+            successrl_deep::dense::select as Select,
+        ),
+    );
+    if let Err(message) = choose(norm).and_then(|()| choose(dense)) {
+        eprintln!("error: {message}");
+        return ExitCode::from(2);
     }
     let result = match cli.command {
         Command::Solve { mdp, json } => solve::run(&mdp, json),

@@ -4,7 +4,7 @@
 
 use burn::module::{Module, Param};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, FloatDType, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -80,16 +80,10 @@ impl Dense {
         }
     }
 
-    /// `[E, B, in] → [E, B, out]`.
+    /// `[E, B, in] → [E, B, out]`, by the implementation [`crate::dense::select`] set (the
+    /// cuBLASLt products on CUDA by default, burn's composed form elsewhere).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let (w, b) = (self.weight.val(), self.bias.val());
-        match self.precision {
-            Precision::F32 => x.matmul(w) + b,
-            Precision::Bf16 => {
-                let bf = FloatDType::BF16;
-                (x.cast(bf).matmul(w.cast(bf)) + b.cast(bf)).cast(FloatDType::F32)
-            }
-        }
+        crate::dense::forward(x, self.weight.val(), self.bias.val(), self.precision)
     }
 }
 

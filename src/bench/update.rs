@@ -167,11 +167,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
     let ups = super::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
-        "rule {} preset {} backend {} ({} matmuls, {} LayerNorm): batch {}, critics {}x{}, actor {}, n-step {}",
+        "rule {} preset {} backend {} ({} matmuls, {} dense layers, {} LayerNorm): batch {}, critics {}x{}, actor {}, n-step {}",
         a.rule,
         args.preset,
         args.backend,
         args.precision,
+        successrl_deep::dense::in_effect(&device).name(),
         successrl_deep::layer_norm::in_effect(&device).name(),
         a.batch_size,
         a.critics,
@@ -244,8 +245,34 @@ pub fn run(args: &UpdateBench) -> CliResult {
             s.timed(warmup, updates, repeats)?;
             s.agent.snapshot()
         };
+        // The dense layers' fused products against burn's own, both eager: the distance
+        // the implementations' rounding makes (0 where the fused products are not in effect).
+        let dense = {
+            use successrl_deep::{dense, implementation::Implementation};
+            match dense::in_effect(&device) {
+                Implementation::Composed => None,
+                Implementation::Fused => {
+                    dense::select(Implementation::Composed);
+                    let composed = (|| -> Result<_, CliError> {
+                        let mut s = Session::new(&config, &spec, &device, false, seeds)?;
+                        s.timed(warmup, updates, repeats)?;
+                        Ok(s.agent.snapshot())
+                    })();
+                    dense::select(Implementation::Fused);
+                    Some(composed?)
+                }
+            }
+        };
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
         let d = |a: &[NamedTensor], b: &[NamedTensor]| distances(a, b, &start);
+        if let Some(composed) = &dense {
+            let (max, rel) = d(composed, &eager);
+            println!(
+                "dense      after {} updates, cuBLASLt vs burn's products (both eager): max |Δθ| \
+                 {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ {rel:.3e}",
+                warmup + updates * repeats
+            );
+        }
         let ((max, rel), (cmax, crel)) = (d(&graph, &eager), d(&control, &eager));
         println!(
             "capture    after {} updates, graph vs eager: max |Δθ| {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ \

@@ -28,44 +28,20 @@ mod flex;
 pub mod probe;
 
 use burn::tensor::Tensor;
-use std::sync::atomic::{AtomicBool, Ordering};
+
+pub use crate::implementation::Implementation;
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+pub(crate) use autodiff::two_stage_column_sum;
 
 /// Whether this build has the CUDA fused kernels: `cuda` without burn's operation fusion
 /// (which wraps the CubeCL backend in another type, for which they are not implemented).
 /// The flex kernels are in every build.
 pub const CUBE_FUSED_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")));
 
-/// The environment variable the CLI reads [`Implementation`] from.
+/// The environment variable the CLI reads the [`Implementation`] from: `composed` (burn's
+/// tensor operations, [`composed`]) or `fused` (the fused operation on flex and, where
+/// [`CUBE_FUSED_BUILT`], CUDA devices; [`composed`] on the others).
 pub const ENV: &str = "SUCCESSRL_LAYER_NORM";
-
-/// How [`forward`] computes a LayerNorm ([`Implementation::Fused`] by default).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Implementation {
-    /// burn's tensor operations ([`composed`]), on every backend.
-    Composed,
-    /// The fused operation on flex and (where [`CUBE_FUSED_BUILT`]) CUDA devices;
-    /// [`composed`] on the others.
-    Fused,
-}
-
-impl Implementation {
-    /// The value of [`ENV`]: `composed` or `fused`.
-    pub fn parse(value: &str) -> Result<Self, String> {
-        match value {
-            "composed" => Ok(Self::Composed),
-            "fused" => Ok(Self::Fused),
-            other => Err(format!("{ENV}={other}: expected `composed` or `fused`")),
-        }
-    }
-
-    /// The value [`Implementation::parse`] reads.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Composed => "composed",
-            Self::Fused => "fused",
-        }
-    }
-}
 
 /// The implementation [`forward`] runs on `device` for f32 tensors: the selected one, or
 /// the composed form where the fused kernels do not run (devices other than flex and, in
@@ -83,19 +59,16 @@ pub(crate) fn fused_runs_on(device: &crate::backend::Device) -> bool {
     is_flex(device) || (CUBE_FUSED_BUILT && is_cube(device))
 }
 
-static FUSED: AtomicBool = AtomicBool::new(true);
+static CHOICE: crate::implementation::Choice = crate::implementation::Choice::fused();
 
 /// Sets the implementation [`forward`] uses from now on, in the whole process.
 pub fn select(implementation: Implementation) {
-    FUSED.store(implementation == Implementation::Fused, Ordering::Relaxed);
+    CHOICE.select(implementation)
 }
 
 /// The implementation [`select`] last set (before: fused).
 pub fn selected() -> Implementation {
-    match FUSED.load(Ordering::Relaxed) {
-        true => Implementation::Fused,
-        false => Implementation::Composed,
-    }
+    CHOICE.selected()
 }
 
 /// `(x − mean) / √(var + ε) · γ + β` over the last axis of `x` `[E, B, W]`, with `γ`, `β`
@@ -200,14 +173,5 @@ mod tests {
         let cpu = crate::backend::Device::flex();
         assert_eq!(in_effect(&cpu), Implementation::Fused);
         assert!(crate::backend::is_flex(&cpu) && !crate::backend::is_cube(&cpu));
-    }
-
-    #[test]
-    fn the_environment_value_is_checked() {
-        for choice in [Implementation::Composed, Implementation::Fused] {
-            assert_eq!(Implementation::parse(choice.name()), Ok(choice));
-        }
-        let err = Implementation::parse("fast").unwrap_err();
-        assert!(err.contains("SUCCESSRL_LAYER_NORM=fast"), "{err}");
     }
 }

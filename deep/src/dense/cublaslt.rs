@@ -349,9 +349,9 @@ fn product(
         Shape::new([e, m, n]),
         DType::F32,
     );
-    let (a, stream, _a) = resource(lhs);
-    let (b, _, _b) = resource(rhs);
-    let (d, _, _d) = resource(&out);
+    let (lhs_ptr, stream, _lhs) = resource(lhs);
+    let (rhs_ptr, _, _rhs) = resource(rhs);
+    let (out_ptr, _, _out) = resource(&out);
     let bias_ptr = bias.map(resource);
     let mut engine = ENGINE.lock().unwrap_or_else(|p| p.into_inner());
     let engine = engine.get_or_insert_with(Engine::new);
@@ -382,13 +382,13 @@ fn product(
             plan.desc,
             (&alpha) as *const f32 as *const c_void,
             (&beta) as *const f32 as *const c_void,
-            b as *const c_void,
+            rhs_ptr as *const c_void,
             plan.layouts[0],
-            a as *const c_void,
+            lhs_ptr as *const c_void,
             plan.layouts[1],
-            d as *const c_void,
+            out_ptr as *const c_void,
             plan.layouts[2],
-            d as *mut c_void,
+            out_ptr as *mut c_void,
             plan.layouts[2],
             &plan.algo,
             workspace as *mut c_void,

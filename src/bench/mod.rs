@@ -2,6 +2,7 @@
 //! share (the median of timed repetitions, a reference script's JSON line).
 
 mod bridge;
+mod dense;
 mod layer_norm;
 mod learn;
 mod matmul;
@@ -30,6 +31,9 @@ pub enum BenchCommand {
     /// One LayerNorm's forward and backward pass: the fused CUDA kernels against the
     /// composed form (largest differences, and the time of each).
     LayerNorm(layer_norm::LayerNormBench),
+    /// One dense layer's forward and backward pass: burn's products and the fused
+    /// operation (cuBLASLt on CUDA), each against f64 arithmetic (errors, time of each).
+    Dense(dense::DenseBench),
     /// Batches per second drawn from a multitask dataset, and resident memory.
     Sample(sample::SampleBench),
     /// Learning curves and training speed on MuJoCo tasks, against Stable-Baselines3's SAC.
@@ -72,6 +76,7 @@ pub fn run(cmd: &BenchCommand) -> CliResult {
         BenchCommand::Bridge(args) => bridge::run(args),
         BenchCommand::Matmul(args) => matmul::run(args),
         BenchCommand::LayerNorm(args) => layer_norm::run(args),
+        BenchCommand::Dense(args) => dense::run(args),
         BenchCommand::Sample(args) => sample::run(args),
         BenchCommand::Learn(args) => learn::run(args),
     }

@@ -20,6 +20,8 @@ mod autodiff;
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 mod cublaslt;
 mod flex;
+#[cfg(feature = "probes")]
+pub mod probe;
 
 use crate::implementation::{Choice, Implementation};
 use crate::nets::Precision;

@@ -19,9 +19,12 @@ from collections import Counter, defaultdict
 PHASES = {1: "critic loss", 2: "critic backward", 3: "critic step", 4: "actor loss",
           5: "actor backward", 6: "actor step", 7: "temperature", 8: "polyak", 9: "outputs"}
 
-# First match wins; the names are CubeCL's (burn-cubecl, cubek) and the project's.
+# First match wins; the names are CubeCL's (burn-cubecl, cubek), cuBLASLt's and the
+# project's. cuBLASLt's kernels on Hopper are `nvjet_*` and, at D4RL's small shapes, one
+# named `Kernel2` (it appears only in profiles with the cuBLASLt dense layers, one launch
+# per product).
 KINDS = [
-    ("products", re.compile(r"matmul|gemm|mma|cmma", re.I)),
+    ("products", re.compile(r"matmul|gemm|mma|cmma|nvjet|cutlass|^Kernel2$", re.I)),
     ("layer norm", re.compile(r"layer_norm|^forward_kernel|^backward_kernel", re.I)),
     ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim", re.I)),
     ("copies, layout", re.compile(r"copy|contiguous|untile|slice|cat|gather|scatter|select|"

@@ -9,6 +9,7 @@ use std::process::Command;
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/gpu_count.py");
 
 /// A profile of `updates` updates: per phase 1–9 its marker, then (phase 2 only) a product
+/// (named as cuBLASLt names its kernels)
 /// of 4 µs and a reduction of 2 µs, and in every phase an element-wise kernel of 1 µs; the
 /// last update has one extra product in phase 1 so that "the last complete update" is
 /// told from the others. Times in microseconds (the units row says `usecond`).
@@ -28,10 +29,14 @@ fn profile(dir: &Path, updates: usize, marks: bool) -> std::path::PathBuf {
                 k("phase_mark_kernel_f_f32_1", phase, 9.0);
             }
             if phase == 1 && u + 2 == updates {
-                k("matmul_entry_lhs_f32_extra", 8, 4.0);
+                k(
+                    "nvjet_sm90_tss_256x128_64x4_1x2_h_bz_coopA_bias_NNT",
+                    8,
+                    4.0,
+                );
             }
             if phase == 2 {
-                k("matmul_entry_lhs_f32_7", 16, 4.0);
+                k("Kernel2", 16, 4.0);
                 k("reduce_kernel_in_f32_3", 4, 2.0);
             }
             k("kernel_binop_c_f32_n_4", 2, 1.0);

@@ -6,19 +6,8 @@ use burn::module::{Module, Param};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
-/// Number format of the dense layers' matrix products. Appendix A.2 trains with a bf16
-/// forward pass: with `bf16`, inputs, weights and biases are rounded to bf16 for the
-/// product (tensor cores) and the result is returned in f32; parameters, LayerNorm,
-/// heads, losses and the optimiser stay f32 (mixed precision, as `torch.autocast`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    #[default]
-    F32,
-    Bf16,
-}
+pub use crate::dense::Precision;
 
 /// `E` independent dense layers `y_e = x_e W_e + b_e` as one batched product (an ensemble
 /// of critics, or one layer when `E = 1`): `W` stored `[E, in, out]`, `b` `[E, 1, out]`.

@@ -24,8 +24,20 @@ mod flex;
 pub mod probe;
 
 use crate::implementation::{Choice, Implementation};
-use crate::nets::Precision;
 use burn::tensor::{FloatDType, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Number format of the dense layers' matrix products. Appendix A.2 trains with a bf16
+/// forward pass: with `bf16`, inputs, weights and biases are rounded to bf16 for the
+/// product (tensor cores) and the result is returned in f32; parameters, LayerNorm,
+/// heads, losses and the optimiser stay f32 (mixed precision, as `torch.autocast`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    F32,
+    Bf16,
+}
 
 /// Whether this build has the cuBLASLt products: `cuda` without burn's operation fusion
 /// (which wraps the CubeCL backend in another type).

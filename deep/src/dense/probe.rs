@@ -7,8 +7,8 @@
 //! A benchmark instrument, not the library's API (the non-default `probes` feature, as
 //! [`crate::layer_norm::probe`]).
 
+use super::Precision;
 use crate::backend::Device;
-use crate::nets::Precision;
 use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -126,7 +126,7 @@ impl Element for bf16 {
 
 /// Times the three products of `members` layers of `rows × width` inputs and `width ×
 /// width` weights on CUDA device 0: `warmup` untimed graph replays, then `reps` timed
-/// ones, each replay [`PER_GRAPH`] products of one shape.
+/// ones, each replay `PER_GRAPH` (20) products of one shape.
 pub fn time_products(
     members: usize,
     rows: usize,

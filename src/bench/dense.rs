@@ -7,24 +7,13 @@
 use crate::error::{CliError, CliResult};
 use clap::Args;
 use std::process::ExitCode;
-use successrl_deep::config::Config;
 use successrl_deep::dense::probe::{DenseFn, QUANTITIES, errors};
 use successrl_deep::nets::Precision;
 
 #[derive(Args)]
 pub struct DenseBench {
-    /// Preset giving the shapes (rows = batch size, width = critic width, members = critics).
-    #[arg(long, default_value = "d4rl")]
-    preset: String,
-    /// Override the rows (batch size).
-    #[arg(long)]
-    rows: Option<usize>,
-    /// Override the width (inputs and outputs of the layer).
-    #[arg(long)]
-    width: Option<usize>,
-    /// Override the members (critics side by side).
-    #[arg(long)]
-    members: Option<usize>,
+    #[command(flatten)]
+    shape: super::LayerShape,
     /// Number format of the products: f32 (TF32 tensor cores on CUDA) or bf16.
     #[arg(long, value_enum, default_value = "f32")]
     precision: PrecisionArg,
@@ -51,14 +40,9 @@ enum PrecisionArg {
 }
 
 pub fn run(args: &DenseBench) -> CliResult {
-    let config = Config::preset(&args.preset).map_err(CliError)?;
-    let rows = args.rows.unwrap_or(config.agent.batch_size);
-    let width = args.width.unwrap_or(config.agent.critic.width);
-    let members = args.members.unwrap_or(config.agent.critics);
-    if rows == 0 || width == 0 || members == 0 || args.reps == 0 {
-        return Err(CliError::new(
-            "--rows, --width, --members and --reps must be positive",
-        ));
+    let (members, rows, width) = args.shape.resolve()?;
+    if args.reps == 0 {
+        return Err(CliError::new("--reps must be positive"));
     }
     let (precision, default_tolerance) = match args.precision {
         PrecisionArg::F32 => (Precision::F32, 2e-3),
@@ -81,7 +65,7 @@ pub fn run(args: &DenseBench) -> CliResult {
     let fused_in_effect = successrl_deep::dense::in_effect(&device).name();
     println!(
         "dense {} backend {} ({} products; {fused_in_effect} in the networks): {members} member(s), rows {rows}, {width} -> {width}, {} reps",
-        args.preset,
+        args.shape.preset,
         args.backend,
         match precision {
             Precision::F32 => "f32",

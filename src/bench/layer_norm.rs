@@ -6,23 +6,12 @@
 use crate::error::{CliError, CliResult};
 use clap::Args;
 use std::process::ExitCode;
-use successrl_deep::config::Config;
 use successrl_deep::layer_norm::probe::{Comparison, fused_against_composed};
 
 #[derive(Args)]
 pub struct LayerNormBench {
-    /// Preset giving the shapes (rows = batch size, width = critic width, members = critics).
-    #[arg(long, default_value = "d4rl")]
-    preset: String,
-    /// Override the rows (batch size).
-    #[arg(long)]
-    rows: Option<usize>,
-    /// Override the width.
-    #[arg(long)]
-    width: Option<usize>,
-    /// Override the members (critics side by side).
-    #[arg(long)]
-    members: Option<usize>,
+    #[command(flatten)]
+    shape: super::LayerShape,
     /// Backend: the fused kernels run on flex (bit for bit the composed form) and cuda.
     #[arg(long, default_value = "cuda")]
     backend: String,
@@ -40,14 +29,9 @@ pub struct LayerNormBench {
 }
 
 pub fn run(args: &LayerNormBench) -> CliResult {
-    let config = Config::preset(&args.preset).map_err(CliError)?;
-    let rows = args.rows.unwrap_or(config.agent.batch_size);
-    let width = args.width.unwrap_or(config.agent.critic.width);
-    let members = args.members.unwrap_or(config.agent.critics);
-    if rows == 0 || width == 0 || members == 0 || args.reps == 0 {
-        return Err(CliError::new(
-            "--rows, --width, --members and --reps must be positive",
-        ));
+    let (members, rows, width) = args.shape.resolve()?;
+    if args.reps == 0 {
+        return Err(CliError::new("--reps must be positive"));
     }
     if args.tolerance.is_nan() || args.tolerance <= 0.0 {
         return Err(CliError::new(format!(
@@ -64,7 +48,7 @@ pub fn run(args: &LayerNormBench) -> CliResult {
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     println!(
         "layer-norm {} backend {}: {members} member(s), rows {rows}, width {width}, {} reps",
-        args.preset, args.backend, args.reps
+        args.shape.preset, args.backend, args.reps
     );
     let exact = successrl_deep::backend::is_flex(&device);
     // The LayerNorm alone and with the ReLU after it (the networks' `LN → ReLU`).

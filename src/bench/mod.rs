@@ -12,7 +12,7 @@ mod tabular;
 mod update;
 
 use crate::error::{CliError, CliResult};
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use std::path::Path;
 use std::process::Command;
 
@@ -38,6 +38,38 @@ pub enum BenchCommand {
     Sample(sample::SampleBench),
     /// Learning curves and training speed on MuJoCo tasks, against Stable-Baselines3's SAC.
     Learn(learn::LearnBench),
+}
+
+/// One layer's shapes from a preset, each overridable: the arguments of the benches that
+/// time one layer alone (`bench layer-norm`, `bench dense`).
+#[derive(Args)]
+struct LayerShape {
+    /// Preset giving the shapes (rows = batch size, width = critic width, members = critics).
+    #[arg(long, default_value = "d4rl")]
+    preset: String,
+    /// Override the rows (batch size).
+    #[arg(long)]
+    rows: Option<usize>,
+    /// Override the width.
+    #[arg(long)]
+    width: Option<usize>,
+    /// Override the members (critics side by side).
+    #[arg(long)]
+    members: Option<usize>,
+}
+
+impl LayerShape {
+    /// `(members, rows, width)`, each positive.
+    fn resolve(&self) -> Result<(usize, usize, usize), CliError> {
+        let config = successrl_deep::config::Config::preset(&self.preset).map_err(CliError)?;
+        let rows = self.rows.unwrap_or(config.agent.batch_size);
+        let width = self.width.unwrap_or(config.agent.critic.width);
+        let members = self.members.unwrap_or(config.agent.critics);
+        if rows == 0 || width == 0 || members == 0 {
+            return Err(CliError::new("--rows, --width and --members must be positive"));
+        }
+        Ok((members, rows, width))
+    }
 }
 
 /// Runs `python script args…` (a reference script under `benches/`) and parses the one

@@ -66,7 +66,9 @@ impl LayerShape {
         let width = self.width.unwrap_or(config.agent.critic.width);
         let members = self.members.unwrap_or(config.agent.critics);
         if rows == 0 || width == 0 || members == 0 {
-            return Err(CliError::new("--rows, --width and --members must be positive"));
+            return Err(CliError::new(
+                "--rows, --width and --members must be positive",
+            ));
         }
         Ok((members, rows, width))
     }

@@ -85,6 +85,21 @@ fn cuda() -> Result<Device, String> {
     if gpus < 1 {
         return Err("backend `cuda`: the CUDA driver sees no GPU".into());
     }
+    // The dense layers' products load cuBLASLt on first use, where a missing library
+    // could only panic inside an update: check it here, once.
+    let fused = crate::dense::selected() == crate::implementation::Implementation::Fused;
+    // SAFETY: only tries to load the library; no function of it is called.
+    if crate::dense::CUBLASLT_BUILT
+        && fused
+        && !unsafe { cudarc::cublaslt::sys::is_culib_present() }
+    {
+        return Err(format!(
+            "backend `cuda`: the dense layers' products need cuBLASLt (libcublasLt.so of the \
+             CUDA toolkit: put its lib64 on LD_LIBRARY_PATH), or set {}=composed for \
+             burn-cuda's own products",
+            crate::dense::ENV
+        ));
+    }
     Ok(Device::cuda(0))
 }
 

@@ -55,13 +55,15 @@ pub fn select(implementation: Implementation) {
     CHOICE.select(implementation)
 }
 
+/// The implementation [`select`] last set (before: fused).
+pub fn selected() -> Implementation {
+    CHOICE.selected()
+}
+
 /// The implementation [`forward`] runs on `device`: the selected one where the fused
 /// operation's products are built for the device (CUDA), [`composed`] elsewhere.
 pub fn in_effect(device: &crate::backend::Device) -> Implementation {
-    match CHOICE.selected() == Implementation::Fused
-        && CUBLASLT_BUILT
-        && crate::backend::is_cube(device)
-    {
+    match selected() == Implementation::Fused && CUBLASLT_BUILT && crate::backend::is_cube(device) {
         true => Implementation::Fused,
         false => Implementation::Composed,
     }

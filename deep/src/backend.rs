@@ -16,29 +16,7 @@ pub const COMPILED: &[&str] = &[
     "tch-cuda",
 ];
 
-/// Whether `device` (or the device under its autodiff) is flex, burn's CPU backend (where
-/// the project's own CPU passes run: the fused LayerNorm, C51's projection weights).
-pub fn is_flex(device: &Device) -> bool {
-    matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Flex(_)
-    )
-}
-
-/// Whether `device` (or the device under its autodiff) is a CubeCL one (CUDA here; always
-/// false in builds without the `cuda` feature).
-pub fn is_cube(device: &Device) -> bool {
-    #[cfg(feature = "cuda")]
-    return matches!(
-        device.clone().inner().as_dispatch(),
-        burn::backend::DispatchDevice::Cube(_)
-    );
-    #[cfg(not(feature = "cuda"))]
-    {
-        let _ = device;
-        false
-    }
-}
+pub use crate::device_kind::{is_cube, is_flex};
 
 /// `flex` (burn's recommended CPU backend, the default), `ndarray` (with the `ndarray`
 /// feature), `cuda` (with the `cuda` feature; GPU 0), or burn's LibTorch backend `tch`

@@ -14,7 +14,9 @@
 //!
 //! The building blocks: [`task_set`] the tasks one agent trains on and their reward
 //! bounds; [`actor`], [`critic`], [`nets`] the networks (with [`layer_norm`], the
-//! LayerNorm composed or as fused CUDA kernels); [`params`] Adam, Polyak averaging and
+//! LayerNorm composed or as fused CUDA kernels, and [`dense`], the dense layers' products,
+//! burn's or cuBLASLt's; [`implementation`] chooses between the two forms, [`device_kind`]
+//! says where they run); [`params`] Adam, Polyak averaging and
 //! parameter snapshots; [`capture`] recording the update as a device graph (with
 //! [`constants`], the device-resident constant rows it needs); `matmul_probe` (feature
 //! `probes`) timing the layers' products alone; [`replay`] the buffers; [`dataset`] the
@@ -39,6 +41,7 @@ pub mod constants;
 pub mod critic;
 pub mod dataset;
 pub mod dense;
+pub mod device_kind;
 pub mod durable;
 pub mod env;
 pub mod export;

@@ -62,8 +62,11 @@ pub fn selected() -> Implementation {
 
 /// The implementation [`forward`] runs on `device`: the selected one where the fused
 /// operation's products are built for the device (CUDA), [`composed`] elsewhere.
-pub fn in_effect(device: &crate::backend::Device) -> Implementation {
-    match selected() == Implementation::Fused && CUBLASLT_BUILT && crate::backend::is_cube(device) {
+pub fn in_effect(device: &burn::tensor::Device) -> Implementation {
+    match selected() == Implementation::Fused
+        && CUBLASLT_BUILT
+        && crate::device_kind::is_cube(device)
+    {
         true => Implementation::Fused,
         false => Implementation::Composed,
     }
@@ -121,7 +124,7 @@ pub fn fused(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>, precision: Precision) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::Device;
+    use burn::tensor::Device;
     use burn::tensor::TensorData;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;

@@ -8,7 +8,7 @@
 //! [`crate::layer_norm::probe`]).
 
 use super::Precision;
-use crate::backend::Device;
+use burn::tensor::Device;
 use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -103,6 +103,23 @@ unsafe fn attribute<T>(
     }
 }
 
+/// Sets one attribute of the product descriptor `desc` to `value`.
+///
+/// # Safety
+/// `desc` is a live descriptor whose attribute `attr` takes a `T`.
+unsafe fn desc_attribute<T>(
+    desc: sys::cublasLtMatmulDesc_t,
+    attr: sys::cublasLtMatmulDescAttributes_t,
+    value: T,
+) {
+    unsafe {
+        attribute(
+            |v, s| lt::set_matmul_desc_attribute(desc, attr, v, s),
+            value,
+        )
+    }
+}
+
 impl Engine {
     fn new() -> Self {
         use cudarc::driver::result as driver;
@@ -175,13 +192,10 @@ unsafe fn make_plan(
     };
     let (m, k, n) = (m as u64, k as u64, n as u64);
     let desc = lt::create_matmul_desc(compute, CUDA_R_32F)?;
-    let set_desc = |attr: D| {
-        move |v: *const c_void, s: usize| unsafe { lt::set_matmul_desc_attribute(desc, attr, v, s) }
-    };
     unsafe {
         // cuBLAS's A is our B, its B our A (see the module's documentation).
-        attribute(set_desc(D::CUBLASLT_MATMUL_DESC_TRANSA), rhs_t as i32);
-        attribute(set_desc(D::CUBLASLT_MATMUL_DESC_TRANSB), lhs_t as i32);
+        desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_TRANSA, rhs_t as i32);
+        desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_TRANSB, lhs_t as i32);
     }
     // Column-major: a row-major [r, c] buffer is c × r with leading dimension c.
     let (a_rows, a_cols) = if rhs_t { (k, n) } else { (n, k) };
@@ -205,23 +219,21 @@ unsafe fn make_plan(
             }
         }
     }
-    let epilogue = match bias_epilogue && key.bias {
+    let bias_epilogue = bias_epilogue && key.bias;
+    let epilogue = match bias_epilogue {
         true => {
             unsafe {
-                attribute(set_desc(D::CUBLASLT_MATMUL_DESC_BIAS_POINTER), dummy);
-                attribute(set_desc(D::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE), CUDA_R_32F);
+                desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_POINTER, dummy);
+                desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE, CUDA_R_32F);
                 if members > 1 {
-                    attribute(
-                        set_desc(D::CUBLASLT_MATMUL_DESC_BIAS_BATCH_STRIDE),
-                        n as i64,
-                    );
+                    desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_BATCH_STRIDE, n as i64);
                 }
             }
             sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_BIAS
         }
         false => sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_DEFAULT,
     };
-    unsafe { attribute(set_desc(D::CUBLASLT_MATMUL_DESC_EPILOGUE), epilogue) };
+    unsafe { desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_EPILOGUE, epilogue) };
     let pref = lt::create_matmul_pref()?;
     let set_pref = |attr: sys::cublasLtMatmulPreferenceAttributes_t| {
         move |v: *const c_void, s: usize| unsafe { lt::set_matmul_pref_attribute(pref, attr, v, s) }
@@ -265,7 +277,7 @@ unsafe fn make_plan(
         desc,
         layouts,
         algo: heuristic.algo,
-        bias_epilogue: bias_epilogue && key.bias,
+        bias_epilogue,
     })
 }
 
@@ -361,18 +373,8 @@ fn product(
     let (alpha, beta) = (1.0f32, 0.0f32);
     unsafe {
         if let (true, Some((ptr, _, _))) = (plan.bias_epilogue, &bias_ptr) {
-            let desc = plan.desc;
-            attribute(
-                move |v, s| {
-                    lt::set_matmul_desc_attribute(
-                        desc,
-                        sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_POINTER,
-                        v,
-                        s,
-                    )
-                },
-                *ptr,
-            );
+            use sys::cublasLtMatmulDescAttributes_t as D;
+            desc_attribute(plan.desc, D::CUBLASLT_MATMUL_DESC_BIAS_POINTER, *ptr);
         }
         // SAFETY: the layouts describe the buffers (shapes and strides checked above), which
         // the held resources keep alive until the product is enqueued; stream order keeps

@@ -129,20 +129,6 @@ fn man_pages(out: &std::path::Path) -> error::CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
-/// How an implementation choice is set ([`successrl_deep::implementation`]).
-type Select = fn(successrl_deep::implementation::Implementation);
-
-/// The choice its environment variable names, if it is set.
-fn choose((env, select): (&str, Select)) -> Result<(), String> {
-    if let Some(value) = std::env::var_os(env) {
-        select(successrl_deep::implementation::Implementation::parse(
-            env,
-            &value.to_string_lossy(),
-        )?);
-    }
-    Ok(())
-}
-
 fn main() -> ExitCode {
     // `successrl tasks | head`: end quietly when the reader goes away, as Unix tools do,
     // instead of panicking on the broken pipe (Rust ignores SIGPIPE by default).
@@ -154,17 +140,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Which LayerNorm and dense products the networks run (the fused operations or burn's
     // composed ones), for every command: implementation choices, not hyper-parameters.
-    let (norm, dense) = (
-        (
-            successrl_deep::layer_norm::ENV,
-            successrl_deep::layer_norm::select as Select,
-        ),
-        (
-            successrl_deep::dense::ENV,
-            successrl_deep::dense::select as Select,
-        ),
-    );
-    if let Err(message) = choose(norm).and_then(|()| choose(dense)) {
+    let choices = [
+        &successrl_deep::layer_norm::CHOICE,
+        &successrl_deep::dense::CHOICE,
+    ];
+    if let Err(message) = choices.iter().try_for_each(|c| c.read_environment()) {
         eprintln!("error: {message}");
         return ExitCode::from(2);
     }

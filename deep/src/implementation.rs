@@ -33,27 +33,43 @@ impl Implementation {
     }
 }
 
-/// One process-wide choice, [`Implementation::Fused`] until [`Choice::select`] says
-/// otherwise.
-pub struct Choice(AtomicBool);
+/// One process-wide choice, [`Implementation::Fused`] until [`Choice::select`] or its
+/// environment variable ([`Choice::read_environment`]) says otherwise.
+pub struct Choice {
+    env: &'static str,
+    fused: AtomicBool,
+}
 
 impl Choice {
-    pub const fn fused() -> Self {
-        Self(AtomicBool::new(true))
+    /// The choice the environment variable `env` can set, fused until then.
+    pub const fn fused(env: &'static str) -> Self {
+        Self {
+            env,
+            fused: AtomicBool::new(true),
+        }
     }
 
     /// Sets the implementation from now on, in the whole process.
     pub fn select(&self, implementation: Implementation) {
-        self.0
+        self.fused
             .store(implementation == Implementation::Fused, Ordering::Relaxed);
     }
 
     /// The implementation [`Choice::select`] last set.
     pub fn selected(&self) -> Implementation {
-        match self.0.load(Ordering::Relaxed) {
+        match self.fused.load(Ordering::Relaxed) {
             true => Implementation::Fused,
             false => Implementation::Composed,
         }
+    }
+
+    /// Selects the implementation the environment variable names, if it is set; a value
+    /// [`Implementation::parse`] refuses is an error naming the variable.
+    pub fn read_environment(&self) -> Result<(), String> {
+        if let Some(value) = std::env::var_os(self.env) {
+            self.select(Implementation::parse(self.env, &value.to_string_lossy())?);
+        }
+        Ok(())
     }
 }
 
@@ -68,7 +84,7 @@ mod tests {
         }
         let err = Implementation::parse("SUCCESSRL_X", "fast").unwrap_err();
         assert!(err.contains("SUCCESSRL_X=fast"), "{err}");
-        let choice = Choice::fused();
+        let choice = Choice::fused("SUCCESSRL_X");
         assert_eq!(choice.selected(), Implementation::Fused);
         choice.select(Implementation::Composed);
         assert_eq!(choice.selected(), Implementation::Composed);

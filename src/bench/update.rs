@@ -246,7 +246,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
             s.agent.snapshot()
         };
         // The dense layers' fused products against burn's own, both eager: the distance
-        // the implementations' rounding makes (0 where the fused products are not in effect).
+        // the implementations' rounding makes (only where the fused products are in effect).
         let dense = {
             use successrl_deep::{dense, implementation::Implementation};
             match dense::in_effect(&device) {

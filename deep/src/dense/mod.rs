@@ -48,7 +48,8 @@ pub const CUBLASLT_BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusio
 /// [`CUBLASLT_BUILT`]; [`composed`] on the others).
 pub const ENV: &str = "SUCCESSRL_DENSE";
 
-static CHOICE: Choice = Choice::fused();
+/// The process's choice, set by [`select`] or by [`ENV`] (the CLI reads it at start).
+pub static CHOICE: Choice = Choice::fused(ENV);
 
 /// Sets the implementation [`forward`] uses from now on, in the whole process.
 pub fn select(implementation: Implementation) {

@@ -59,7 +59,8 @@ pub(crate) fn fused_runs_on(device: &crate::backend::Device) -> bool {
     is_flex(device) || (CUBE_FUSED_BUILT && is_cube(device))
 }
 
-static CHOICE: crate::implementation::Choice = crate::implementation::Choice::fused();
+/// The process's choice, set by [`select`] or by [`ENV`] (the CLI reads it at start).
+pub static CHOICE: crate::implementation::Choice = crate::implementation::Choice::fused(ENV);
 
 /// Sets the implementation [`forward`] uses from now on, in the whole process.
 pub fn select(implementation: Implementation) {

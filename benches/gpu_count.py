@@ -22,8 +22,9 @@ PHASES = {1: "critic loss", 2: "critic backward", 3: "critic step", 4: "actor lo
 # First match wins; the names are CubeCL's (burn-cubecl, cubek), cuBLASLt's and the
 # project's. cuBLASLt's kernels on Hopper are `nvjet_*` and, at D4RL's small shapes, one
 # named `Kernel2` (it appears only in profiles with the cuBLASLt dense layers, one launch
-# per product).
+# per product). The project's multi-tensor optimiser kernels are `successrl_multi_tensor_*`.
 KINDS = [
+    ("optimiser", re.compile(r"multi_tensor", re.I)),
     ("products", re.compile(r"matmul|gemm|mma|cmma|nvjet|cutlass|^Kernel2$", re.I)),
     ("layer norm", re.compile(r"layer_norm|^forward_kernel|^backward_kernel", re.I)),
     ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim", re.I)),

@@ -138,11 +138,13 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
-    // Which LayerNorm and dense products the networks run (the fused operations or burn's
-    // composed ones), for every command: implementation choices, not hyper-parameters.
+    // Which LayerNorm, dense products and optimiser step the agents run (the fused
+    // operations or burn's composed ones), for every command: implementation choices, not
+    // hyper-parameters.
     let choices = [
         &successrl_deep::layer_norm::CHOICE,
         &successrl_deep::dense::CHOICE,
+        &successrl_deep::multi_tensor::CHOICE,
     ];
     if let Err(message) = choices.iter().try_for_each(|c| c.read_environment()) {
         eprintln!("error: {message}");

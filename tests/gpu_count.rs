@@ -9,8 +9,9 @@ use std::process::Command;
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/gpu_count.py");
 
 /// A profile of `updates` updates: per phase 1–9 its marker, then (phase 2 only) a product
-/// (named as cuBLASLt names its kernels)
-/// of 4 µs and a reduction of 2 µs, and in every phase an element-wise kernel of 1 µs; the
+/// (named as cuBLASLt names its kernels) of 4 µs and a reduction of 2 µs, (phase 3 only)
+/// an optimiser kernel of 3 µs whose name says "sums" (the multi-tensor kernels'), and in
+/// every phase an element-wise kernel of 1 µs; the
 /// last update has one extra product in phase 1 so that "the last complete update" is
 /// told from the others. Times in microseconds (the units row says `usecond`).
 fn profile(dir: &Path, updates: usize, marks: bool) -> std::path::PathBuf {
@@ -39,6 +40,9 @@ fn profile(dir: &Path, updates: usize, marks: bool) -> std::path::PathBuf {
                 k("Kernel2", 16, 4.0);
                 k("reduce_kernel_in_f32_3", 4, 2.0);
             }
+            if phase == 3 {
+                k("successrl_multi_tensor_square_sums", 64, 3.0);
+            }
             k("kernel_binop_c_f32_n_4", 2, 1.0);
         }
     }
@@ -66,17 +70,25 @@ fn the_last_complete_update_is_counted_by_phase_and_kind() {
     let (ok, out) = run(&profile(dir.path(), 3, true));
     assert!(ok, "{out}");
     // The second of three updates (the last complete one) has the extra product: 9
-    // element-wise + 2 + 1 kernels, 9·1 + 4 + 2 + 4 µs; the marks are not counted.
+    // element-wise + 2 + 1 + 1 kernels, 9·1 + 4 + 2 + 3 + 4 µs; the marks are not counted,
+    // and the multi-tensor kernel is the optimiser's, not a reduction.
     assert!(
-        out.contains("kernels per update: 12; kernel time 19.0 us"),
+        out.contains("kernels per update: 13; kernel time 22.0 us"),
         "{out}"
     );
-    assert!(out.contains("| critic loss | 2 | 5 | 1 / 4 |"), "{out}");
     assert!(
-        out.contains("| critic backward | 3 | 7 | 1 / 4 | 1 / 2 | 1 / 1 |"),
+        out.contains("| critic loss | 2 | 5 | 0 / 0 | 1 / 4 |"),
         "{out}"
     );
-    assert!(out.contains("| **all** | **12** | **19** |"), "{out}");
+    assert!(
+        out.contains("| critic backward | 3 | 7 | 0 / 0 | 1 / 4 | 1 / 2 | 1 / 1 |"),
+        "{out}"
+    );
+    assert!(
+        out.contains("| critic step | 2 | 4 | 1 / 3 | 0 / 0 | 0 / 0 | 1 / 1 |"),
+        "{out}"
+    );
+    assert!(out.contains("| **all** | **13** | **22** |"), "{out}");
 }
 
 #[test]

@@ -52,11 +52,14 @@ pub mod lock;
 pub mod losses;
 #[cfg(feature = "probes")]
 pub mod matmul_probe;
+pub mod multi_tensor;
 pub mod nets;
 pub mod noise;
 pub mod params;
 pub mod phase_marks;
 pub mod platform;
+#[cfg(all(feature = "cuda", not(feature = "fusion")))]
+mod raw_cuda;
 pub mod replay;
 pub mod run;
 pub mod seeds;

@@ -1,6 +1,8 @@
 //! Whole-module parameter operations, all walking a module's float parameters in its
 //! (deterministic) traversal order: Adam with global-norm clipping, Polyak averaging,
-//! snapshots for checkpoints, and the non-finite check.
+//! snapshots for checkpoints, and the non-finite check. Adam and Polyak are written here
+//! as burn's composed operations (every backend); on CUDA the same arithmetic runs as
+//! multi-tensor kernels ([`crate::multi_tensor`]).
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
@@ -101,7 +103,19 @@ impl Adam {
         keep: bool,
     ) -> (M, GradSquares) {
         let groups = self.groups;
-        let mut norm = GradNorm::new(grads, groups, clip.is_some());
+        let squares = match clip.is_some() {
+            true => Squares::FixedOrder,
+            false => Squares::Reported,
+        };
+        let mut norm = GradNorm::new(grads, groups, squares);
+        if let Some(device) = first_device(&module)
+            && crate::multi_tensor::in_effect(&device)
+                == crate::implementation::Implementation::Fused
+        {
+            norm.squares_kind = Squares::Skipped;
+            module.visit(&mut norm);
+            return self.multi_tensor_step(module, grads, norm, clip);
+        }
         module.visit(&mut norm);
         if norm.flat.is_empty() {
             let none = GradSquares {
@@ -163,6 +177,58 @@ impl Adam {
             groups,
         };
         (module.map(&mut mapper), squares)
+    }
+
+    /// [`Adam::step`] by the multi-tensor kernels ([`crate::multi_tensor`]): the same
+    /// arithmetic in a few launches, parameters and moments updated in their buffers
+    /// (whatever `keep` says). `norm` has visited `module` without computing squares.
+    fn multi_tensor_step<M: Module>(
+        &mut self,
+        module: M,
+        grads: &GradientsParams,
+        norm: GradNorm,
+        clip: Option<f64>,
+    ) -> (M, GradSquares) {
+        use crate::multi_tensor as mt;
+        let groups = self.groups;
+        if norm.flat.is_empty() {
+            let none = GradSquares {
+                squares: None,
+                paths: Vec::new(),
+                groups,
+            };
+            return (module, none);
+        }
+        // Held until the step is enqueued: the kernels read their buffers.
+        let gradients: Vec<(Tensor<1>, mt::Slot)> =
+            norm.flat.into_iter().map(mt::operand).collect();
+        let (m, v) = self.take_moments(&norm.layout, &gradients[0].0);
+        let mut claim = Claim {
+            grads: Some(grads),
+            slots: Vec::new(),
+        };
+        let module = module.map(&mut claim);
+        let corrections = self
+            .corrections
+            .as_ref()
+            .expect("Adam::schedule runs before Adam::step");
+        let hyper = mt::Hyper {
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            clip,
+            groups,
+        };
+        let grad_slots: Vec<mt::Slot> = gradients.iter().map(|(_, s)| *s).collect();
+        let ([m, v], squares) = mt::adam(&claim.slots, &grad_slots, [m, v], corrections, &hyper);
+        drop(gradients);
+        self.moments = Some((m, v));
+        let squares = GradSquares {
+            squares: Some(squares),
+            paths: norm.paths,
+            groups,
+        };
+        (module, squares)
     }
 
     /// The flat moments for `layout`, taken out (so the step updates them in place): the
@@ -373,9 +439,7 @@ fn assign_into<const D: usize, K: Basic>(
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
     groups: usize,
-    /// The sums reach the parameters (clipping is on): sum in a fixed order
-    /// ([`fixed_order_sum`]); otherwise they are only reported.
-    fixed_order: bool,
+    squares_kind: Squares,
     path: Vec<String>,
     squares: Vec<Tensor<1>>,
     paths: Vec<String>,
@@ -384,12 +448,24 @@ struct GradNorm<'a> {
     index: usize,
 }
 
+/// How [`GradNorm`] sums each gradient's squares.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Squares {
+    /// The sums reach the parameters (clipping is on): in a fixed order
+    /// ([`fixed_order_sum`]).
+    FixedOrder,
+    /// Only reported: burn's one-kernel sum.
+    Reported,
+    /// Not at all (the multi-tensor kernels sum them).
+    Skipped,
+}
+
 impl<'a> GradNorm<'a> {
-    fn new(grads: &'a GradientsParams, groups: usize, fixed_order: bool) -> Self {
+    fn new(grads: &'a GradientsParams, groups: usize, squares_kind: Squares) -> Self {
         Self {
             grads,
             groups,
-            fixed_order,
+            squares_kind,
             path: Vec::new(),
             squares: Vec::new(),
             paths: Vec::new(),
@@ -417,11 +493,14 @@ impl ModuleVisitor for GradNorm<'_> {
                 0,
                 "{path}: the first axis must split into {k} groups"
             );
-            self.squares.push(match k {
-                1 if self.fixed_order => fixed_order_sum(g.clone().square()),
-                1 => g.clone().square().sum(),
-                _ => group_sums(g.clone().reshape([n]).square(), k),
-            });
+            match (self.squares_kind, k) {
+                (Squares::Skipped, _) => {}
+                (Squares::FixedOrder, 1) => self.squares.push(fixed_order_sum(g.clone().square())),
+                (_, 1) => self.squares.push(g.clone().square().sum()),
+                _ => self
+                    .squares
+                    .push(group_sums(g.clone().reshape([n]).square(), k)),
+            }
             self.paths.push(path);
             self.flat.push(g.reshape([n]));
             self.layout.push((self.index, n));
@@ -433,7 +512,7 @@ impl ModuleVisitor for GradNorm<'_> {
 /// `‖g‖²` of `module`'s gradients in `grads` (one value, on the device), without a step:
 /// the same traversal as [`Adam::step`]'s norm. `None` where no parameter has a gradient.
 pub fn gradient_square_sum<M: Module>(module: &M, grads: &GradientsParams) -> Option<Tensor<1>> {
-    let mut norm = GradNorm::new(grads, 1, false);
+    let mut norm = GradNorm::new(grads, 1, Squares::Reported);
     module.visit(&mut norm);
     (!norm.squares.is_empty()).then(|| Tensor::cat(norm.squares, 0).sum())
 }
@@ -496,11 +575,65 @@ impl ModuleMapper for AdamMapper<'_> {
     }
 }
 
+/// Claims each float parameter (with a gradient in `grads`, or every one without `grads`)
+/// for the multi-tensor kernels, which write it in place: its buffer, in traversal order.
+struct Claim<'a> {
+    grads: Option<&'a GradientsParams>,
+    slots: Vec<crate::multi_tensor::Slot>,
+}
+
+impl ModuleMapper for Claim<'_> {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let (id, tensor, mapper) = param.consume();
+        if let Some(grads) = self.grads
+            && grads.get::<D>(id).is_none()
+        {
+            return Param::from_mapped_value(id, tensor, mapper);
+        }
+        let tracked = tensor.is_require_grad();
+        let (value, slot) = crate::multi_tensor::claim(tensor.inner());
+        self.slots.push(slot);
+        let value = Tensor::from_inner(value).set_require_grad(tracked);
+        Param::from_mapped_value(id, value, mapper)
+    }
+}
+
+/// The device of `module`'s first float parameter (`None` without one).
+fn first_device<M: Module>(module: &M) -> Option<Device> {
+    struct First(Option<Device>);
+    impl ModuleVisitor for First {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if self.0.is_none() {
+                self.0 = Some(param.val().device());
+            }
+        }
+    }
+    let mut first = First(None);
+    module.visit(&mut first);
+    first.0
+}
+
 /// Polyak averaging `θ̄ ← (1 − τ) θ̄ + τ θ` (Appendix A.3: τ = 0.005), parameter by
 /// parameter in traversal order; `target` and `online` must have the same structure.
 pub fn polyak<M: Module>(target: M, online: &M, tau: f64, keep: bool) -> M {
     let mut collect = Collect::default();
     online.visit(&mut collect);
+    if let Some(first) = collect.tensors.first()
+        && crate::multi_tensor::in_effect(&first.device())
+            == crate::implementation::Implementation::Fused
+    {
+        use crate::multi_tensor as mt;
+        // Held until the averaging is enqueued: the kernel reads their buffers.
+        let online: Vec<(Tensor<1>, mt::Slot)> =
+            collect.tensors.into_iter().map(mt::operand).collect();
+        let mut claim = Claim {
+            grads: None,
+            slots: Vec::new(),
+        };
+        let target = target.map(&mut claim);
+        mt::lerp(&claim.slots, &online, tau);
+        return target;
+    }
     target.map(&mut Lerp {
         online: collect.tensors.into_iter(),
         tau,

@@ -167,13 +167,14 @@ pub fn run(args: &UpdateBench) -> CliResult {
     let ups = super::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
     println!(
-        "rule {} preset {} backend {} ({} matmuls, {} dense layers, {} LayerNorm): batch {}, critics {}x{}, actor {}, n-step {}",
+        "rule {} preset {} backend {} ({} matmuls, {} dense layers, {} LayerNorm, {} optimiser): batch {}, critics {}x{}, actor {}, n-step {}",
         a.rule,
         args.preset,
         args.backend,
         args.precision,
         successrl_deep::dense::in_effect(&device).name(),
         successrl_deep::layer_norm::in_effect(&device).name(),
+        successrl_deep::multi_tensor::in_effect(&device).name(),
         a.batch_size,
         a.critics,
         shape(a.critic),
@@ -245,24 +246,30 @@ pub fn run(args: &UpdateBench) -> CliResult {
             s.timed(warmup, updates, repeats)?;
             s.agent.snapshot()
         };
-        // The dense layers' fused products against burn's own, both eager: the distance
-        // the implementations' rounding makes (only where the fused products are in effect).
-        let dense = {
-            use successrl_deep::{dense, implementation::Implementation};
-            match dense::in_effect(&device) {
-                Implementation::Composed => None,
-                Implementation::Fused => {
-                    dense::select(Implementation::Composed);
-                    let composed = (|| -> Result<_, CliError> {
-                        let mut s = Session::new(&config, &spec, &device, false, seeds)?;
-                        s.timed(warmup, updates, repeats)?;
-                        Ok(s.agent.snapshot())
-                    })();
-                    dense::select(Implementation::Fused);
-                    Some(composed?)
-                }
+        // Each fused operation in effect against burn's composed one, both eager: the
+        // distance that implementation's rounding makes (the dense layers' products sum in
+        // another order; the optimiser's kernels round as the composed step does).
+        let composed_run = |choice: &successrl_deep::implementation::Choice, fused: bool| {
+            use successrl_deep::implementation::Implementation;
+            if !fused {
+                return Ok(None);
             }
+            choice.select(Implementation::Composed);
+            let composed = (|| -> Result<_, CliError> {
+                let mut s = Session::new(&config, &spec, &device, false, seeds)?;
+                s.timed(warmup, updates, repeats)?;
+                Ok(s.agent.snapshot())
+            })();
+            choice.select(Implementation::Fused);
+            composed.map(Some)
         };
+        let fused = successrl_deep::implementation::Implementation::Fused;
+        use successrl_deep::{dense, multi_tensor};
+        let dense = composed_run(&dense::CHOICE, dense::in_effect(&device) == fused)?;
+        let optimiser = composed_run(
+            &multi_tensor::CHOICE,
+            multi_tensor::in_effect(&device) == fused,
+        )?;
         println!("eager      {eager_ups:>10.2} updates/s  (the same updates, issued one by one)");
         let d = |a: &[NamedTensor], b: &[NamedTensor]| distances(a, b, &start);
         if let Some(composed) = &dense {
@@ -270,6 +277,14 @@ pub fn run(args: &UpdateBench) -> CliResult {
             println!(
                 "dense      after {} updates, cuBLASLt vs burn's products (both eager): max |Δθ| \
                  {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ {rel:.3e}",
+                warmup + updates * repeats
+            );
+        }
+        if let Some(composed) = &optimiser {
+            let (max, rel) = d(composed, &eager);
+            println!(
+                "optimiser  after {} updates, multi-tensor kernels vs burn's operations (both \
+                 eager): max |Δθ| {max:.3e}, ‖Δθ‖/‖θ_eager − θ₀‖ {rel:.3e}",
                 warmup + updates * repeats
             );
         }

@@ -3,11 +3,8 @@
 //! 0.22's own products reach about a seventh of cuBLAS's rate at the presets' shapes
 //! (BENCHMARKS.md, "cuBLASLt at the presets' shapes").
 //!
-//! Each call takes its buffers' device pointers and CubeCL's stream from
-//! `ComputeClient::get_resource` (the vendored cubecl-cuda's patch adds the stream and
-//! makes a recording guard the buffers' pages; deep/vendor/cubecl-cuda/PATCH.md) and
-//! enqueues the product on that stream, so it is ordered with burn's kernels and recorded
-//! with them. Nothing is allocated while recording: the workspace is allocated at the
+//! Each product is enqueued on CubeCL's own stream ([`crate::raw_cuda`]), so it is
+//! ordered with burn's kernels and recorded with them. Nothing is allocated while recording: the workspace is allocated at the
 //! first product on a stream (an eager update comes first, [`crate::capture`]), and each
 //! shape's algorithm is picked by cuBLASLt's heuristic once, at its first product (no
 //! autotuning, so the cold start stays short).
@@ -32,9 +29,6 @@ use cudarc::driver::sys::CUstream;
 use std::collections::HashMap;
 use std::ffi::c_void;
 use std::sync::Mutex;
-
-/// cubecl-cuda's server, whose resources carry the device pointer and the stream.
-type Server = <cubecl_cuda::CudaRuntime as cubecl_runtime::runtime::Runtime>::Server;
 
 /// cuBLASLt's workspace per stream: 32 MiB, cuBLAS's recommendation for Hopper.
 const WORKSPACE_BYTES: usize = 32 << 20;
@@ -122,14 +116,8 @@ unsafe fn desc_attribute<T>(
 
 impl Engine {
     fn new() -> Self {
-        use cudarc::driver::result as driver;
-        // GPU 0 (the only device `--backend cuda` opens): its primary context, which
-        // cubecl-cuda runs on, current on this thread for the workspace allocations.
-        let ctx = driver::init()
-            .and_then(|()| driver::device::get(0))
-            .and_then(|dev| unsafe { driver::primary_ctx::retain(dev) })
-            .unwrap_or_else(|e| fail("context", e));
-        unsafe { driver::ctx::set_current(ctx) }.unwrap_or_else(|e| fail("context", e));
+        // cubecl-cuda's context, current on this thread for the workspace allocations.
+        crate::raw_cuda::make_current().unwrap_or_else(|e| fail("context", e));
         let handle = lt::create_handle().unwrap_or_else(|e| fail("handle", e));
         Self {
             handle,
@@ -282,13 +270,9 @@ unsafe fn make_plan(
 }
 
 /// `t`'s device address and the stream to enqueue work on it, held while the returned
-/// resource lives.
+/// resource lives, checked for the alignment the algorithms assume.
 fn resource(t: &CubeTensor) -> (u64, CUstream, impl Sized + use<>) {
-    let r = t
-        .client
-        .get_resource::<Server>(t.handle.clone())
-        .unwrap_or_else(|e| fail("buffer", e));
-    let (ptr, stream) = (r.resource().ptr, r.resource().stream);
+    let (ptr, stream, r) = crate::raw_cuda::resource(t).unwrap_or_else(|e| fail("buffer", e));
     if !ptr.is_multiple_of(u64::from(ALIGNMENT_BYTES)) {
         fail(
             "buffer",

@@ -23,6 +23,10 @@
 #                                  kernels (SUCCESSRL_LAYER_NORM=fused, the default of cuda
 #                                  builds since 2026-12-24); -composed instead of -ln: the
 #                                  composed LayerNorm (the default of earlier builds)
+#   burn-f32-graph-burnopt, burn-bf16-graph-burnopt  the graph variants with burn's composed
+#                                  optimiser step (SUCCESSRL_OPTIMISER=composed) instead of
+#                                  the multi-tensor kernels (the default of cuda builds since
+#                                  2026-12-25)
 #   ln-check                       `successrl bench layer-norm`: one LayerNorm's forward and
 #                                  backward pass, fused against composed (differences, time)
 #   burn-f32-graph-sP, burn-bf16-graph-sP  population mode: P seeds in one agent
@@ -104,6 +108,8 @@ for preset in $presets; do
         burn-bf16-graph) peak "$name" 200 "${burn[@]}" --precision bf16 "${check[@]}" ;;
         burn-f32-graph-ln | burn-bf16-graph-ln)
           p=${v#burn-}; SUCCESSRL_LAYER_NORM=fused peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
+        burn-f32-graph-burnopt | burn-bf16-graph-burnopt)
+          p=${v#burn-}; SUCCESSRL_OPTIMISER=composed peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
         burn-f32-graph-composed | burn-bf16-graph-composed)
           p=${v#burn-}; SUCCESSRL_LAYER_NORM=composed peak "$name" 200 "${burn[@]}" --precision "${p%%-*}" "${check[@]}" ;;
         ln-check) timed "$name" 120 "$bin" bench layer-norm --preset "$preset" --backend cuda ;;

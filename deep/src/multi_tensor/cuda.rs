@@ -67,6 +67,12 @@ struct LerpTable {
     count: u32,
 }
 
+// The tables' sizes as NVRTC lays out kernels.cu's structs (their PTX parameters).
+const _: () = assert!(size_of::<SquareTable>() == 784);
+const _: () = assert!(size_of::<SegmentTable>() == 1036);
+const _: () = assert!(size_of::<AdamTable>() == 1544);
+const _: () = assert!(size_of::<LerpTable>() == 1160);
+
 struct Kernels {
     square_sums: CUfunction,
     segment_sums: CUfunction,

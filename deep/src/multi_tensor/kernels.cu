@@ -43,12 +43,14 @@ struct LerpTable {
     unsigned int count;
 };
 
-// The segment whose blocks include block b: first[s] <= b < first[s + 1].
-__device__ unsigned int segment_of(const unsigned int* first, unsigned int count, unsigned int b) {
-    unsigned int lo = 0, hi = count;
+// The segment of table t whose blocks include block b: first_block[s] <= b <
+// first_block[s + 1] (inlined, so that the table is read from the parameters in place).
+template <typename Table>
+__device__ __forceinline__ unsigned int segment_of(const Table& t, unsigned int b) {
+    unsigned int lo = 0, hi = t.count;
     while (hi - lo > 1) {
         unsigned int mid = (lo + hi) / 2;
-        if (first[mid] <= b) lo = mid; else hi = mid;
+        if (t.first_block[mid] <= b) lo = mid; else hi = mid;
     }
     return lo;
 }
@@ -68,7 +70,7 @@ __device__ float block_sum(float v) {
 // partials[first_partial + b] = the sum of squares of block b's chunk.
 extern "C" __global__ void successrl_multi_tensor_square_sums(SquareTable t, float* partials) {
     unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t.first_block, t.count, b);
+    unsigned int s = segment_of(t, b);
     unsigned int start = (b - t.first_block[s]) * CHUNK;
     unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
     const float* x = t.x[s] + start;
@@ -117,7 +119,7 @@ extern "C" __global__ void successrl_multi_tensor_adam(
     AdamTable t, float* m, float* v, const float* corrections, const float* coefficients,
     float b1, float one_minus_b1, float b2, float one_minus_b2, float eps) {
     unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t.first_block, t.count, b);
+    unsigned int s = segment_of(t, b);
     unsigned int start = (b - t.first_block[s]) * CHUNK;
     unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
     float* p = t.p[s] + start;
@@ -140,7 +142,7 @@ extern "C" __global__ void successrl_multi_tensor_adam(
 // Polyak averaging target = (1 - tau) target + tau online.
 extern "C" __global__ void successrl_multi_tensor_lerp(LerpTable t, float keep, float tau) {
     unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t.first_block, t.count, b);
+    unsigned int s = segment_of(t, b);
     unsigned int start = (b - t.first_block[s]) * CHUNK;
     unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
     float* x = t.target[s] + start;

@@ -235,12 +235,28 @@ pub fn run(args: &UpdateBench) -> CliResult {
                 (s.agent.snapshot(), n, 1)
             }
         };
-        let (start, eager_ups, eager) = {
+        let (start, eager_ups, eager, norms) = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             let start = s.agent.snapshot();
             let (_, _, rates) = s.timed(warmup, updates, repeats)?;
-            (start, super::median(rates), s.agent.snapshot())
+            (
+                start,
+                super::median(rates),
+                s.agent.snapshot(),
+                s.critic_norms,
+            )
         };
+        // Whether the clip engaged: where it does, the composed and the multi-tensor
+        // optimiser sum the norm in different orders (see the optimiser line).
+        if let Some(clip) = config.agent.grad_clip_norm {
+            let over = norms.iter().filter(|&&n| n > clip).count();
+            println!(
+                "clip       the critic's gradient norm exceeded {clip} in {over} of {} eager \
+                 updates (median {:.3})",
+                norms.len(),
+                super::median(norms.clone())
+            );
+        }
         let control = {
             let mut s = Session::new(&config, &spec, &device, false, seeds)?;
             s.timed(warmup, updates, repeats)?;
@@ -319,6 +335,8 @@ struct Session {
     agent: Agent,
     replay: Replay,
     rngs: Vec<ChaCha8Rng>,
+    /// The first seed's critic gradient norm (before clipping) of every update so far.
+    critic_norms: Vec<f64>,
 }
 
 impl Session {
@@ -339,6 +357,7 @@ impl Session {
             agent,
             replay,
             rngs,
+            critic_norms: Vec::new(),
         })
     }
 
@@ -372,9 +391,11 @@ impl Session {
                 .iter_mut()
                 .map(|rng| self.replay.sample(c.batch_size, c.n_step, rng))
                 .collect();
-            self.agent
+            let stats = self
+                .agent
                 .update_population(&batches, &mut self.rngs)
                 .map_err(CliError::new)?;
+            self.critic_norms.push(stats[0].critic_grad_norm);
         }
         Ok(())
     }

@@ -1,14 +1,13 @@
 //! The dense layer as one differentiable backend operation: [`FusedDense`] (burn's
 //! `Dispatch` routes a CubeCL tensor to the cuBLASLt products, a flex one to the flex twin,
-//! and a tracked one to the [`Autodiff`] implementation below, whose backward pass is the
-//! two products of [`DenseKernels::dense_backward`] and the bias gradient's column sum).
+//! and a tracked one to the [`Autodiff`] implementation below, whose backward pass is
+//! [`DenseKernels::dense_backward`]: two products and the bias gradient).
 
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, backend_extension};
-use burn_backend::TensorMetadata;
 
 /// The products of one dense layer `y = x·W + b` (`x` `[E, B, in]`, `W` `[E, in, out]`, `b`
 /// `[E, 1, out]`), on the concrete backend; [`FusedDense`] is their differentiable entry
@@ -23,17 +22,15 @@ pub trait DenseKernels: Backend {
         bf16: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
-    /// `(∂L/∂x = ∂L/∂y·W'ᵀ, ∂L/∂W = x'ᵀ·∂L/∂y)` in f32, each only where asked for.
+    /// `(∂L/∂x = ∂L/∂y·W'ᵀ, ∂L/∂W = x'ᵀ·∂L/∂y, ∂L/∂b = Σ_rows ∂L/∂y)` in f32 (`∂L/∂b`
+    /// `[E, 1, out]`; with one row, `∂L/∂y` itself), each only where asked for.
     fn dense_backward(
         x: FloatTensor<Self>,
         w: FloatTensor<Self>,
         dy: FloatTensor<Self>,
         bf16: bool,
-        wanted: [bool; 2],
-    ) -> [Option<FloatTensor<Self>>; 2];
-
-    /// `∂L/∂b = Σ_rows ∂L/∂y`, `[E, B, out]` → `[E, 1, out]`.
-    fn bias_gradient(dy: FloatTensor<Self>) -> FloatTensor<Self>;
+        wanted: [bool; 3],
+    ) -> [Option<FloatTensor<Self>>; 3];
 }
 
 /// The dense layer as a backend operation (see the module's documentation).
@@ -60,16 +57,11 @@ impl<B: DenseKernels> Backward<B, 3> for FusedDenseBackward {
         let [x_node, w_node, b_node] = ops.parents;
         let dy = grads.consume::<B>(&ops.node);
         let (x, w, bf16) = ops.state;
-        let rows = dy.shape().dims::<3>()[1];
-        if let Some(node) = b_node {
-            // With one row the bias is not broadcast: its gradient is `∂L/∂y` itself.
-            let db = match rows {
-                1 => dy.clone(),
-                _ => B::bias_gradient(dy.clone()),
-            };
+        let wanted = [x_node.is_some(), w_node.is_some(), b_node.is_some()];
+        let [dx, dw, db] = B::dense_backward(x, w, dy, bf16, wanted);
+        if let (Some(node), Some(db)) = (b_node, db) {
             grads.register::<B>(node.id, db);
         }
-        let [dx, dw] = B::dense_backward(x, w, dy, bf16, [x_node.is_some(), w_node.is_some()]);
         if let (Some(node), Some(dx)) = (x_node, dx) {
             grads.register::<B>(node.id, dx);
         }

@@ -52,7 +52,17 @@ struct Key {
     lhs_stride: i64,
     rhs_stride: i64,
     bf16: bool,
-    bias: bool,
+    bias: Bias,
+}
+
+/// What a product does with a bias: nothing, add it to the product (the forward pass), or
+/// write the bias gradient `∂L/∂b = Σ_rows ∂L/∂y`, the sum over the product's inner axis of
+/// its right operand (the weight gradient `xᵀ·∂L/∂y`'s `∂L/∂y`).
+#[derive(Clone, Copy, Debug, Hash, PartialEq, Eq)]
+enum Bias {
+    None,
+    Add,
+    Gradient,
 }
 
 /// A shape's cuBLASLt objects and algorithm, made once.
@@ -61,7 +71,8 @@ struct Plan {
     /// cuBLAS's `A` (our `B`), `B` (our `A`), and `C = D`.
     layouts: [sys::cublasLtMatrixLayout_t; 3],
     algo: sys::cublasLtMatmulAlgo_t,
-    /// Whether the bias is the `BIAS` epilogue (else it is added after the product).
+    /// Whether the bias is the epilogue's (`BIAS`, `BGRADA`); else it is added, or its
+    /// gradient summed, after the product.
     bias_epilogue: bool,
 }
 
@@ -139,8 +150,9 @@ impl Engine {
         self.plans.entry(key).or_insert_with(|| {
             match unsafe { make_plan(handle, key, true, dummy) } {
                 Ok(plan) => plan,
-                // Not every type and layout has a bias epilogue: the bias is added after.
-                Err(_) if key.bias => unsafe { make_plan(handle, key, false, dummy) }
+                // Not every type and layout has a bias epilogue: the bias is added (or its
+                // gradient summed) after.
+                Err(_) if key.bias != Bias::None => unsafe { make_plan(handle, key, false, dummy) }
                     .unwrap_or_else(|e| fail("algorithm", (key, e))),
                 Err(e) => fail("algorithm", (key, e)),
             }
@@ -207,20 +219,25 @@ unsafe fn make_plan(
             }
         }
     }
-    let bias_epilogue = bias_epilogue && key.bias;
-    let epilogue = match bias_epilogue {
-        true => {
-            unsafe {
-                desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_POINTER, dummy);
-                desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE, CUDA_R_32F);
-                if members > 1 {
-                    desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_BATCH_STRIDE, n as i64);
-                }
-            }
-            sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_BIAS
-        }
-        false => sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_DEFAULT,
+    use sys::cublasLtEpilogue_t as E;
+    // cuBLAS's A is our right operand: for the weight gradient `xᵀ·∂L/∂y` that is `∂L/∂y`,
+    // whose sum over the inner (batch) axis `BGRADA` writes, one entry per row of cuBLAS's
+    // result (per output), as `BIAS` reads one.
+    let epilogue = match (bias_epilogue, key.bias) {
+        (false, _) | (_, Bias::None) => E::CUBLASLT_EPILOGUE_DEFAULT,
+        (true, Bias::Add) => E::CUBLASLT_EPILOGUE_BIAS,
+        (true, Bias::Gradient) => E::CUBLASLT_EPILOGUE_BGRADA,
     };
+    let bias_epilogue = epilogue != E::CUBLASLT_EPILOGUE_DEFAULT;
+    if bias_epilogue {
+        unsafe {
+            desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_POINTER, dummy);
+            desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE, CUDA_R_32F);
+            if members > 1 {
+                desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_BIAS_BATCH_STRIDE, n as i64);
+            }
+        }
+    }
     unsafe { desc_attribute(desc, D::CUBLASLT_MATMUL_DESC_EPILOGUE, epilogue) };
     let pref = lt::create_matmul_pref()?;
     let set_pref = |attr: sys::cublasLtMatmulPreferenceAttributes_t| {
@@ -309,14 +326,24 @@ fn operand(t: CubeTensor, bf16: bool) -> CubeTensor {
     }
 }
 
-/// `op(lhs)·op(rhs) (+ bias)` per member (see [`Key`]) into a new f32 tensor.
+/// A product's bias operand: the bias to add, or the buffer `[E, 1, n]` for the bias
+/// gradient (see [`Bias`]).
+enum BiasOperand<'a> {
+    None,
+    Add(&'a CubeTensor),
+    Gradient(&'a CubeTensor),
+}
+
+/// `op(lhs)·op(rhs)` per member (see [`Key`]) into a new f32 tensor, with the bias added or
+/// its gradient written as `bias` says. Returns whether the gradient was written (the
+/// epilogue's; else the caller sums it).
 fn product(
     lhs: &CubeTensor,
     rhs: &CubeTensor,
     lhs_t: bool,
     rhs_t: bool,
-    bias: Option<&CubeTensor>,
-) -> CubeTensor {
+    bias: BiasOperand,
+) -> (CubeTensor, bool) {
     let ([e, r0, c0], [e1, r1, c1]) = (lhs.shape().dims::<3>(), rhs.shape().dims::<3>());
     let (m, k) = if lhs_t { (c0, r0) } else { (r0, c0) };
     let (k1, n) = if rhs_t { (c1, r1) } else { (r1, c1) };
@@ -337,7 +364,15 @@ fn product(
         lhs_stride: stride(lhs),
         rhs_stride: stride(rhs),
         bf16,
-        bias: bias.is_some(),
+        bias: match bias {
+            BiasOperand::None => Bias::None,
+            BiasOperand::Add(_) => Bias::Add,
+            BiasOperand::Gradient(_) => Bias::Gradient,
+        },
+    };
+    let bias_buffer = match bias {
+        BiasOperand::None => None,
+        BiasOperand::Add(b) | BiasOperand::Gradient(b) => Some(b),
     };
     let out = empty_device_contiguous_dtype(
         lhs.client.clone(),
@@ -348,7 +383,7 @@ fn product(
     let (lhs_ptr, stream, _lhs) = resource(lhs);
     let (rhs_ptr, _, _rhs) = resource(rhs);
     let (out_ptr, _, _out) = resource(&out);
-    let bias_ptr = bias.map(resource);
+    let bias_ptr = bias_buffer.map(resource);
     let mut engine = ENGINE.lock().unwrap_or_else(|p| p.into_inner());
     let engine = engine.get_or_insert_with(Engine::new);
     let workspace = engine.workspace(stream);
@@ -386,8 +421,9 @@ fn product(
     let bias_epilogue = plan.bias_epilogue;
     drop(bias_ptr);
     match (bias, bias_epilogue) {
-        (Some(b), false) => Cube::float_add(out, b.clone()),
-        _ => out,
+        (BiasOperand::Add(b), false) => (Cube::float_add(out, b.clone()), false),
+        (BiasOperand::Gradient(_), written) => (out, written),
+        _ => (out, false),
     }
 }
 
@@ -399,26 +435,49 @@ impl DenseKernels for Cube {
         bf16: bool,
     ) -> (CubeTensor, CubeTensor, CubeTensor) {
         let (x, w, b) = (operand(x, bf16), operand(w, bf16), operand(b, false));
-        let y = product(&x, &w, false, false, Some(&b));
+        let (y, _) = product(&x, &w, false, false, BiasOperand::Add(&b));
         (y, x, w)
     }
 
+    /// The bias gradient comes from the weight gradient's product (cuBLASLt's `BGRADA`
+    /// epilogue, summing the operand it reads: in bf16, `∂L/∂y` rounded to bf16 and summed
+    /// in f32) where cuBLASLt has the epilogue for the shape, else from a column sum.
     fn dense_backward(
         x: CubeTensor,
         w: CubeTensor,
         dy: CubeTensor,
         bf16: bool,
-        [want_dx, want_dw]: [bool; 2],
-    ) -> [Option<CubeTensor>; 2] {
+        [want_dx, want_dw, want_db]: [bool; 3],
+    ) -> [Option<CubeTensor>; 3] {
+        let column_sum =
+            |dy: &CubeTensor| crate::layer_norm::two_stage_column_sum::<Self>(dy.clone());
+        let rows = dy.shape().dims::<3>()[1];
+        // With one row the bias is not broadcast: its gradient is `∂L/∂y` itself.
+        let db_as_is = (want_db && rows == 1).then(|| dy.clone());
+        let dy32 = (want_db && !want_dw && rows > 1).then(|| column_sum(&dy));
+        let dy_f32 = dy.clone();
         let dy = operand(dy, bf16);
-        [
-            want_dx.then(|| product(&dy, &w, false, true, None)),
-            want_dw.then(|| product(&x, &dy, true, false, None)),
-        ]
-    }
-
-    fn bias_gradient(dy: CubeTensor) -> CubeTensor {
-        crate::layer_norm::two_stage_column_sum::<Self>(dy)
+        let dx = want_dx.then(|| product(&dy, &w, false, true, BiasOperand::None).0);
+        let mut db = db_as_is.or(dy32);
+        let dw = want_dw.then(|| match want_db && db.is_none() {
+            true => {
+                let [e, _, n] = dy.shape().dims::<3>();
+                let buffer = empty_device_contiguous_dtype(
+                    dy.client.clone(),
+                    dy.device.clone(),
+                    Shape::new([e, 1, n]),
+                    DType::F32,
+                );
+                let (dw, written) = product(&x, &dy, true, false, BiasOperand::Gradient(&buffer));
+                db = Some(match written {
+                    true => buffer,
+                    false => column_sum(&dy_f32),
+                });
+                dw
+            }
+            false => product(&x, &dy, true, false, BiasOperand::None).0,
+        });
+        [dx, dw, db]
     }
 }
 

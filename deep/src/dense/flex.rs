@@ -9,6 +9,7 @@ use super::autodiff::{DenseKernels, FusedDense};
 use burn::backend::Flex;
 use burn::backend::flex::FlexTensor;
 use burn::tensor::FloatDType;
+use burn_backend::TensorMetadata;
 use burn_backend::ops::FloatTensorOps;
 
 fn to(t: FlexTensor, dtype: FloatDType) -> FlexTensor {
@@ -45,8 +46,14 @@ impl DenseKernels for Flex {
         w: FlexTensor,
         dy: FlexTensor,
         bf16: bool,
-        [want_dx, want_dw]: [bool; 2],
-    ) -> [Option<FlexTensor>; 2] {
+        [want_dx, want_dw, want_db]: [bool; 3],
+    ) -> [Option<FlexTensor>; 3] {
+        let rows = dy.shape().dims::<3>()[1];
+        // With one row the bias is not broadcast: its gradient is `∂L/∂y` itself.
+        let db = want_db.then(|| match rows {
+            1 => dy.clone(),
+            _ => Flex::float_sum_dim(dy.clone(), 1),
+        });
         let dy = match bf16 {
             true => to(dy, FloatDType::BF16),
             false => dy,
@@ -57,11 +64,7 @@ impl DenseKernels for Flex {
         };
         let dx = want_dx.then(|| f32(Flex::float_matmul(dy.clone(), transposed(w))));
         let dw = want_dw.then(|| f32(Flex::float_matmul(transposed(x), dy)));
-        [dx, dw]
-    }
-
-    fn bias_gradient(dy: FlexTensor) -> FlexTensor {
-        Flex::float_sum_dim(dy, 1)
+        [dx, dw, db]
     }
 }
 

@@ -48,6 +48,15 @@ pub trait NormKernels: Backend {
     fn column_sum(t: FloatTensor<Self>) -> FloatTensor<Self> {
         Self::float_sum_dim(t, 1)
     }
+
+    /// [`NormKernels::column_sum`] of two tensors of one shape (the gain's and the offset's
+    /// gradients together): one pass where the backend has one.
+    fn column_sums(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        (Self::column_sum(a), Self::column_sum(b))
+    }
 }
 
 /// [`NormKernels::column_sum`] in two stages: partial sums of chunks of up to 64 rows, then
@@ -114,11 +123,20 @@ impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
             1 => t,
             _ => B::column_sum(t),
         };
-        if let Some(node) = gamma_node {
-            grads.register::<B>(node.id, column_sum(dy_xhat));
-        }
-        if let Some(node) = beta_node {
-            grads.register::<B>(node.id, column_sum(d_beta));
+        match (gamma_node, beta_node) {
+            (Some(g), Some(b)) if rows > 1 => {
+                let (d_gamma, d_beta) = B::column_sums(dy_xhat, d_beta);
+                grads.register::<B>(g.id, d_gamma);
+                grads.register::<B>(b.id, d_beta);
+            }
+            (g, b) => {
+                if let Some(node) = g {
+                    grads.register::<B>(node.id, column_sum(dy_xhat));
+                }
+                if let Some(node) = b {
+                    grads.register::<B>(node.id, column_sum(d_beta));
+                }
+            }
         }
         if let Some(node) = x_node {
             grads.register::<B>(node.id, dx);

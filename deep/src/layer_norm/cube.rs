@@ -3,7 +3,7 @@
 //! kernels forward and more backward, and burn 0.22 (without autotune) reduces each row with a
 //! single thread. Here one cube of [`BLOCK`] units normalises one row, with its two sums
 //! reduced in shared memory; the gain and offset gradients are column sums over the batch,
-//! burn's `sum_dim` in two stages (`autodiff::two_stage_column_sum`).
+//! both in one more kernel (`column_sums_kernel`, a fixed order).
 //!
 //! The backward pass is the standard one for biased variance (Ba, Kiros and Hinton, 2016):
 //! with `x̂ = (x − μ)·r`, `r = 1/√(σ² + ε)` and `g = ∂L/∂y · γ`,
@@ -187,6 +187,62 @@ fn backward_kernel<F: Float>(
     }
 }
 
+/// The column sums `Σ_rows` of `a` and `b` `[E, B, W]` into `sa`, `sb` `[E, 1, W]` in one
+/// pass: one cube of 32 × `groups` units per member and 32 columns; each unit sums every
+/// `groups`-th row of its column, then the cube adds the groups in a tree over shared
+/// memory. The order is fixed, so the sums are the same from run to run (burn's
+/// one-pass `sum_dim` runs one thread per column, its two-stage form four kernels for two
+/// sums).
+#[cube(launch)]
+#[allow(clippy::too_many_arguments)]
+fn column_sums_kernel<F: Float>(
+    a: &Tensor<F>,
+    b: &Tensor<F>,
+    sa: &mut Tensor<F>,
+    sb: &mut Tensor<F>,
+    #[comptime] groups: u32,
+    #[define(F)] _dtype: ElemType,
+) {
+    let rows = a.shape(1);
+    let width = a.shape(2);
+    let e = CUBE_POS_Y as usize;
+    let x = UNIT_POS_X as usize;
+    let g = UNIT_POS_Y as usize;
+    let col = CUBE_POS_X as usize * 32 + x;
+    let mut shared_a = Shared::new_slice((32 * groups) as usize);
+    let mut shared_b = Shared::new_slice((32 * groups) as usize);
+    let mut acc_a = F::new(0.0_f32);
+    let mut acc_b = F::new(0.0_f32);
+    if col < width {
+        let mut r = g;
+        while r < rows {
+            acc_a += a[e * a.stride(0) + r * a.stride(1) + col * a.stride(2)];
+            acc_b += b[e * b.stride(0) + r * b.stride(1) + col * b.stride(2)];
+            r += groups as usize;
+        }
+    }
+    shared_a[g * 32 + x] = acc_a;
+    shared_b[g * 32 + x] = acc_b;
+    sync_cube();
+    let mut s = (groups / 2) as usize;
+    while s > 0 {
+        if g < s {
+            let va = shared_a[(g + s) * 32 + x];
+            let vb = shared_b[(g + s) * 32 + x];
+            shared_a[g * 32 + x] += va;
+            shared_b[g * 32 + x] += vb;
+        }
+        sync_cube();
+        s /= 2;
+    }
+    if g == 0 && col < width {
+        let ia = e * sa.stride(0) + col * sa.stride(2);
+        let ib = e * sb.stride(0) + col * sb.stride(2);
+        sa[ia] = shared_a[x];
+        sb[ib] = shared_b[x];
+    }
+}
+
 /// `dy[i]`, or with `relu` zero where `y[j] ≤ 0`.
 #[cube]
 fn masked_gradient<F: Float>(
@@ -219,6 +275,30 @@ impl NormKernels for Cube {
 
     fn column_sum(t: CubeTensor) -> CubeTensor {
         super::autodiff::two_stage_column_sum::<Self>(t)
+    }
+
+    fn column_sums(a: CubeTensor, b: CubeTensor) -> (CubeTensor, CubeTensor) {
+        let (a, b) = (untile(a), untile(b));
+        let [e, rows, w] = a.shape().dims::<3>();
+        assert_eq!(b.shape().dims::<3>(), [e, rows, w], "two sums of one shape");
+        let sa = empty_like(&a, Shape::new([e, 1, w]));
+        let sb = empty_like(&a, Shape::new([e, 1, w]));
+        // More row groups for long batches (MT80's 4096 rows: 128 rows a unit).
+        let groups: u32 = if rows >= 1024 { 32 } else { 8 };
+        let dtype = dtype_to_storage_type(a.dtype);
+        let client = a.client.clone();
+        column_sums_kernel::launch(
+            &client,
+            CubeCount::Static(w.div_ceil(32) as u32, e as u32, 1),
+            CubeDim::new_2d(32, groups),
+            a.into_tensor_arg(),
+            b.into_tensor_arg(),
+            sa.clone().into_tensor_arg(),
+            sb.clone().into_tensor_arg(),
+            groups,
+            dtype,
+        );
+        (sa, sb)
     }
 
     fn norm_forward(

@@ -218,17 +218,19 @@ fn column_sums_kernel<F: Float>(
         while r < rows {
             acc_a += a[e * a.stride(0) + r * a.stride(1) + col * a.stride(2)];
             acc_b += b[e * b.stride(0) + r * b.stride(1) + col * b.stride(2)];
-            r += groups as usize;
+            r += CUBE_DIM_Y as usize;
         }
     }
     shared_a[g * 32 + x] = acc_a;
     shared_b[g * 32 + x] = acc_b;
+    // The tree over the row groups, as `block_sum` runs its own (runtime bounds, every
+    // shared value loaded into a variable before it is used).
     sync_cube();
-    let mut s = (groups / 2) as usize;
+    let mut s = CUBE_DIM_Y / 2;
     while s > 0 {
-        if g < s {
-            let va = shared_a[(g + s) * 32 + x];
-            let vb = shared_b[(g + s) * 32 + x];
+        if UNIT_POS_Y < s {
+            let va = shared_a[((UNIT_POS_Y + s) * 32 + UNIT_POS_X) as usize];
+            let vb = shared_b[((UNIT_POS_Y + s) * 32 + UNIT_POS_X) as usize];
             shared_a[g * 32 + x] += va;
             shared_b[g * 32 + x] += vb;
         }
@@ -238,8 +240,10 @@ fn column_sums_kernel<F: Float>(
     if g == 0 && col < width {
         let ia = e * sa.stride(0) + col * sa.stride(2);
         let ib = e * sb.stride(0) + col * sb.stride(2);
-        sa[ia] = shared_a[x];
-        sb[ib] = shared_b[x];
+        let va = shared_a[x];
+        let vb = shared_b[x];
+        sa[ia] = va;
+        sb[ib] = vb;
     }
 }
 

@@ -45,6 +45,10 @@ pub struct UpdateBench {
     /// Override the number of bins (HL-Gauss, C51).
     #[arg(long)]
     bins: Option<usize>,
+    /// Drop the preset's gradient clip (agent.grad_clip_norm): where a clip engages, the
+    /// composed and the multi-tensor optimiser sum its norm in different orders.
+    #[arg(long)]
+    no_grad_clip: bool,
     /// Peak dense bf16 throughput of the device in TFLOP/s, for the FLOP-limit ratio
     /// (989: H100 SXM; H200 the same).
     #[arg(long, default_value_t = 989.0)]
@@ -130,6 +134,9 @@ pub fn run(args: &UpdateBench) -> CliResult {
     }
     if let Some(k) = args.bins {
         a.bins = k;
+    }
+    if args.no_grad_clip {
+        a.grad_clip_norm = None;
     }
     // The presets' `auto` would pick by backend; the benchmark's flag says it outright.
     a.matmul_precision = match args.precision.as_str() {

@@ -103,19 +103,15 @@ impl Adam {
         keep: bool,
     ) -> (M, GradSquares) {
         let groups = self.groups;
-        let squares = match clip.is_some() {
-            true => Squares::FixedOrder,
-            false => Squares::Reported,
+        let fused = first_device(&module).is_some_and(|device| {
+            crate::multi_tensor::in_effect(&device) == crate::implementation::Implementation::Fused
+        });
+        let squares = match (fused, clip.is_some()) {
+            (true, _) => Squares::Skipped,
+            (false, true) => Squares::FixedOrder,
+            (false, false) => Squares::Reported,
         };
         let mut norm = GradNorm::new(grads, groups, squares);
-        if let Some(device) = first_device(&module)
-            && crate::multi_tensor::in_effect(&device)
-                == crate::implementation::Implementation::Fused
-        {
-            norm.squares_kind = Squares::Skipped;
-            module.visit(&mut norm);
-            return self.multi_tensor_step(module, grads, norm, clip);
-        }
         module.visit(&mut norm);
         if norm.flat.is_empty() {
             let none = GradSquares {
@@ -124,6 +120,9 @@ impl Adam {
                 groups,
             };
             return (module, none);
+        }
+        if fused {
+            return self.multi_tensor_step(module, grads, norm, clip);
         }
         let squares = Tensor::cat(norm.squares, 0);
         let grad = match clip {
@@ -181,7 +180,8 @@ impl Adam {
 
     /// [`Adam::step`] by the multi-tensor kernels ([`crate::multi_tensor`]): the same
     /// arithmetic in a few launches, parameters and moments updated in their buffers
-    /// (whatever `keep` says). `norm` has visited `module` without computing squares.
+    /// (whatever `keep` says). `norm` has visited `module` (some gradients) without
+    /// computing squares.
     fn multi_tensor_step<M: Module>(
         &mut self,
         module: M,
@@ -191,14 +191,6 @@ impl Adam {
     ) -> (M, GradSquares) {
         use crate::multi_tensor as mt;
         let groups = self.groups;
-        if norm.flat.is_empty() {
-            let none = GradSquares {
-                squares: None,
-                paths: Vec::new(),
-                groups,
-            };
-            return (module, none);
-        }
         // Held until the step is enqueued: the kernels read their buffers.
         let gradients: Vec<(Tensor<1>, mt::Slot)> =
             norm.flat.into_iter().map(mt::operand).collect();

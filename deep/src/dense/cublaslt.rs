@@ -4,14 +4,16 @@
 //! (BENCHMARKS.md, "cuBLASLt at the presets' shapes").
 //!
 //! Each product is enqueued on CubeCL's own stream ([`crate::raw_cuda`]), so it is
-//! ordered with burn's kernels and recorded with them. Nothing is allocated while recording: the workspace is allocated at the
-//! first product on a stream (an eager update comes first, [`crate::capture`]), and each
-//! shape's algorithm is picked by cuBLASLt's heuristic once, at its first product (no
-//! autotuning, so the cold start stays short).
+//! ordered with burn's kernels and recorded with them. Nothing is allocated while
+//! recording: the workspace is allocated at the first product on a stream (an eager
+//! update comes first, [`crate::capture`]), and each shape's algorithm is picked by
+//! cuBLASLt's heuristic once, at its first product (no autotuning, so the cold start
+//! stays short).
 //!
 //! Row-major `C = A·B` is the column-major `Cᵀ = Bᵀ·Aᵀ`, so each product is issued with
 //! its operands swapped (cuBLAS is column-major); the forward pass's bias is cuBLASLt's
-//! `BIAS` epilogue (a per-row vector of the column-major result: one entry per output).
+//! `BIAS` epilogue (a per-row vector of the column-major result: one entry per output),
+//! and the bias gradient its `BGRADA` epilogue of the weight-gradient product.
 //! f32 operands use TF32 tensor cores (as burn-cuda's products and PyTorch's `allow_tf32`),
 //! bf16 ones accumulate in f32 and write f32 (Appendix A.2's bf16 forward pass).
 

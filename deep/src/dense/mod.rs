@@ -7,7 +7,7 @@
 //! - fused (the default where it runs): one backend operation with its own backward pass
 //!   (`autodiff.rs`), whose products on CUDA are cuBLASLt's (`cublaslt.rs`, in `cuda`
 //!   builds without burn's `fusion`) with the bias as the forward product's epilogue and
-//!   the bias gradient a two-stage column sum. The products sum in another order than
+//!   the bias gradient the weight-gradient product's. The products sum in another order than
 //!   burn-cuda's (TF32 both), so the update agrees with [`composed`] to rounding, not bit
 //!   for bit (`bench update --capture` prints the distance after N updates); in bf16 the
 //!   product is written in f32 where [`composed`] rounds it to bf16. On flex (`flex.rs`)

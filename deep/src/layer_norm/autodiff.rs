@@ -117,8 +117,9 @@ impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
         let rows = x.shape().dims::<3>()[1];
         let (dx, dy_xhat, d_beta) = B::norm_backward(x, gamma, stats, dy, relu_output);
         // The column sums over the batch: burn's on flex, as its broadcast gradients are
-        // (the composed form's bits), in two stages on CubeCL ([`two_stage_column_sum`]);
-        // only where the batch axis is broadcast (with one row the gradient is as is).
+        // (the composed form's bits), both in one kernel on CubeCL (one of them alone in
+        // two stages, [`two_stage_column_sum`]); only where the batch axis is broadcast
+        // (with one row the gradient is as is).
         let column_sum = |t| match rows {
             1 => t,
             _ => B::column_sum(t),

@@ -55,6 +55,15 @@ __device__ __forceinline__ unsigned int segment_of(const Table& t, unsigned int 
     return lo;
 }
 
+// Block b's chunk of table t: its segment s, first element start and length n.
+template <typename Table>
+__device__ __forceinline__ void chunk_of(
+    const Table& t, unsigned int b, unsigned int& s, unsigned int& start, unsigned int& n) {
+    s = segment_of(t, b);
+    start = (b - t.first_block[s]) * CHUNK;
+    n = min((unsigned int)CHUNK, t.len[s] - start);
+}
+
 // The block's sum of each thread's v, in a fixed order (a tree over shared memory).
 __device__ float block_sum(float v) {
     __shared__ float s[THREADS];
@@ -69,10 +78,8 @@ __device__ float block_sum(float v) {
 
 // partials[first_partial + b] = the sum of squares of block b's chunk.
 extern "C" __global__ void successrl_multi_tensor_square_sums(SquareTable t, float* partials) {
-    unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t, b);
-    unsigned int start = (b - t.first_block[s]) * CHUNK;
-    unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
+    unsigned int s, start, n;
+    chunk_of(t, blockIdx.x, s, start, n);
     const float* x = t.x[s] + start;
     float acc = 0.0f;
     for (unsigned int i = threadIdx.x; i < n; i += THREADS) {
@@ -80,7 +87,7 @@ extern "C" __global__ void successrl_multi_tensor_square_sums(SquareTable t, flo
         acc = __fadd_rn(acc, __fmul_rn(v, v));
     }
     float total = block_sum(acc);
-    if (threadIdx.x == 0) partials[t.first_partial + b] = total;
+    if (threadIdx.x == 0) partials[t.first_partial + blockIdx.x] = total;
 }
 
 // squares[first_segment + s] = the sum of segment s's partials (one block per segment).
@@ -118,10 +125,8 @@ extern "C" __global__ void successrl_multi_tensor_clip(
 extern "C" __global__ void successrl_multi_tensor_adam(
     AdamTable t, float* m, float* v, const float* corrections, const float* coefficients,
     float b1, float one_minus_b1, float b2, float one_minus_b2, float eps) {
-    unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t, b);
-    unsigned int start = (b - t.first_block[s]) * CHUNK;
-    unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
+    unsigned int s, start, n;
+    chunk_of(t, blockIdx.x, s, start, n);
     float* p = t.p[s] + start;
     const float* g = t.g[s] + start;
     unsigned int moment = t.moment[s] + start;
@@ -141,10 +146,8 @@ extern "C" __global__ void successrl_multi_tensor_adam(
 
 // Polyak averaging target = (1 - tau) target + tau online.
 extern "C" __global__ void successrl_multi_tensor_lerp(LerpTable t, float keep, float tau) {
-    unsigned int b = blockIdx.x;
-    unsigned int s = segment_of(t, b);
-    unsigned int start = (b - t.first_block[s]) * CHUNK;
-    unsigned int n = min((unsigned int)CHUNK, t.len[s] - start);
+    unsigned int s, start, n;
+    chunk_of(t, blockIdx.x, s, start, n);
     float* x = t.target[s] + start;
     const float* o = t.online[s] + start;
     for (unsigned int i = threadIdx.x; i < n; i += THREADS)

@@ -4,7 +4,7 @@
 //! [`SEGMENTS`] addresses and lengths travel in each launch's parameters (a graph records
 //! parameters by value), so a launch reads no host memory when it is replayed.
 
-use super::{Hyper, Slot};
+use super::{AdamSegment, Hyper, Slot};
 use burn::backend::Cube;
 use burn::tensor::{DType, Shape};
 use burn_cubecl::kernel::into_contiguous;
@@ -297,16 +297,6 @@ pub(super) fn clip_coefficients(
         )
     };
     coefficients
-}
-
-/// One segment of an Adam step: a parameter's slice (or a group's part of it), its
-/// gradient's, its offset in the flat moments, and its group.
-pub(super) struct AdamSegment {
-    pub param: u64,
-    pub grad: u64,
-    pub moment: usize,
-    pub len: usize,
-    pub group: usize,
 }
 
 /// Adam on every segment, moments `m`, `v` and the parameters written in place.

@@ -78,6 +78,46 @@ pub(crate) struct Hyper {
     pub groups: usize,
 }
 
+/// One segment of an Adam step: a parameter's buffer (or one group's part of it), its
+/// gradient's, its offset in the flat moments, its length and its group.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(all(feature = "cuda", not(feature = "fusion"))), allow(dead_code))]
+pub(crate) struct AdamSegment {
+    pub param: u64,
+    pub grad: u64,
+    pub moment: usize,
+    pub len: usize,
+    pub group: usize,
+}
+
+/// The segments of an Adam step over `params` and their `grads` (same order and lengths)
+/// in `groups` groups: each parameter's `groups` consecutive equal parts, in traversal
+/// order, the moments laid out as the parameters are (flat, in that order). The segments'
+/// order is the squares' `[parameter, group]`.
+#[cfg_attr(not(all(feature = "cuda", not(feature = "fusion"))), allow(dead_code))]
+fn segments(params: &[Slot], grads: &[Slot], groups: usize) -> Vec<AdamSegment> {
+    assert_eq!(params.len(), grads.len(), "a gradient per parameter");
+    let mut out = Vec::with_capacity(params.len() * groups);
+    let mut offset = 0;
+    for (p, d) in params.iter().zip(grads) {
+        assert_eq!(p.len, d.len, "a gradient as long as its parameter");
+        assert_eq!(p.len % groups, 0, "every parameter splits into its groups");
+        let n = p.len / groups;
+        for group in 0..groups {
+            let at = (group * n * size_of::<f32>()) as u64;
+            out.push(AdamSegment {
+                param: p.ptr + at,
+                grad: d.ptr + at,
+                moment: offset + group * n,
+                len: n,
+                group,
+            });
+        }
+        offset += p.len;
+    }
+    out
+}
+
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
 mod with_kernels {
     use super::*;
@@ -109,29 +149,11 @@ mod with_kernels {
         corrections: &Tensor<1>,
         hyper: &Hyper,
     ) -> ([Tensor<1>; 2], Tensor<1>) {
-        assert_eq!(params.len(), grads.len(), "a gradient per parameter");
         let (m, v) = (cuda::writable(cuda::cube(m)), cuda::writable(cuda::cube(v)));
         let corrections = cuda::readable(cuda::cube(corrections.clone()));
         let (_, stream) = cuda::slot(&m);
         let g = hyper.groups;
-        let mut segments = Vec::with_capacity(params.len() * g);
-        let mut offset = 0;
-        for (p, d) in params.iter().zip(grads) {
-            assert_eq!(p.len, d.len, "a gradient as long as its parameter");
-            assert_eq!(p.len % g, 0, "every parameter splits into its groups");
-            let n = p.len / g;
-            for group in 0..g {
-                let at = (group * n * 4) as u64;
-                segments.push(cuda::AdamSegment {
-                    param: p.ptr + at,
-                    grad: d.ptr + at,
-                    moment: offset + group * n,
-                    len: n,
-                    group,
-                });
-            }
-            offset += p.len;
-        }
+        let segments = segments(params, grads, g);
         let grad_slots: Vec<Slot> = segments
             .iter()
             .map(|s| Slot {
@@ -200,3 +222,53 @@ mod without_kernels {
 
 #[cfg(not(all(feature = "cuda", not(feature = "fusion"))))]
 pub(crate) use without_kernels::{adam, claim, lerp, operand};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slot(ptr: u64, len: usize) -> Slot {
+        Slot { ptr, len }
+    }
+
+    /// Two parameters of 6 and 4 elements in two groups: each splits into two consecutive
+    /// halves (addresses 4 bytes an element apart), the moments follow the parameters'
+    /// order, and the segments come `[parameter, group]` as the squares do.
+    #[test]
+    fn segments_split_each_parameter_into_its_groups() {
+        let params = [slot(1000, 6), slot(5000, 4)];
+        let grads = [slot(2000, 6), slot(7000, 4)];
+        let got = segments(&params, &grads, 2);
+        let want = [
+            (1000, 2000, 0, 3, 0),
+            (1012, 2012, 3, 3, 1),
+            (5000, 7000, 6, 2, 0),
+            (5008, 7008, 8, 2, 1),
+        ];
+        assert_eq!(got.len(), want.len());
+        for (s, (param, grad, moment, len, group)) in got.iter().zip(want) {
+            assert_eq!(
+                *s,
+                AdamSegment {
+                    param,
+                    grad,
+                    moment,
+                    len,
+                    group
+                }
+            );
+        }
+        // One group: one segment per parameter, the whole of it.
+        let one = segments(&params, &grads, 1);
+        assert_eq!(
+            one.iter().map(|s| (s.len, s.moment)).collect::<Vec<_>>(),
+            [(6, 0), (4, 6)]
+        );
+    }
+
+    /// The CPU runs burn's composed step whatever is selected (the golden tests' bits).
+    #[test]
+    fn the_cpu_runs_the_composed_step() {
+        assert_eq!(in_effect(&Device::flex()), Implementation::Composed);
+    }
+}

@@ -22,6 +22,13 @@ done
 # A cache carried from an earlier call: the cold start it saves is part of the result.
 [ -f .gpu/cubecl-cache.tar.xz ] && [ "${WARM_CACHE:-0}" = 1 ] && tar -xJf .gpu/cubecl-cache.tar.xz
 export FA_BIN=/tmp/b/successrl-cuda-fa TCH_BIN=/tmp/b/successrl-tch
+# CubeCL refuses a kernel it cannot compile only at its first launch on the GPU, and then
+# every run of the binary fails: the fused LayerNorm and dense checks launch those kernels
+# in seconds, before the batch spends its time.
+for check in "layer-norm --preset d4rl" "dense --preset d4rl"; do
+  /tmp/b/successrl-cuda bench $check --backend cuda >/tmp/o/preflight.txt 2>&1 ||
+    { echo "#### preflight bench $check failed:"; tail -6 /tmp/o/preflight.txt | cut -c1-300; }
+done
 [ $# -gt 0 ] || { mapfile -t steps <"${STEPS:-.gpu/steps.txt}"; set -- "${steps[@]}"; }
 for step in "$@"; do
   IFS='|' read -r presets rules variants tag <<<"$step"

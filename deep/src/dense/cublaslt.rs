@@ -451,18 +451,19 @@ impl DenseKernels for Cube {
         bf16: bool,
         [want_dx, want_dw, want_db]: [bool; 3],
     ) -> [Option<CubeTensor>; 3] {
-        let column_sum =
-            |dy: &CubeTensor| crate::layer_norm::two_stage_column_sum::<Self>(dy.clone());
         let rows = dy.shape().dims::<3>()[1];
-        // With one row the bias is not broadcast: its gradient is `∂L/∂y` itself.
-        let db_as_is = (want_db && rows == 1).then(|| dy.clone());
-        let dy32 = (want_db && !want_dw && rows > 1).then(|| column_sum(&dy));
         let dy_f32 = dy.clone();
         let dy = operand(dy, bf16);
         let dx = want_dx.then(|| product(&dy, &w, false, true, BiasOperand::None).0);
-        let mut db = db_as_is.or(dy32);
-        let dw = want_dw.then(|| match want_db && db.is_none() {
-            true => {
+        // The bias gradient rides on the weight gradient's product where both are wanted
+        // and the bias is broadcast over rows.
+        let (dw, from_product) = match (want_dw, want_db && rows > 1) {
+            (false, _) => (None, None),
+            (true, false) => (
+                Some(product(&x, &dy, true, false, BiasOperand::None).0),
+                None,
+            ),
+            (true, true) => {
                 let [e, _, n] = dy.shape().dims::<3>();
                 let buffer = empty_device_contiguous_dtype(
                     dy.client.clone(),
@@ -471,14 +472,16 @@ impl DenseKernels for Cube {
                     DType::F32,
                 );
                 let (dw, written) = product(&x, &dy, true, false, BiasOperand::Gradient(&buffer));
-                db = Some(match written {
-                    true => buffer,
-                    false => column_sum(&dy_f32),
-                });
-                dw
+                (Some(dw), written.then_some(buffer))
             }
-            false => product(&x, &dy, true, false, BiasOperand::None).0,
-        });
+        };
+        let db = match (want_db, rows, from_product) {
+            (false, _, _) => None,
+            // With one row the bias is not broadcast: its gradient is `∂L/∂y` itself.
+            (true, 1, _) => Some(dy_f32),
+            (true, _, Some(db)) => Some(db),
+            (true, _, None) => Some(crate::layer_norm::two_stage_column_sum::<Self>(dy_f32)),
+        };
         [dx, dw, db]
     }
 }

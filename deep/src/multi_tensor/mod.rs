@@ -18,7 +18,7 @@
 //! - `θ̄ ← (1 − τ) θ̄ + τ θ`, bit for bit.
 //!
 //! On CUDA (builds with `cuda` and without burn's `fusion`) the fused step is the
-//! default; [`select`] (or the environment variable [`ENV`]) picks the composed one, which
+//! default; [`CHOICE`] (or the environment variable [`ENV`]) picks the composed one, which
 //! every other backend runs (the CPU's golden bits).
 
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
@@ -35,23 +35,15 @@ pub const BUILT: bool = cfg!(all(feature = "cuda", not(feature = "fusion")));
 /// [`BUILT`], on CUDA devices).
 pub const ENV: &str = "SUCCESSRL_OPTIMISER";
 
-/// The process's choice, set by [`select`] or by [`ENV`] (the CLI reads it at start).
+/// The process's choice, set by [`Choice::select`] or by [`ENV`] (the CLI reads it at
+/// start).
 pub static CHOICE: Choice = Choice::fused(ENV);
-
-/// Sets the implementation from now on, in the whole process.
-pub fn select(implementation: Implementation) {
-    CHOICE.select(implementation)
-}
-
-/// The implementation [`select`] last set (before: fused).
-pub fn selected() -> Implementation {
-    CHOICE.selected()
-}
 
 /// The implementation the optimiser runs on `device`: the selected one where the kernels
 /// are built for the device (CUDA), the composed one elsewhere.
 pub fn in_effect(device: &Device) -> Implementation {
-    match selected() == Implementation::Fused && BUILT && crate::device_kind::is_cube(device) {
+    let fused = CHOICE.selected() == Implementation::Fused;
+    match fused && BUILT && crate::device_kind::is_cube(device) {
         true => Implementation::Fused,
         false => Implementation::Composed,
     }

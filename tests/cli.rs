@@ -650,6 +650,61 @@ fn bench_update_capture_warms_up_for_the_recording_and_checks_a_short_run() {
     );
 }
 
+/// `bench update --data`: the multitask agent of a synthetic MT80 set on batches drawn
+/// from the dataset while each previous update runs (and with `--serial` after it),
+/// against the same agent on batches drawn before the timer; refused with `--python`.
+#[test]
+fn bench_update_draws_batches_from_a_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("synth");
+    let made = successrl(&[
+        "data",
+        "synth",
+        "--transitions",
+        "16000",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let bench = |extra: &[&str]| {
+        let mut args = SMALL_CAPTURED_UPDATE[..12].to_vec();
+        args.extend(["--updates", "3", "--data", data.to_str().unwrap()]);
+        args.extend(extra);
+        successrl(&args)
+    };
+    for (extra, how) in [
+        (&[][..], "while the device runs the previous update"),
+        (&["--serial"][..], "after each update's read (--serial)"),
+    ] {
+        let out = bench(extra);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8_lossy(&out.stdout);
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("sampling"))
+            .unwrap_or_else(|| panic!("no sampling line in {text}"));
+        assert!(
+            line.contains(how) && line.contains("% of the") && line.contains("synth"),
+            "{line}"
+        );
+    }
+    let refused = bench(&["--python", "python3"]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("--data with --python"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+}
+
 /// PyTorch from `.venv-sb3` (`make bench-sb3-setup`; `make test` makes it).
 const TORCH_PYTHON: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv-sb3/bin/python");
 

@@ -16,7 +16,7 @@
 //! directory. With [`RunOptions::video`], `videos/step_N.mp4`: the first episode of every
 //! n-th evaluation.
 
-use crate::agent::{Agent, resolve_rule};
+use crate::agent::{Agent, Pending, resolve_rule};
 use crate::calibration::Rollouts;
 use crate::checkpoint::RngState;
 use crate::config::Config;
@@ -323,6 +323,7 @@ fn train(
         .stop_after
         .map_or(t.total_steps, |n| (first_step + n).min(t.total_steps));
     let (mut last_eval, mut stopped_by) = (None, None);
+    let mut in_flight = InFlight(None);
     // A resume whose checkpoint came from a stop request during an evaluation runs that
     // evaluation first.
     while state.step < last_step || state.eval_pending {
@@ -331,8 +332,10 @@ fn train(
             let fail = |e: String| dir.stop(&format!("stopped at step {step}: {e}"));
             let phase = schedule.phase(step);
 
-            // 1. Act in every task's environment and store the transitions.
+            // 1. Act in every task's environment and store the transitions (with the
+            // actor of the last update, whose results are checked first).
             if phase.collects() {
+                in_flight.finish(&agent, &mut state.window, &dir)?;
                 let c = collector
                     .as_mut()
                     .expect("a collecting schedule has a collector");
@@ -341,13 +344,14 @@ fn train(
             }
 
             // 2. Sample a batch (offline, online, or both as the phase says) and update,
-            // once the replays hold the batch's online rows.
+            // once the replays hold the batch's online rows. The batch is drawn while the
+            // device still runs the last update, whose results are read only then: the
+            // same draws in the same order as one step at a time, with the host's sampling
+            // off the device's critical path.
             if sources.ready(phase) {
                 let batch = sources.batch(phase, &mut rng);
-                match agent.update(&batch, &mut rng) {
-                    Ok(stats) => state.window.add(&stats),
-                    Err(e) => return Err(fail(e.to_string())),
-                }
+                in_flight.finish(&agent, &mut state.window, &dir)?;
+                in_flight.0 = Some((step, agent.launch(&batch, &mut rng)));
             }
             state.step += 1;
             state.eval_pending =
@@ -362,6 +366,7 @@ fn train(
         // written until all of it has run.
         let mut eval = None;
         if state.eval_pending {
+            in_flight.finish(&agent, &mut state.window, &dir)?;
             let phase = schedule.phase(at - 1);
             if let Some(v) = &options.video
                 && v.records(state.evals)
@@ -413,6 +418,8 @@ fn train(
         // checkpoints here and ends the loop; `--resume` continues from this step.
         stopped_by = crate::stop_request::requested();
         if at.is_multiple_of(t.checkpoint_every) || at == last_step || stopped_by.is_some() {
+            // Never a checkpoint of an update whose checks have not run.
+            in_flight.finish(&agent, &mut state.window, &dir)?;
             // The episodes in progress: a set of one's in state.json (the single-task
             // layout), a larger set's in tasks.json.
             let episodes = match &mut collector {
@@ -436,12 +443,30 @@ fn train(
             break;
         }
     }
+    in_flight.finish(&agent, &mut state.window, &dir)?;
     sinks.finish();
     Ok(Summary {
         steps: state.step,
         last_eval,
         stopped_by,
     })
+}
+
+/// The update issued at a step whose results are not read yet ([`Agent::launch`]).
+struct InFlight(Option<(usize, Pending)>);
+
+impl InFlight {
+    /// Reads the update in flight, if any, into the metrics window; a non-finite value
+    /// stops the run, naming the update's step.
+    fn finish(&mut self, agent: &Agent, window: &mut Window, dir: &RunDir) -> Result<(), String> {
+        if let Some((step, pending)) = self.0.take() {
+            let stats = agent
+                .finish(pending)
+                .map_err(|e| dir.stop(&format!("stopped at step {step}: {e}")))?;
+            window.add(&stats[0]);
+        }
+        Ok(())
+    }
 }
 
 /// A multitask set's online rows are shared equally by its tasks (each task's replay

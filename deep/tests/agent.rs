@@ -620,6 +620,62 @@ fn capture_update_without_graph_support_changes_nothing() {
     assert!(eager == captured, "the fallback changed the update");
 }
 
+/// An update launched, the next batch drawn while it runs, then its results read
+/// (`Agent::launch` / `Agent::finish`, as the training loop issues updates) gives bit for
+/// bit the parameters and statistics of updating one step at a time: the generator's
+/// draws come in the same order. Negative control: drawing the next batch before the
+/// noise (the order the launch keeps) moves the parameters.
+#[test]
+fn launching_then_drawing_then_finishing_is_updating_step_by_step() {
+    const UPDATES: usize = 6;
+    let replay = random_replay(300, &mut ChaCha8Rng::seed_from_u64(20));
+    let spec = Pendulum::new().spec().clone();
+    let config = small_config("psplus");
+    let agent = || {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let agent = Agent::new(&config.agent, &spec, &[1], &Device::flex(), &mut rng).unwrap();
+        (agent, rng)
+    };
+    let (mut one, mut rng) = agent();
+    let stepwise: Vec<UpdateStats> = (0..UPDATES)
+        .map(|_| {
+            let batch = replay.sample(32, 1, &mut rng);
+            one.update(&batch, &mut rng).unwrap()
+        })
+        .collect();
+    let (mut two, mut rng) = agent();
+    let mut overlapped = Vec::new();
+    let mut batch = replay.sample(32, 1, &mut rng);
+    let mut in_flight = two.launch(&batch, &mut rng);
+    for k in 1..=UPDATES {
+        if k < UPDATES {
+            batch = replay.sample(32, 1, &mut rng);
+        }
+        overlapped.extend(two.finish(in_flight).unwrap());
+        if k == UPDATES {
+            break;
+        }
+        in_flight = two.launch(&batch, &mut rng);
+    }
+    assert_eq!(stepwise, overlapped);
+    assert!(
+        one.snapshot() == two.snapshot(),
+        "the overlap changed the update"
+    );
+    // The control: batches drawn ahead of the noise of the update before them.
+    let (mut three, mut rng) = agent();
+    let batches: Vec<_> = (0..UPDATES)
+        .map(|_| replay.sample(32, 1, &mut rng))
+        .collect();
+    for batch in &batches {
+        three.update(batch, &mut rng).unwrap();
+    }
+    assert!(
+        one.snapshot() != three.snapshot(),
+        "the control did not move"
+    );
+}
+
 /// bf16 matrix products (Appendix A.2's forward pass, `agent.matmul_precision = "bf16"`)
 /// compute the f32 update up to bf16 rounding: from the same initial weights with the same
 /// batches and noise, after 50 updates the bf16 parameters lie within 10% of the distance

@@ -10,13 +10,16 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use successrl_deep::agent::Agent;
+use successrl_deep::agent::{Agent, Pending};
 use successrl_deep::backend::Device;
 use successrl_deep::config::Config;
+use successrl_deep::dataset::Dataset;
 use successrl_deep::env::EnvSpec;
 use successrl_deep::nets::MlpShape;
 use successrl_deep::params::NamedTensor;
+use successrl_deep::replay::{self, Batch};
 use successrl_deep::replay::{Replay, Transition};
+use successrl_deep::task_set::TaskSet;
 use successrl_tabular::reward_range::RewardRange;
 
 #[derive(Args)]
@@ -85,6 +88,24 @@ pub struct UpdateBench {
     /// PyTorch reference repeats the same way).
     #[arg(long, default_value_t = 1)]
     repeats: usize,
+    /// Draw the batches from this dataset (`successrl data import` or `data synth`) as a
+    /// training run does (uniformly over its transitions, memory-mapped), and also time
+    /// the same agent on batches drawn before the timer: the loop's rate against the bare
+    /// update's. Its widths replace --obs-dim and --action-dim; multitask data (MT80)
+    /// trains the multitask agent of --suite's set --tasks.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Suite of a multitask --data.
+    #[arg(long, default_value = "mt80")]
+    suite: String,
+    /// Task set of a multitask --data (as `train --tasks`).
+    #[arg(long, default_value = "all")]
+    tasks: String,
+    /// Draw each batch only after the previous update's results are read (the host
+    /// idles the device while it samples), instead of while the device runs it, as the
+    /// training loop does.
+    #[arg(long)]
+    serial: bool,
     /// Also time benches/update_torch.py with this Python (PyTorch CPU reference).
     #[arg(long)]
     python: Option<PathBuf>,
@@ -119,6 +140,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
             args.peak_tflops
         )));
     }
+    if args.data.is_some() && args.python.is_some() {
+        return Err(CliError::new(
+            "--data with --python: benches/update_torch.py trains no multitask agent and \
+             reads no dataset; compare with PyTorch without --data",
+        ));
+    }
     let mut config = Config::preset(&args.preset).map_err(CliError)?;
     config.agent.rule = args.rule.parse().map_err(CliError)?;
     let a = &mut config.agent;
@@ -147,18 +174,12 @@ pub fn run(args: &UpdateBench) -> CliResult {
         a.n_step = 1;
     }
     config.validate().map_err(CliError)?;
+    let feed = Feed::of(args, &config)?;
+    let spec = &feed.spec;
     config
-        .check_memory(args.obs_dim, args.action_dim)
+        .check_memory(spec.obs_dim, spec.action_dim)
         .map_err(CliError)?;
     let a = &config.agent;
-    let spec = EnvSpec {
-        name: "synthetic".into(),
-        obs_dim: args.obs_dim,
-        action_dim: args.action_dim,
-        reward_range: RewardRange::new(-1.0, 1.0).expect("a valid range"),
-        max_episode_steps: 1000,
-        reports_success: false,
-    };
     let device = successrl_deep::backend::device(&args.backend).map_err(CliError)?;
     let seeds = args.seeds as usize;
     // Timed updates must all be replays: the eager ones before the recording, and the
@@ -169,7 +190,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
             .max(successrl_deep::capture::UPDATES_BEFORE_RECORDING + 1),
         false => args.warmup,
     };
-    let mut run = Session::new(&config, &spec, &device, args.capture, seeds)?;
+    let mut run = Session::new(&config, &feed, Source::Drawn, &device, args.capture, seeds)?;
     let (cold_s, warmup_s, rates) = run.timed(warmup, args.updates, args.repeats)?;
     let ups = super::median(rates.clone());
     let shape = |s: MlpShape| format!("{}x{}", s.width, s.depth);
@@ -214,10 +235,33 @@ pub fn run(args: &UpdateBench) -> CliResult {
             ups * seeds as f64
         );
     }
-    let outputs = successrl_deep::agent::resolve_rule(a, &spec)
+    if let Some(data) = &args.data {
+        // The same agent on batches drawn before the timer: the update without sampling.
+        let mut bare = Session::new(
+            &config,
+            &feed,
+            Source::Predrawn,
+            &device,
+            args.capture,
+            seeds,
+        )?;
+        let bare_ups = super::median(bare.timed(warmup, args.updates, args.repeats)?.2);
+        drop(bare);
+        println!(
+            "sampling   {ups:>10.2} updates/s with batches drawn from {} {} ({:.1}% of the \
+             {bare_ups:.2} on batches drawn before the timer)",
+            data.display(),
+            match args.serial {
+                true => "after each update's read (--serial)",
+                false => "while the device runs the previous update",
+            },
+            100.0 * ups / bare_ups
+        );
+    }
+    let outputs = successrl_deep::agent::resolve_rule(a, spec)
         .map_err(CliError)?
         .outputs();
-    let flops = update_flops(&config, args.obs_dim, args.action_dim, outputs) * seeds as f64;
+    let flops = update_flops(&config, spec.obs_dim, spec.action_dim, outputs) * seeds as f64;
     let limit = args.peak_tflops * 1e12 / flops;
     println!(
         "model      {:>10.2} GFLOP/update; at {} TFLOP/s the FLOP limit is {limit:.0} updates/s \
@@ -237,13 +281,13 @@ pub fn run(args: &UpdateBench) -> CliResult {
             None => (run.agent.snapshot(), args.updates, args.repeats),
             Some(n) => {
                 drop(run);
-                let mut s = Session::new(&config, &spec, &device, true, seeds)?;
+                let mut s = Session::new(&config, &feed, Source::Drawn, &device, true, seeds)?;
                 s.timed(warmup, n, 1)?;
                 (s.agent.snapshot(), n, 1)
             }
         };
         let (start, eager_ups, eager, norms) = {
-            let mut s = Session::new(&config, &spec, &device, false, seeds)?;
+            let mut s = Session::new(&config, &feed, Source::Drawn, &device, false, seeds)?;
             let start = s.agent.snapshot();
             let (_, _, rates) = s.timed(warmup, updates, repeats)?;
             (
@@ -265,7 +309,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
             );
         }
         let control = {
-            let mut s = Session::new(&config, &spec, &device, false, seeds)?;
+            let mut s = Session::new(&config, &feed, Source::Drawn, &device, false, seeds)?;
             s.timed(warmup, updates, repeats)?;
             s.agent.snapshot()
         };
@@ -279,7 +323,7 @@ pub fn run(args: &UpdateBench) -> CliResult {
             }
             choice.select(Implementation::Composed);
             let composed = (|| -> Result<_, CliError> {
-                let mut s = Session::new(&config, &spec, &device, false, seeds)?;
+                let mut s = Session::new(&config, &feed, Source::Drawn, &device, false, seeds)?;
                 s.timed(warmup, updates, repeats)?;
                 Ok(s.agent.snapshot())
             })();
@@ -336,20 +380,87 @@ pub fn run(args: &UpdateBench) -> CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
-/// An agent (or a population) on synthetic data with the generators (one per seed) that
-/// drive its batches and noise.
-struct Session {
+/// What a session's agent is and where its batches come from: synthetic transitions of
+/// --obs-dim and --action-dim, or --data.
+struct Feed {
+    spec: EnvSpec,
+    /// Each task's action width (one task unless --data is multitask).
+    action_dims: Vec<usize>,
+    data: Option<Dataset>,
+    serial: bool,
+}
+
+impl Feed {
+    fn of(args: &UpdateBench, config: &Config) -> Result<Self, CliError> {
+        let synthetic = |obs_dim, action_dim| EnvSpec {
+            name: "synthetic".into(),
+            obs_dim,
+            action_dim,
+            reward_range: RewardRange::new(-1.0, 1.0).expect("a valid range"),
+            max_episode_steps: 1000,
+            reports_success: false,
+        };
+        let Some(path) = &args.data else {
+            return Ok(Self {
+                spec: synthetic(args.obs_dim, args.action_dim),
+                action_dims: vec![args.action_dim],
+                data: None,
+                serial: args.serial,
+            });
+        };
+        let data = Dataset::open(path).map_err(CliError)?;
+        let (spec, action_dims, data) = match data.meta.tasks > 1 {
+            true => {
+                let set = TaskSet::parse(&args.suite, &args.tasks).map_err(CliError)?;
+                let a = &config.agent;
+                let spec = set
+                    .posed_spec(a, TaskSet::bounds(a.task_bounds, a.rule))
+                    .map_err(CliError)?;
+                let data = set
+                    .select(data)
+                    .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+                (spec, set.action_dims(), data)
+            }
+            false => {
+                let (o, a) = (data.meta.obs_dim, data.meta.action_dim);
+                (synthetic(o, a), vec![a], data)
+            }
+        };
+        Ok(Self {
+            spec,
+            action_dims,
+            data: Some(data),
+            serial: args.serial,
+        })
+    }
+}
+
+/// Which batches a session's updates get.
+#[derive(Clone, Copy, PartialEq)]
+enum Source {
+    /// Drawn before each update (from --data, or the synthetic transitions).
+    Drawn,
+    /// From --data, drawn before the timer and taken in turn: no sampling in the updates.
+    Predrawn,
+}
+
+/// An agent (or a population) with the generators (one per seed) that drive its batches
+/// and noise.
+struct Session<'a> {
     agent: Agent,
-    replay: Replay,
+    feed: &'a Feed,
+    replay: Option<Replay>,
+    predrawn: Vec<Vec<Batch>>,
     rngs: Vec<ChaCha8Rng>,
     /// The first seed's critic gradient norm (before clipping) of every update so far.
     critic_norms: Vec<f64>,
 }
 
-impl Session {
+impl<'a> Session<'a> {
     fn new(
         config: &Config,
-        spec: &EnvSpec,
+        feed: &'a Feed,
+        source: Source,
         device: &Device,
         capture: bool,
         seeds: usize,
@@ -357,15 +468,38 @@ impl Session {
         let mut a = config.agent.clone();
         a.capture_update = capture;
         let mut rngs: Vec<_> = (0..seeds as u64).map(ChaCha8Rng::seed_from_u64).collect();
-        let agent =
-            Agent::population(&a, spec, &[spec.action_dim], device, &mut rngs).map_err(CliError)?;
-        let replay = synthetic(spec, 4096, &mut rngs[0]);
-        Ok(Self {
+        let agent = Agent::population(&a, &feed.spec, &feed.action_dims, device, &mut rngs)
+            .map_err(CliError)?;
+        let replay = feed
+            .data
+            .is_none()
+            .then(|| synthetic(&feed.spec, 4096, &mut rngs[0]));
+        let mut session = Self {
             agent,
+            feed,
             replay,
+            predrawn: Vec::new(),
             rngs,
             critic_norms: Vec::new(),
-        })
+        };
+        if source == Source::Predrawn {
+            session.predrawn = (0..4).map(|_| session.draw()).collect();
+        }
+        Ok(session)
+    }
+
+    /// A batch for every seed, each from its own generator.
+    fn draw(&mut self) -> Vec<Batch> {
+        let (rows, n) = (self.agent.config.batch_size, self.agent.config.n_step);
+        let (replay, data) = (&self.replay, &self.feed.data);
+        self.rngs
+            .iter_mut()
+            .map(|rng| match (data, replay) {
+                (Some(data), _) => replay::sample(data, rows, n, rng),
+                (None, Some(replay)) => replay.sample(rows, n, rng),
+                (None, None) => unreachable!("a session has data or a replay"),
+            })
+            .collect()
     }
 
     /// `warmup` untimed updates, then `repeats` runs of `updates` timed ones: (seconds of
@@ -390,20 +524,39 @@ impl Session {
         Ok((cold_s, warmup_s, rates))
     }
 
+    /// `n` updates as the training loop issues them: each batch is drawn while the device
+    /// runs the previous update, whose results are read just before the next launch
+    /// (with --serial, after them); the last is read before returning.
     fn steps(&mut self, n: usize) -> Result<(), CliError> {
-        for _ in 0..n {
-            let c = &self.agent.config;
-            let batches: Vec<_> = self
-                .rngs
-                .iter_mut()
-                .map(|rng| self.replay.sample(c.batch_size, c.n_step, rng))
-                .collect();
-            let stats = self
-                .agent
-                .update_population(&batches, &mut self.rngs)
-                .map_err(CliError::new)?;
-            self.critic_norms.push(stats[0].critic_grad_norm);
+        let mut in_flight: Option<Pending> = None;
+        for k in 0..n {
+            if self.feed.serial
+                && let Some(p) = in_flight.take()
+            {
+                self.finish(p)?;
+            }
+            let drawn = match self.predrawn.is_empty() {
+                true => Some(self.draw()),
+                false => None,
+            };
+            if let Some(p) = in_flight.take() {
+                self.finish(p)?;
+            }
+            let batches = match &drawn {
+                Some(b) => b,
+                None => &self.predrawn[k % self.predrawn.len()],
+            };
+            in_flight = Some(self.agent.launch_population(batches, &mut self.rngs));
         }
+        match in_flight {
+            Some(p) => self.finish(p),
+            None => Ok(()),
+        }
+    }
+
+    fn finish(&mut self, pending: Pending) -> Result<(), CliError> {
+        let stats = self.agent.finish(pending).map_err(CliError::new)?;
+        self.critic_norms.push(stats[0].critic_grad_norm);
         Ok(())
     }
 }

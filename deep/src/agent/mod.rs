@@ -58,6 +58,14 @@ impl std::fmt::Display for NonFinite {
     }
 }
 
+/// An update issued to the device whose results have not been read
+/// ([`Agent::launch_population`]); [`Agent::finish`] reads them. Dropping it unread loses
+/// the update's statistics and checks, not the update.
+#[must_use = "an unread update's non-finite values go unnoticed: pass it to Agent::finish"]
+pub struct Pending {
+    outputs: outputs::Outputs,
+}
+
 /// Scalars of one update, for the metrics.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {

@@ -1,7 +1,8 @@
-//! The update of Appendix A.2, in the order it runs. [`Agent::update_population`] writes
+//! The update of Appendix A.2, in the order it runs. [`Agent::launch_population`] writes
 //! the batch and the noise into the update's input buffers (`inputs.rs`), sets each
-//! optimiser's step, runs the update on the device (eagerly, or recorded once as a graph
-//! and replayed: `graph.rs`) and reads its results back in one read. The update itself,
+//! optimiser's step and issues the update to the device (eagerly, or recorded once as a
+//! graph and replayed: `graph.rs`); [`Agent::finish`] reads its results back in one read
+//! (the host draws the next batch in between). The update itself,
 //! `queue`, reads top to bottom as SAC does:
 //!
 //! 1. critic: the rule's loss on targets from the target critics at `a' ~ π(·|s')`
@@ -15,7 +16,7 @@ use super::graph::{Capture, by_value};
 use super::inputs::BatchTensors;
 use super::outputs::Outputs;
 use super::population::{seed_means, total};
-use super::{Agent, NonFinite, UpdateStats};
+use super::{Agent, NonFinite, Pending, UpdateStats};
 use crate::heads::{Head, Next, Target, combine};
 use crate::params::{GradSquares, gradient_square_sum, polyak};
 use crate::phase_marks::{self, Phase};
@@ -48,6 +49,17 @@ impl Agent {
         batches: &[Batch],
         rngs: &mut [R],
     ) -> Result<Vec<UpdateStats>, NonFinite> {
+        let pending = self.launch_population(batches, rngs);
+        self.finish(pending)
+    }
+
+    /// [`Agent::update_population`] without its read: the batches and noise are written
+    /// and the update is issued, and it returns as soon as the device has the work (a CPU
+    /// backend may have done it all by then). The host can draw the next batch while the
+    /// device runs this update; [`Agent::finish`] waits for it and reads its results. The
+    /// generators are drawn from here, so launching, drawing the next batch, then finishing
+    /// draws every number in the same order as updating one step at a time.
+    pub fn launch_population<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) -> Pending {
         assert_eq!(batches.len(), self.seeds, "one batch per seed");
         assert_eq!(rngs.len(), self.seeds, "one generator per seed");
         self.feed(batches, rngs);
@@ -68,7 +80,18 @@ impl Agent {
             Capture::Record => self.record(),
             Capture::Recorded(recorded) => self.replay(recorded),
         };
-        self.read(outputs)
+        Pending { outputs }
+    }
+
+    /// [`Agent::launch_population`] for a one-seed agent.
+    pub fn launch(&mut self, batch: &Batch, rng: &mut impl Rng) -> Pending {
+        self.launch_population(std::slice::from_ref(batch), std::slice::from_mut(rng))
+    }
+
+    /// Waits for a launched update and reads its results (one read), one entry per seed;
+    /// the checks of [`Agent::update`].
+    pub fn finish(&self, pending: Pending) -> Result<Vec<UpdateStats>, NonFinite> {
+        self.read(pending.outputs)
     }
 
     /// Each optimiser's step count and bias corrections for the next update.

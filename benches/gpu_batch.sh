@@ -36,7 +36,7 @@ for step in "$@"; do
   VARIANTS="$variants" bash "$(dirname "$0")/gpu_update.sh" "/tmp/b/successrl-cuda${tag:+-$tag}" \
     "/tmp/o${tag:+/$tag}" "$presets" "$rules" 2>&1 |
     tee -a /tmp/o/log.txt |
-    grep -a -E "^==|^successrl |^population |^eager |^capture|^optimiser |^dense |^clip |^model|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
+    grep -a -E "^==|^successrl |^population |^eager |^capture|^optimiser |^dense |^clip |^sampling |^model|^pytorch kernels| kernels +[0-9.]+ us$|^ +[0-9]+ x +[0-9.]+ us|updates_per_s|warning|rror|^\[|Fastest|NVIDIA|TFLOP/s|^matmul " | cut -c1-330
   tar -C /tmp -cJf "$OUT/all.tar.xz" o
 done
 # cubecl's on-disk store (compiled kernels, autotune results) under target/, kept so a

@@ -5,6 +5,12 @@ marker kernels that `SUCCESSRL_PHASE_MARKS=1` launches (deep/src/phase_marks.rs;
 marker's grid is its phase's number), and each kernel's kind is read off its name.
 
     gpu_count.py PROFILE.csv [--markdown]
+    gpu_count.py --torch KERNELS.json
+
+PyTorch's side: KERNELS.json is `benches/update_torch.py --profile N --profile-out` output
+(torch.profiler's per-kernel launches and GPU time per update, graph replays included),
+tabled by the same kinds (inductor's fused kernels are `triton_*`: a `layer_norm` in the
+name counts as LayerNorm, `triton_red_`/`triton_per_` as reductions).
 
 PROFILE.csv is `ncu --csv --page raw --metrics gpu__time_duration.sum` output. The last
 complete update (from one critic-loss mark to the next) is counted; the markers
@@ -27,7 +33,7 @@ KINDS = [
     ("optimiser", re.compile(r"multi_tensor", re.I)),
     ("products", re.compile(r"matmul|gemm|mma|cmma|nvjet|cutlass|^Kernel2$", re.I)),
     ("layer norm", re.compile(r"layer_norm|^forward_kernel|^backward_kernel", re.I)),
-    ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim", re.I)),
+    ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim|^triton_(red|per)_", re.I)),
     ("copies, layout", re.compile(r"copy|contiguous|untile|slice|cat|gather|scatter|select|"
                                   r"repeat|expand|permute|transpose|into_", re.I)),
     ("random", re.compile(r"random|normal|uniform|bernoulli", re.I)),
@@ -77,7 +83,29 @@ def update(kernels):
     return out
 
 
+def torch_table(path):
+    """PyTorch's kernels per update by kind, from update_torch.py's --profile-out."""
+    import json
+    with open(path) as f:
+        rows = json.load(f)["kernels"]
+    by_kind = defaultdict(lambda: [0.0, 0.0])
+    for r in rows:
+        k = by_kind[kind(r["name"])]
+        k[0] += r["launches"]
+        k[1] += r["us"]
+    n, t = sum(k[0] for k in by_kind.values()), sum(k[1] for k in by_kind.values())
+    print(f"pytorch kernels per update: {n:.0f}; kernel time {t:.1f} us")
+    for k, _ in KINDS:
+        if k in by_kind:
+            print(f"{k:<16} {by_kind[k][0]:>7.0f} kernels {by_kind[k][1]:>9.1f} us")
+    print("largest by time:")
+    for r in rows[:20]:
+        print(f"  {r['launches']:>5.0f} x {r['us']:>8.1f} us  {kind(r['name']):<14} {r['name'][:90]}")
+
+
 def main():
+    if sys.argv[1:2] == ["--torch"]:
+        return torch_table(sys.argv[2])
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     md = "--markdown" in sys.argv
     ks = update(read(args[0]))

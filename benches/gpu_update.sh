@@ -41,7 +41,9 @@
 #                                  -loop the critics as separate networks (default: one
 #                                  batched network); -dev batches and noise drawn on the
 #                                  device (default: drawn on the host and uploaded, as
-#                                  successrl does)
+#                                  successrl does); -prof also records 10 updates with
+#                                  torch.profiler and tables its kernels by kind
+#                                  (benches/gpu_count.py --torch)
 # Every PyTorch variant does the preset's work: n-step targets and gradient clipping as
 # configs/deep/PRESET.toml, fused Adam. Timing: $WARMUP warm-up updates (default 5; the
 # first alone is the cold start), then $REPEATS runs (default 3) of $UPDATES updates
@@ -85,7 +87,7 @@ for preset in $presets; do
         peak "$name" 300 "${burn[@]}" --precision "${BASH_REMATCH[2]}" "${check[@]}" --seeds "${BASH_REMATCH[3]}"
         continue
       fi
-      if [[ $v =~ ^pt-(eager|compile|mang|max|ro)((-graph|-bf16|-loop|-dev)*)$ ]]; then
+      if [[ $v =~ ^pt-(eager|compile|mang|max|ro)((-graph|-bf16|-loop|-dev|-prof)*)$ ]]; then
         flags=()
         case ${BASH_REMATCH[1]} in
           compile) flags+=(--compile) ;;
@@ -98,7 +100,9 @@ for preset in $presets; do
         [[ $opts == *-bf16* ]] && flags+=(--bf16)
         [[ $opts == *-loop* ]] && flags+=(--ensemble loop)
         if [[ $opts == *-dev* ]]; then flags+=(--data device); else flags+=(--data host); fi
+        [[ $opts == *-prof* ]] && flags+=(--profile 10 --profile-out "$out/$name.kernels.json")
         peak "$name" "$limit" "${pt[@]}" "${flags[@]}"
+        [[ $opts == *-prof* ]] && python3 "$(dirname "$0")/gpu_count.py" --torch "$out/$name.kernels.json"
         continue
       fi
       case $v in

@@ -240,7 +240,13 @@ def parse():
     p.add_argument("--compile-mode", default="default", help="torch.compile mode (default, max-autotune-no-cudagraphs, reduce-overhead, ...)")
     p.add_argument("--cuda-graph", action="store_true", help="record the whole update as one CUDA graph and replay it")
     p.add_argument("--check", action="store_true", help="compare the batched ensemble with the loop on one update")
+    p.add_argument("--profile", type=int, default=0,
+                   help="after the timing, record this many updates with torch.profiler (CUDA kernels, graph replays included)")
+    p.add_argument("--profile-out", default=None,
+                   help="with --profile: write each kernel's name, launches and GPU time per update here (JSON)")
     a = p.parse_args()
+    if a.profile and not a.device.startswith("cuda"):
+        p.error("--profile needs --device cuda")
     if a.cuda_graph and not a.device.startswith("cuda"):
         p.error("--cuda-graph needs --device cuda")
     if min(a.batch, a.width, a.depth, a.critics, a.n_step, a.updates, a.repeats) < 1 or a.warmup < 1:
@@ -419,6 +425,33 @@ def check(a):
     return worst < 1e-4 and max(diffs) < 1e-5 and actor < 1e-5
 
 
+def profile(a, step):
+    """Kernels of `a.profile` updates by name (launches and GPU microseconds per update),
+    from the profiler's CUPTI records: a replayed graph's kernels are recorded one by one,
+    with their real durations (they run back to back, as in the timed updates)."""
+    from torch.autograd import DeviceType
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as record
+
+    torch.cuda.synchronize()
+    with record(activities=[ProfilerActivity.CUDA]) as prof:
+        for _ in range(a.profile):
+            step()
+        torch.cuda.synchronize()
+    kernels = {}
+    for e in prof.events():
+        if e.device_type != DeviceType.CUDA or e.name.startswith("Memcpy") or e.name.startswith("Memset"):
+            continue
+        k = kernels.setdefault(e.name, [0, 0.0])
+        k[0] += 1
+        k[1] += e.device_time if hasattr(e, "device_time") else e.cuda_time
+    rows = [{"name": n, "launches": c / a.profile, "us": t / a.profile} for n, (c, t) in kernels.items()]
+    rows.sort(key=lambda r: -r["us"])
+    if a.profile_out:
+        with open(a.profile_out, "w") as f:
+            json.dump({"updates": a.profile, "kernels": rows}, f)
+
+
 def main():
     a = parse()
     torch.set_num_threads(a.threads)
@@ -468,6 +501,8 @@ def main():
             last = step()
         # step() ends in .item(), a device synchronisation, so the timing is complete.
         rates.append(a.updates / (time.perf_counter() - start))
+    if a.profile:
+        profile(a, step)
     if not math.isfinite(last):
         raise SystemExit(f"update_torch.py: the losses are not finite ({last})")
     extra = {}

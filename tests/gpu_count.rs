@@ -98,3 +98,40 @@ fn a_profile_without_marks_is_refused() {
     assert!(!ok, "{out}");
     assert!(out.contains("SUCCESSRL_PHASE_MARKS=1"), "{out}");
 }
+
+/// PyTorch's side (`update_torch.py --profile-out`): kernels per update by the same kinds,
+/// inductor's fused reductions (`triton_red_`, `triton_per_`) as reductions, a fused
+/// LayerNorm backward as LayerNorm, fused Adam (`multi_tensor_apply`) as the optimiser.
+#[test]
+fn pytorchs_kernels_are_tabled_by_the_same_kinds() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("kernels.json");
+    let kernels = r#"{"updates": 10, "kernels": [
+        {"name": "nvjet_sm90_tst_128x64_64x8_2x1_v_bz_TNT", "launches": 100, "us": 400.0},
+        {"name": "triton_per_fused_native_layer_norm_backward_3", "launches": 64, "us": 200.0},
+        {"name": "triton_red_fused_sum_7", "launches": 10, "us": 30.5},
+        {"name": "void at::native::multi_tensor_apply_kernel<...>", "launches": 6, "us": 50.0},
+        {"name": "triton_poi_fused_add_relu_2", "launches": 120, "us": 60.0}
+    ]}"#;
+    std::fs::write(&path, kernels).unwrap();
+    let o = Command::new("python3")
+        .arg(SCRIPT)
+        .args(["--torch", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{out}");
+    assert!(
+        out.contains("pytorch kernels per update: 300; kernel time 740.5 us"),
+        "{out}"
+    );
+    for line in [
+        "optimiser              6 kernels      50.0 us",
+        "products             100 kernels     400.0 us",
+        "layer norm            64 kernels     200.0 us",
+        "reductions            10 kernels      30.5 us",
+        "element-wise         120 kernels      60.0 us",
+    ] {
+        assert!(out.contains(line), "{line} in {out}");
+    }
+}

@@ -5,14 +5,14 @@
 //! parameters by value), so a launch reads no host memory when it is replayed.
 
 use super::{AdamSegment, Hyper, Slot};
+use crate::raw_cuda::arg;
 use burn::backend::Cube;
 use burn::tensor::{DType, Shape};
 use burn_cubecl::kernel::into_contiguous;
 use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
 use burn_cubecl::tensor::CubeTensor;
-use cudarc::driver::result as driver;
 use cudarc::driver::sys::{CUfunction, CUstream};
-use std::ffi::{CString, c_void};
+use std::ffi::c_void;
 use std::sync::OnceLock;
 
 /// Tensors per launch, sums per segment-sum launch, elements per block and threads per
@@ -90,47 +90,15 @@ static KERNELS: OnceLock<Result<Kernels, String>> = OnceLock::new();
 
 /// `kernels.cu` compiled for GPU 0's architecture and loaded into cubecl-cuda's context.
 fn compile() -> Result<Kernels, String> {
-    use cudarc::driver::sys::CUdevice_attribute::*;
-    use cudarc::nvrtc::result as nvrtc;
-    crate::raw_cuda::make_current()?;
-    let e = |e: &dyn std::fmt::Debug| format!("{e:?}");
-    let dev = driver::device::get(0).map_err(|x| e(&x))?;
-    // SAFETY: read-only attributes of a valid device.
-    let (major, minor) = unsafe {
-        (
-            driver::device::get_attribute(dev, CU_DEVICE_ATTRIBUTE_COMPUTE_CAPABILITY_MAJOR),
-            driver::device::get_attribute(dev, CU_DEVICE_ATTRIBUTE_COMPUTE_CAPABILITY_MINOR),
-        )
-    };
-    let (major, minor) = (major.map_err(|x| e(&x))?, minor.map_err(|x| e(&x))?);
-    let source = CString::new(SOURCE).expect("no NUL in the kernels' source");
-    let program = nvrtc::create_program(&source, None).map_err(|x| e(&x))?;
-    let options = [format!("--gpu-architecture=compute_{major}{minor}")];
-    // SAFETY: a live program, compiled once; its log and PTX read after compilation.
-    let ptx = unsafe {
-        if nvrtc::compile_program(program, &options).is_err() {
-            let log = nvrtc::get_program_log(program).map_err(|x| e(&x))?;
-            let log = std::ffi::CStr::from_ptr(log.as_ptr()).to_string_lossy();
-            return Err(format!("NVRTC: {log}"));
-        }
-        let ptx = nvrtc::get_ptx(program).map_err(|x| e(&x))?;
-        nvrtc::destroy_program(program).map_err(|x| e(&x))?;
-        ptx
-    };
-    // SAFETY: NUL-terminated PTX; the module stays loaded for the process's lifetime.
-    let module =
-        unsafe { driver::module::load_data(ptx.as_ptr() as *const c_void) }.map_err(|x| e(&x))?;
-    let function = |name: &str| {
-        let name = CString::new(format!("successrl_multi_tensor_{name}")).expect("a name");
-        // SAFETY: a loaded module and one of its entry points.
-        unsafe { driver::module::get_function(module, name) }.map_err(|x| e(&x))
-    };
+    let names = ["square_sums", "segment_sums", "clip", "adam", "lerp"]
+        .map(|n| format!("successrl_multi_tensor_{n}"));
+    let f = crate::raw_cuda::compile(SOURCE, &names.each_ref().map(String::as_str))?;
     Ok(Kernels {
-        square_sums: function("square_sums")?,
-        segment_sums: function("segment_sums")?,
-        clip: function("clip")?,
-        adam: function("adam")?,
-        lerp: function("lerp")?,
+        square_sums: f[0],
+        segment_sums: f[1],
+        clip: f[2],
+        adam: f[3],
+        lerp: f[4],
     })
 }
 
@@ -148,19 +116,9 @@ fn kernels() -> &'static Kernels {
 /// `args` match `f`'s parameters in number, order and type, and every address they carry
 /// is a live buffer of the lengths they give.
 unsafe fn launch(f: CUfunction, blocks: usize, stream: CUstream, args: &mut [*mut c_void]) {
-    if blocks == 0 {
-        return;
-    }
-    if let Err(e) = crate::raw_cuda::make_current() {
-        fail("context", e);
-    }
     let blocks = u32::try_from(blocks).unwrap_or_else(|_| fail("grid", blocks));
-    unsafe { driver::launch_kernel(f, (blocks, 1, 1), (THREADS, 1, 1), 0, stream, args) }
+    unsafe { crate::raw_cuda::launch(f, (blocks, 1, 1), THREADS, stream, args) }
         .unwrap_or_else(|e| fail("launch", e));
-}
-
-fn arg<T>(value: &mut T) -> *mut c_void {
-    value as *mut T as *mut c_void
 }
 
 /// `t` as the kernels read it: contiguous f32 (a copy where it is not).

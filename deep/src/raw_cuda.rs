@@ -1,7 +1,7 @@
 //! Work the project enqueues itself on CubeCL's CUDA stream, beside burn-cuda's kernels:
-//! the dense layers' cuBLASLt products (`dense/cublaslt.rs`), the multi-tensor optimiser
-//! kernels (`multi_tensor/cuda.rs`) and the LayerNorm kernels (`layer_norm/cuda.rs`), the
-//! last two CUDA C++ compiled here by NVRTC ([`compile`]). Each call takes its buffers' device
+//! the dense layers' cuBLASLt products (`dense/cublaslt.rs`) and the multi-tensor
+//! optimiser kernels (`multi_tensor/cuda.rs`, CUDA C++ compiled here by NVRTC:
+//! [`compile`]). Each call takes its buffers' device
 //! addresses and the stream from `ComputeClient::get_resource` (the vendored cubecl-cuda's
 //! patch adds the stream and makes a recording guard the buffers' pages;
 //! deep/vendor/cubecl-cuda/PATCH.md), so the work is ordered with burn's kernels and

@@ -1,9 +1,8 @@
 //! The fused LayerNorm as one differentiable backend operation: [`FusedLayerNorm`] (burn's
-//! `Dispatch` routes a flex tensor to the flex kernels, a CubeCL one to the CUDA kernels,
+//! `Dispatch` routes a flex tensor to the flex kernels, a CubeCL one to the CubeCL kernels,
 //! and a tracked one to the [`Autodiff`] implementation below, whose backward pass is one
-//! call of the backend's [`NormKernels::norm_backward`], which also sums `∂L/∂γ` and
-//! `∂L/∂β` where they are tracked). Each backend's kernels are in their own module
-//! (`flex.rs`, `cuda.rs`).
+//! call of the backend's [`NormKernels::norm_backward`] and the two column sums for `∂L/∂γ`
+//! and `∂L/∂β`). Each backend's kernels are in their own module (`flex.rs`, `cube.rs`).
 
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -33,22 +32,31 @@ pub trait NormKernels: Backend {
         relu: bool,
     ) -> (FloatTensor<Self>, Self::Stats);
 
-    /// `∂L/∂x` from the forward pass's `x`, `γ`, statistics and `∂L/∂y`, with the forward
-    /// output `y` when it was `ReLU(LN(x))` (`∂L/∂y` is then masked by the ReLU), and with
-    /// `params` the gain's and offset's gradients `[E, 1, W]`: `Σ_rows ∂L/∂y·x̂` and
-    /// `Σ_rows ∂L/∂y` (with one row, that row: the batch axis is not broadcast).
-    #[allow(clippy::type_complexity)]
+    /// `(∂L/∂x, ∂L/∂y·x̂, ∂L/∂(γx̂ + β))` from the forward pass's `x`, `γ`, statistics and
+    /// `∂L/∂y`, with the forward output `y` when it was `ReLU(LN(x))` (the third is then
+    /// `∂L/∂y` masked by the ReLU; without `y` it is `∂L/∂y` itself).
     fn norm_backward(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         stats: Self::Stats,
         dy: FloatTensor<Self>,
         relu_output: Option<FloatTensor<Self>>,
-        params: bool,
-    ) -> (
-        FloatTensor<Self>,
-        Option<(FloatTensor<Self>, FloatTensor<Self>)>,
-    );
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// `Σ_rows t` of `t` `[E, B, W]` as `[E, 1, W]` (the gain and offset gradients): burn's
+    /// `sum_dim`, unless the backend has a faster order of its own.
+    fn column_sum(t: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_sum_dim(t, 1)
+    }
+
+    /// [`NormKernels::column_sum`] of two tensors of one shape (the gain's and the offset's
+    /// gradients together): one pass where the backend has one.
+    fn column_sums(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        (Self::column_sum(a), Self::column_sum(b))
+    }
 }
 
 /// [`NormKernels::column_sum`] in two stages: partial sums of chunks of up to 64 rows, then
@@ -106,15 +114,29 @@ impl<B: NormKernels> Backward<B, 3> for FusedLayerNormBackward {
         let [x_node, gamma_node, beta_node] = ops.parents;
         let dy = grads.consume::<B>(&ops.node);
         let (x, gamma, stats, relu_output) = ops.state;
-        // Parameters held fixed (the critic under the actor's loss) need no sums.
-        let params = gamma_node.is_some() || beta_node.is_some();
-        let (dx, sums) = B::norm_backward(x, gamma, stats, dy, relu_output, params);
-        if let Some((d_gamma, d_beta)) = sums {
-            if let Some(node) = gamma_node {
-                grads.register::<B>(node.id, d_gamma);
+        let rows = x.shape().dims::<3>()[1];
+        let (dx, dy_xhat, d_beta) = B::norm_backward(x, gamma, stats, dy, relu_output);
+        // The column sums over the batch: burn's on flex, as its broadcast gradients are
+        // (the composed form's bits), both in one kernel on CubeCL (one of them alone in
+        // two stages, [`two_stage_column_sum`]); only where the batch axis is broadcast
+        // (with one row the gradient is as is).
+        let column_sum = |t| match rows {
+            1 => t,
+            _ => B::column_sum(t),
+        };
+        match (gamma_node, beta_node) {
+            (Some(g), Some(b)) if rows > 1 => {
+                let (d_gamma, d_beta) = B::column_sums(dy_xhat, d_beta);
+                grads.register::<B>(g.id, d_gamma);
+                grads.register::<B>(b.id, d_beta);
             }
-            if let Some(node) = beta_node {
-                grads.register::<B>(node.id, d_beta);
+            (g, b) => {
+                if let Some(node) = g {
+                    grads.register::<B>(node.id, column_sum(dy_xhat));
+                }
+                if let Some(node) = b {
+                    grads.register::<B>(node.id, column_sum(d_beta));
+                }
             }
         }
         if let Some(node) = x_node {

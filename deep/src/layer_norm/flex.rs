@@ -91,8 +91,7 @@ impl NormKernels for Flex {
         (mean, sd, var_eps): Self::Stats,
         dy: FlexTensor,
         relu_output: Option<FlexTensor>,
-        params: bool,
-    ) -> (FlexTensor, Option<(FlexTensor, FlexTensor)>) {
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let (x, gamma, dy) = (contiguous(x), contiguous(gamma), contiguous(dy));
         let relu_output = relu_output.map(contiguous);
         let [e, b, w] = dims(&x);
@@ -129,14 +128,7 @@ impl NormKernels for Flex {
             Some(masked) => tensor(masked, [e, b, w]),
             None => dy,
         };
-        // The column sums as the composed form's broadcast gradients are summed (burn's
-        // `sum_dim`, so its bits); with one row the gradient is the row.
-        let column_sum = |t| match b {
-            1 => t,
-            _ => Flex::float_sum_dim(t, 1),
-        };
-        let sums = params.then(|| (column_sum(tensor(d_n, [e, b, w])), column_sum(d_beta)));
-        (tensor(dx, [e, b, w]), sums)
+        (tensor(dx, [e, b, w]), tensor(d_n, [e, b, w]), d_beta)
     }
 }
 

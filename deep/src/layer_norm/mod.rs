@@ -11,19 +11,18 @@
 //!     backward (four with the ReLU), the composed form's arithmetic **bit for bit** (its
 //!     sums are flex's own); it makes the pendulum preset's update 1.3–1.5× faster
 //!     (BENCHMARKS.md, "Lever 4");
-//!   - CUDA, in `cuda` builds without burn's `fusion` (`cuda.rs`, CUDA C++ in
-//!     `kernels.cu`): one kernel forward, and backward one that also sums the gain's and
-//!     offset's gradients (with a second adding its blocks' sums); it sums in another
-//!     order, so it agrees with [`composed`] to rounding, not bit for bit; `successrl bench
-//!     layer-norm` checks and times the two against each other (BENCHMARKS.md, "Lever 3
-//!     measured" and "The LayerNorm in CUDA C++").
+//!   - CUDA, in `cuda` builds without burn's `fusion` (`cube.rs`): one CubeCL kernel
+//!     forward and one backward; it sums in another order, so it agrees with [`composed`]
+//!     to rounding, not bit for bit; it makes the GPU's update 1.3–1.7× faster
+//!     (BENCHMARKS.md, "Lever 3 measured"); `successrl bench layer-norm` checks and times
+//!     the two against each other.
 //!
 //! [`select`] picks the implementation for the process; the CLI reads it from the
 //! environment variable `SUCCESSRL_LAYER_NORM` (`composed` or `fused`).
 
 mod autodiff;
 #[cfg(all(feature = "cuda", not(feature = "fusion")))]
-mod cuda;
+mod cube;
 mod flex;
 #[cfg(feature = "probes")]
 pub mod probe;

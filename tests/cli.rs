@@ -590,21 +590,25 @@ const SMALL_CAPTURED_UPDATE: [&str; 15] = [
     "--capture",
 ];
 
-/// `bench update --capture` on the CPU: the recording is refused, so the "graph" run is the
-/// eager update and both distances (graph vs eager, and the eager-vs-eager control) are 0.
-#[test]
-fn bench_update_capture_compares_with_the_eager_update() {
-    let out = successrl(&SMALL_CAPTURED_UPDATE);
+/// The line of a successful command's report that starts with `prefix`.
+fn report_line(out: &std::process::Output, prefix: &str) -> String {
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    let line = text
-        .lines()
-        .find(|l| l.starts_with("capture"))
-        .unwrap_or_else(|| panic!("no capture line in {text}"));
+    text.lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no {prefix} line in {text}"))
+        .to_string()
+}
+
+/// `bench update --capture` on the CPU: the recording is refused, so the "graph" run is the
+/// eager update and both distances (graph vs eager, and the eager-vs-eager control) are 0.
+#[test]
+fn bench_update_capture_compares_with_the_eager_update() {
+    let line = report_line(&successrl(&SMALL_CAPTURED_UPDATE), "capture");
     assert!(
         line.contains("graph vs eager: max |Δθ| 0.000e0, ‖Δθ‖/‖θ_eager − θ₀‖ 0.000e0")
             && line.contains("eager vs eager (control): 0.000e0, 0.000e0"),
@@ -680,17 +684,7 @@ fn bench_update_draws_batches_from_a_dataset() {
         (&[][..], "while the device runs the previous update"),
         (&["--serial"][..], "after each update's read (--serial)"),
     ] {
-        let out = bench(extra);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let text = String::from_utf8_lossy(&out.stdout);
-        let line = text
-            .lines()
-            .find(|l| l.starts_with("sampling"))
-            .unwrap_or_else(|| panic!("no sampling line in {text}"));
+        let line = report_line(&bench(extra), "sampling");
         assert!(
             line.contains(how) && line.contains("% of the") && line.contains("synth"),
             "{line}"

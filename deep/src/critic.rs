@@ -101,8 +101,50 @@ impl TaskEmbedding {
 
     /// Embeddings `[B, dim]` of the rows' tasks, each scaled to norm ≤ 1.
     pub fn lookup(&self, tasks: Tensor<1, Int>) -> Tensor<2> {
-        let e = self.table.val().select(0, tasks);
+        Self::scaled(self.table.val().select(0, tasks))
+    }
+
+    /// [`TaskEmbedding::lookup`] outside the autodiff graph, for inputs whose gradient no
+    /// step takes (the same values). A tracked lookup whose result is detached would leave
+    /// an autodiff node holding the task indices until the graph is cleaned, and a second
+    /// holder makes the next update's indices a new buffer instead of an in-place write:
+    /// one a recorded update graph would no longer read.
+    pub fn lookup_fixed(&self, tasks: Tensor<1, Int>) -> Tensor<2> {
+        Self::scaled(self.table.val().inner().select(0, tasks))
+    }
+
+    /// Each row scaled to norm ≤ 1 (TD-MPC2's constraint).
+    fn scaled(e: Tensor<2>) -> Tensor<2> {
         let norm = e.clone().square().sum_dim(1).sqrt().clamp_min(1.0);
         e / norm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TaskEmbedding;
+    use burn::tensor::{Int, Tensor, TensorData};
+    use rand::SeedableRng;
+
+    /// The untracked lookup gives the tracked one's values bit for bit (norms above and
+    /// below 1 among the rows), and adds nothing to the table's gradient.
+    #[test]
+    fn the_fixed_lookup_is_the_lookup_without_its_gradient() {
+        // The agent's parameters live on the autodiff device.
+        let device = crate::backend::Device::flex().autodiff();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let e = TaskEmbedding::new(5, 4, &mut rng, &device);
+        let tasks =
+            Tensor::<1, Int>::from_data(TensorData::new(vec![3i64, 0, 3, 4, 1, 1], [6]), &device);
+        let read = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        let fixed = e.lookup_fixed(tasks.clone());
+        assert_eq!(read(e.lookup(tasks.clone()).inner()), read(fixed.clone()));
+        let grad = |loss: Tensor<1>| {
+            let grads = loss.backward();
+            read(e.table.val().grad(&grads).expect("the table is tracked"))
+        };
+        let alone = grad(e.lookup(tasks.clone()).square().sum());
+        let with_fixed = grad(e.lookup(tasks).square().sum() + fixed.square().sum());
+        assert_eq!(alone, with_fixed);
     }
 }

@@ -299,8 +299,10 @@ impl Agent {
         match &self.online.embedding {
             None => obs,
             Some(e) => {
-                let e = e.lookup(tasks.clone());
-                let e = if trainable { e } else { e.inner() };
+                let e = match trainable {
+                    true => e.lookup(tasks.clone()),
+                    false => e.lookup_fixed(tasks.clone()),
+                };
                 Tensor::cat(vec![obs, e], 1)
             }
         }

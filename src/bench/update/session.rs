@@ -80,12 +80,18 @@ pub(super) enum Source {
     Predrawn,
 }
 
+/// The transitions a session samples: --data, or synthetic ones.
+enum Store<'a> {
+    Data(&'a Dataset),
+    Synthetic(Replay),
+}
+
 /// An agent (or a population) with the generators (one per seed) that drive its batches
 /// and noise.
 pub(super) struct Session<'a> {
     pub(super) agent: Agent,
     feed: &'a Feed,
-    replay: Option<Replay>,
+    store: Store<'a>,
     predrawn: Vec<Vec<Batch>>,
     rngs: Vec<ChaCha8Rng>,
     /// The first seed's critic gradient norm (before clipping) of every update so far.
@@ -106,14 +112,14 @@ impl<'a> Session<'a> {
         let mut rngs: Vec<_> = (0..seeds as u64).map(ChaCha8Rng::seed_from_u64).collect();
         let agent = Agent::population(&a, &feed.spec, &feed.action_dims, device, &mut rngs)
             .map_err(CliError)?;
-        let replay = feed
-            .data
-            .is_none()
-            .then(|| synthetic(&feed.spec, 4096, &mut rngs[0]));
+        let store = match &feed.data {
+            Some(data) => Store::Data(data),
+            None => Store::Synthetic(synthetic(&feed.spec, 4096, &mut rngs[0])),
+        };
         let mut session = Self {
             agent,
             feed,
-            replay,
+            store,
             predrawn: Vec::new(),
             rngs,
             critic_norms: Vec::new(),
@@ -127,13 +133,12 @@ impl<'a> Session<'a> {
     /// A batch for every seed, each from its own generator.
     fn draw(&mut self) -> Vec<Batch> {
         let (rows, n) = (self.agent.config.batch_size, self.agent.config.n_step);
-        let (replay, data) = (&self.replay, &self.feed.data);
+        let store = &self.store;
         self.rngs
             .iter_mut()
-            .map(|rng| match (data, replay) {
-                (Some(data), _) => replay::sample(data, rows, n, rng),
-                (None, Some(replay)) => replay.sample(rows, n, rng),
-                (None, None) => unreachable!("a session has data or a replay"),
+            .map(|rng| match store {
+                Store::Data(data) => replay::sample(*data, rows, n, rng),
+                Store::Synthetic(replay) => replay.sample(rows, n, rng),
             })
             .collect()
     }

@@ -8,6 +8,7 @@ use crate::heads::Segments;
 use crate::noise::normal_values;
 use crate::params::overwrite;
 use crate::replay::Batch;
+use burn::tensor::kind::Basic;
 use burn::tensor::{Int, Tensor, TensorData};
 use rand::Rng;
 
@@ -45,6 +46,33 @@ pub(super) struct BatchTensors {
 }
 
 impl Inputs {
+    /// The inputs whose buffer another tensor still references (an autodiff node left
+    /// holding it, a clone kept alive): the next write to them makes a new buffer instead
+    /// of writing in place, and a recorded update graph would go on reading the old one.
+    /// burn's `can_mut` answers from the buffer's reference count (CubeCL and flex alike).
+    pub(super) fn shared(&self) -> Vec<&'static str> {
+        fn held<const D: usize, K: Basic>(t: &Option<Tensor<D, K>>) -> bool {
+            t.as_ref().is_some_and(|t| !t.can_mut())
+        }
+        let float = [
+            ("obs", held(&self.obs)),
+            ("action", held(&self.action)),
+            ("next_obs", held(&self.next_obs)),
+            ("rewards", held(&self.rewards)),
+            ("mask", held(&self.mask)),
+            ("terminal", held(&self.terminal)),
+            ("target_entropy", held(&self.target_entropy)),
+            ("next_noise", held(&self.next_noise)),
+            ("noise", held(&self.noise)),
+            ("action_mask", held(&self.action_mask)),
+        ];
+        float
+            .into_iter()
+            .chain([("task", held(&self.task))])
+            .filter_map(|(name, shared)| shared.then_some(name))
+            .collect()
+    }
+
     pub(super) fn tensors(&self) -> BatchTensors {
         fn get<T: Clone>(t: &Option<T>) -> T {
             t.clone().expect("Agent::feed runs first")
@@ -89,6 +117,19 @@ impl Agent {
             self.capture = Capture::initial(&self.config);
         }
         self.inputs.rows = rows;
+        // Writes that cannot be in place would leave a recorded graph reading last
+        // update's inputs: updating without the graph is slower but right.
+        if matches!(self.capture, Capture::Recorded(_)) {
+            let shared = self.inputs.shared();
+            if !shared.is_empty() {
+                eprintln!(
+                    "warning: update graph dropped, updating without: the input buffer(s) {} \
+                     are still referenced elsewhere, so the graph would read stale inputs",
+                    shared.join(", ")
+                );
+                self.capture = Capture::Off;
+            }
+        }
         let i = &mut self.inputs;
         let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
         overwrite(&mut i.obs, mat(&batch.obs), &dev);
@@ -143,5 +184,62 @@ impl Agent {
             &dev,
         );
         overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Agent;
+    use crate::config::Config;
+    use crate::env::{Environment, pendulum::Pendulum};
+    use crate::nets::MlpShape;
+    use crate::replay::{Replay, Transition};
+    use rand::{Rng, SeedableRng};
+
+    /// After every update, of a one-task and a multitask agent and each rule, nothing but
+    /// the agent's inputs references their buffers, so the next batch is written in
+    /// place, as a recorded update graph needs (it reads the buffers it was recorded
+    /// with). A lookup detached from a tracked node, for one, would keep the task indices
+    /// referenced from the autodiff graph.
+    #[test]
+    fn every_update_leaves_its_input_buffers_writable_in_place() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for rule in ["psplus", "c51"] {
+            for dims in [&[1usize][..], &[1, 2, 3]] {
+                let mut config = Config::preset("pendulum").unwrap();
+                config.agent.rule = rule.parse().unwrap();
+                config.agent.batch_size = 16;
+                config.agent.actor = MlpShape::residual(8, 3);
+                config.agent.critic = MlpShape::residual(8, 3);
+                let mut spec = Pendulum::new().spec().clone();
+                spec.action_dim = *dims.iter().max().unwrap();
+                let mut replay = Replay::new(spec.obs_dim, spec.action_dim, 64);
+                for i in 0..64 {
+                    let obs: Vec<f32> = (0..spec.obs_dim).map(|_| rng.random()).collect();
+                    let action = vec![0.5; spec.action_dim];
+                    replay.push(Transition {
+                        obs: &obs,
+                        action: &action,
+                        reward: -1.0,
+                        next_obs: &obs,
+                        terminated: false,
+                        episode_end: i % 16 == 15,
+                        task: (i % dims.len()) as u32,
+                    });
+                }
+                let device = burn::tensor::Device::flex();
+                let mut agent = Agent::new(&config.agent, &spec, dims, &device, &mut rng).unwrap();
+                for step in 0..3 {
+                    let batch = replay.sample(16, 1, &mut rng);
+                    agent.update(&batch, &mut rng).unwrap();
+                    assert_eq!(
+                        agent.inputs.shared(),
+                        Vec::<&str>::new(),
+                        "{rule}, {} task(s), after update {step}",
+                        dims.len()
+                    );
+                }
+            }
+        }
     }
 }

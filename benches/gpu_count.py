@@ -33,7 +33,12 @@ KINDS = [
     ("optimiser", re.compile(r"multi_tensor", re.I)),
     ("products", re.compile(r"matmul|gemm|mma|cmma|nvjet|cutlass|^Kernel2$", re.I)),
     ("layer norm", re.compile(r"layer_norm|^forward_kernel|^backward_kernel", re.I)),
-    ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim|^triton_(red|per)_", re.I)),
+    # f32 -> bf16 conversions on both sides: CubeCL's `cast_element_*`, Inductor's pointwise
+    # `_to_copy`, ATen's bf16 `direct_copy_kernel_cuda` (autocast's weight casts).
+    ("casts", re.compile(r"^cast_|^triton_poi_fused__to_copy|direct_copy_kernel_cuda.*BFloat16")),
+    # cuBLASLt's `globalKernelBgrad*` is the bias-gradient column sum of its BGRAD epilogues.
+    ("reductions", re.compile(r"reduce|sum|mean|prod|argm|max_dim|min_dim|bgrad|"
+                              r"^triton_(red|per)_", re.I)),
     ("copies, layout", re.compile(r"copy|contiguous|untile|slice|cat|gather|scatter|select|"
                                   r"repeat|expand|permute|transpose|into_", re.I)),
     ("random", re.compile(r"random|normal|uniform|bernoulli", re.I)),

@@ -101,7 +101,8 @@ fn a_profile_without_marks_is_refused() {
 
 /// PyTorch's side (`update_torch.py --profile-out`): kernels per update by the same kinds,
 /// inductor's fused reductions (`triton_red_`, `triton_per_`) as reductions, a fused
-/// LayerNorm backward as LayerNorm, fused Adam (`multi_tensor_apply`) as the optimiser.
+/// LayerNorm backward as LayerNorm (a cast fused into it too), a pointwise `_to_copy` and CubeCL's
+/// `cast_element` as casts, fused Adam (`multi_tensor_apply`) as the optimiser.
 #[test]
 fn pytorchs_kernels_are_tabled_by_the_same_kinds() {
     let dir = tempfile::tempdir().unwrap();
@@ -111,7 +112,10 @@ fn pytorchs_kernels_are_tabled_by_the_same_kinds() {
         {"name": "triton_per_fused_native_layer_norm_backward_3", "launches": 64, "us": 200.0},
         {"name": "triton_red_fused_sum_7", "launches": 10, "us": 30.5},
         {"name": "void at::native::multi_tensor_apply_kernel<...>", "launches": 6, "us": 50.0},
-        {"name": "triton_poi_fused_add_relu_2", "launches": 120, "us": 60.0}
+        {"name": "triton_poi_fused_add_relu_2", "launches": 120, "us": 60.0},
+        {"name": "triton_poi_fused__to_copy_4", "launches": 7, "us": 21.0},
+        {"name": "cast_element_i_f32_o_bf16_n_4_cac864f1", "launches": 3, "us": 6.0},
+        {"name": "triton_red_fused__to_copy_add_native_layer_norm_6", "launches": 2, "us": 9.0}
     ]}"#;
     std::fs::write(&path, kernels).unwrap();
     let o = Command::new("python3")
@@ -122,13 +126,14 @@ fn pytorchs_kernels_are_tabled_by_the_same_kinds() {
     let out = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{out}");
     assert!(
-        out.contains("pytorch kernels per update: 300; kernel time 740.5 us"),
+        out.contains("pytorch kernels per update: 312; kernel time 776.5 us"),
         "{out}"
     );
     for line in [
         "optimiser              6 kernels      50.0 us",
         "products             100 kernels     400.0 us",
-        "layer norm            64 kernels     200.0 us",
+        "layer norm            66 kernels     209.0 us",
+        "casts                 10 kernels      27.0 us",
         "reductions            10 kernels      30.5 us",
         "element-wise         120 kernels      60.0 us",
     ] {

@@ -54,7 +54,7 @@ impl Inputs {
         fn held<const D: usize, K: Basic>(t: &Option<Tensor<D, K>>) -> bool {
             t.as_ref().is_some_and(|t| !t.can_mut())
         }
-        let float = [
+        [
             ("obs", held(&self.obs)),
             ("action", held(&self.action)),
             ("next_obs", held(&self.next_obs)),
@@ -65,12 +65,11 @@ impl Inputs {
             ("next_noise", held(&self.next_noise)),
             ("noise", held(&self.noise)),
             ("action_mask", held(&self.action_mask)),
-        ];
-        float
-            .into_iter()
-            .chain([("task", held(&self.task))])
-            .filter_map(|(name, shared)| shared.then_some(name))
-            .collect()
+            ("task", held(&self.task)),
+        ]
+        .into_iter()
+        .filter_map(|(name, shared)| shared.then_some(name))
+        .collect()
     }
 
     pub(super) fn tensors(&self) -> BatchTensors {

@@ -74,8 +74,9 @@ impl Adam {
     /// The host's half of a step, before the device's ([`Adam::step`]): counts the step and
     /// writes its bias corrections `[lr/(1 − β₁ᵗ), √(1 − β₂ᵗ)]` into a device tensor, in
     /// place once it exists, so that a captured update graph reads each step's values
-    /// rather than the ones of the step it was recorded on.
-    pub fn schedule(&mut self, lr: f64, device: &Device) {
+    /// rather than the ones of the step it was recorded on. Returns whether they were
+    /// written into their own buffer ([`overwrite`]).
+    pub fn schedule(&mut self, lr: f64, device: &Device) -> bool {
         self.steps += 1;
         let t = self.steps as i32;
         let values = [
@@ -86,7 +87,7 @@ impl Adam {
             &mut self.corrections,
             TensorData::new(values.to_vec(), [2]),
             device,
-        );
+        )
     }
 
     /// One update of `module` with `grads` (from `GradientsParams::from_grads`), all on the
@@ -384,16 +385,26 @@ impl GradSquares {
 
 /// Writes `data` into `slot`'s buffer (in place when burn can, as it can for a tensor
 /// nothing else references), or makes the tensor on the first call or a shape change.
-/// A captured update graph reads its inputs from the buffers it was recorded with.
+/// A captured update graph reads its inputs from the buffers it was recorded with, so
+/// this returns whether the data went into the tensor's own buffer: `false` where the
+/// tensor was made here or, still referenced elsewhere (burn's `can_mut`, the buffer's
+/// reference count), copied to a new one.
 pub fn overwrite<const D: usize, K: Basic>(
     slot: &mut Option<Tensor<D, K>>,
     data: TensorData,
     device: &Device,
-) {
+) -> bool {
     let new = Tensor::<D, K>::from_data(data, device);
     match slot {
-        Some(t) if t.dims() == new.dims() => t.inplace(|t| assign_into(t, new)),
-        _ => *slot = Some(new),
+        Some(t) if t.dims() == new.dims() => {
+            let in_place = t.can_mut();
+            t.inplace(|t| assign_into(t, new));
+            in_place
+        }
+        _ => {
+            *slot = Some(new);
+            false
+        }
     }
 }
 

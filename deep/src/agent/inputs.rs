@@ -8,7 +8,6 @@ use crate::heads::Segments;
 use crate::noise::normal_values;
 use crate::params::overwrite;
 use crate::replay::Batch;
-use burn::tensor::kind::Basic;
 use burn::tensor::{Int, Tensor, TensorData};
 use rand::Rng;
 
@@ -46,32 +45,6 @@ pub(super) struct BatchTensors {
 }
 
 impl Inputs {
-    /// The inputs whose buffer another tensor still references (an autodiff node left
-    /// holding it, a clone kept alive): the next write to them makes a new buffer instead
-    /// of writing in place, and a recorded update graph would go on reading the old one.
-    /// burn's `can_mut` answers from the buffer's reference count (CubeCL and flex alike).
-    pub(super) fn shared(&self) -> Vec<&'static str> {
-        fn held<const D: usize, K: Basic>(t: &Option<Tensor<D, K>>) -> bool {
-            t.as_ref().is_some_and(|t| !t.can_mut())
-        }
-        [
-            ("obs", held(&self.obs)),
-            ("action", held(&self.action)),
-            ("next_obs", held(&self.next_obs)),
-            ("rewards", held(&self.rewards)),
-            ("mask", held(&self.mask)),
-            ("terminal", held(&self.terminal)),
-            ("target_entropy", held(&self.target_entropy)),
-            ("next_noise", held(&self.next_noise)),
-            ("noise", held(&self.noise)),
-            ("action_mask", held(&self.action_mask)),
-            ("task", held(&self.task)),
-        ]
-        .into_iter()
-        .filter_map(|(name, shared)| shared.then_some(name))
-        .collect()
-    }
-
     pub(super) fn tensors(&self) -> BatchTensors {
         fn get<T: Clone>(t: &Option<T>) -> T {
             t.clone().expect("Agent::feed runs first")
@@ -98,8 +71,9 @@ impl Agent {
     /// Writes the update's host-made inputs: the batch, the noise of the two actor samples
     /// and the rows' target entropies. A population's
     /// seeds are blocks of rows, their tasks numbered `seed·tasks + task` (the rows of
-    /// the stacked temperatures and embeddings).
-    pub(super) fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) {
+    /// the stacked temperatures and embeddings). Returns the names of the inputs not
+    /// written into their own buffer ([`overwrite`]).
+    pub(super) fn feed<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) -> Vec<&'static str> {
         let dev = self.device.clone();
         let tasks = self.target_entropy.len() as u32;
         for (g, b) in batches.iter().enumerate() {
@@ -116,42 +90,50 @@ impl Agent {
             self.capture = Capture::initial(&self.config);
         }
         self.inputs.rows = rows;
-        // Writes that cannot be in place would leave a recorded graph reading last
-        // update's inputs: updating without the graph is slower but right.
-        if matches!(self.capture, Capture::Recorded(_)) {
-            let shared = self.inputs.shared();
-            if !shared.is_empty() {
-                eprintln!(
-                    "warning: update graph dropped, updating without: the input buffer(s) {} \
-                     are still referenced elsewhere, so the graph would read stale inputs",
-                    shared.join(", ")
-                );
-                self.capture = Capture::Off;
-            }
-        }
         let i = &mut self.inputs;
+        let mut copied = Vec::new();
+        let mut note = |name, in_place: bool| {
+            if !in_place {
+                copied.push(name);
+            }
+        };
         let mat = |v: &[f32]| TensorData::new(v.to_vec(), [rows, v.len() / rows]);
-        overwrite(&mut i.obs, mat(&batch.obs), &dev);
-        overwrite(&mut i.action, mat(&batch.action), &dev);
-        overwrite(&mut i.next_obs, mat(&batch.next_obs), &dev);
-        overwrite(&mut i.rewards, mat(&batch.rewards), &dev);
-        overwrite(&mut i.mask, mat(&batch.mask), &dev);
-        overwrite(
-            &mut i.terminal,
-            TensorData::new(batch.terminal.clone(), [rows]),
-            &dev,
+        note("obs", overwrite(&mut i.obs, mat(&batch.obs), &dev));
+        note("action", overwrite(&mut i.action, mat(&batch.action), &dev));
+        note(
+            "next_obs",
+            overwrite(&mut i.next_obs, mat(&batch.next_obs), &dev),
+        );
+        note(
+            "rewards",
+            overwrite(&mut i.rewards, mat(&batch.rewards), &dev),
+        );
+        note("mask", overwrite(&mut i.mask, mat(&batch.mask), &dev));
+        note(
+            "terminal",
+            overwrite(
+                &mut i.terminal,
+                TensorData::new(batch.terminal.clone(), [rows]),
+                &dev,
+            ),
         );
         let task: Vec<i64> = batch.task.iter().map(|&t| t as i64).collect();
-        overwrite(&mut i.task, TensorData::new(task, [rows]), &dev);
+        note(
+            "task",
+            overwrite(&mut i.task, TensorData::new(task, [rows]), &dev),
+        );
         let entropy: Vec<f32> = batch
             .task
             .iter()
             .map(|&t| self.target_entropy[(t % tasks) as usize] as f32)
             .collect();
-        overwrite(
-            &mut i.target_entropy,
-            TensorData::new(entropy, [rows]),
-            &dev,
+        note(
+            "target_entropy",
+            overwrite(
+                &mut i.target_entropy,
+                TensorData::new(entropy, [rows]),
+                &dev,
+            ),
         );
         if let Some(masks) = &self.action_masks {
             let a = self.action_dim;
@@ -163,10 +145,13 @@ impl Agent {
                     masks[t * a..(t + 1) * a].iter().copied()
                 })
                 .collect();
-            overwrite(
-                &mut i.action_mask,
-                TensorData::new(per_row, [rows, a]),
-                &dev,
+            note(
+                "action_mask",
+                overwrite(
+                    &mut i.action_mask,
+                    TensorData::new(per_row, [rows, a]),
+                    &dev,
+                ),
             );
         }
         // Drawn in the order the update uses them: next-state actions, then the actor's,
@@ -177,12 +162,19 @@ impl Agent {
             next_noise.extend(normal_values(per_seed * a, rng));
             noise.extend(normal_values(per_seed * a, rng));
         }
-        overwrite(
-            &mut i.next_noise,
-            TensorData::new(next_noise, [rows, a]),
-            &dev,
+        note(
+            "next_noise",
+            overwrite(
+                &mut i.next_noise,
+                TensorData::new(next_noise, [rows, a]),
+                &dev,
+            ),
         );
-        overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev);
+        note(
+            "noise",
+            overwrite(&mut i.noise, TensorData::new(noise, [rows, a]), &dev),
+        );
+        copied
     }
 }
 
@@ -196,10 +188,10 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// After every update, of a one-task and a multitask agent and each rule, nothing but
-    /// the agent's inputs references their buffers, so the next batch is written in
-    /// place, as a recorded update graph needs (it reads the buffers it was recorded
-    /// with). A lookup detached from a tracked node, for one, would keep the task indices
-    /// referenced from the autodiff graph.
+    /// the agent references its inputs' and optimisers' host-written buffers, so the next
+    /// batch and bias corrections are written in place, as a recorded update graph needs
+    /// (it reads the buffers it was recorded with). A lookup detached from a tracked node,
+    /// for one, would keep the task indices referenced from the autodiff graph.
     #[test]
     fn every_update_leaves_its_input_buffers_writable_in_place() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -231,8 +223,12 @@ mod tests {
                 for step in 0..3 {
                     let batch = replay.sample(16, 1, &mut rng);
                     agent.update(&batch, &mut rng).unwrap();
+                    // The next update's writes, as `Agent::launch` makes them.
+                    let next = replay.sample(16, 1, &mut rng);
+                    let mut copied = agent.feed(std::slice::from_ref(&next), &mut [rng.clone()]);
+                    copied.extend(agent.schedule());
                     assert_eq!(
-                        agent.inputs.shared(),
+                        copied,
                         Vec::<&str>::new(),
                         "{rule}, {} task(s), after update {step}",
                         dims.len()

@@ -62,8 +62,18 @@ impl Agent {
     pub fn launch_population<R: Rng>(&mut self, batches: &[Batch], rngs: &mut [R]) -> Pending {
         assert_eq!(batches.len(), self.seeds, "one batch per seed");
         assert_eq!(rngs.len(), self.seeds, "one generator per seed");
-        self.feed(batches, rngs);
-        self.schedule();
+        let mut copied = self.feed(batches, rngs);
+        copied.extend(self.schedule());
+        // A buffer that could not be written in place leaves a recorded graph reading the
+        // last update's values: updating without the graph is slower but right.
+        if matches!(self.capture, Capture::Recorded(_)) && !copied.is_empty() {
+            eprintln!(
+                "warning: update graph dropped, updating without: the buffer(s) {} are still \
+                 referenced elsewhere, so the graph would read stale values",
+                copied.join(", ")
+            );
+            self.capture = Capture::Off;
+        }
         let outputs = match std::mem::replace(&mut self.capture, Capture::Off) {
             Capture::Off => self.queue(false),
             Capture::WarmingUp(done) => {
@@ -94,12 +104,21 @@ impl Agent {
         self.read(pending.outputs)
     }
 
-    /// Each optimiser's step count and bias corrections for the next update.
-    fn schedule(&mut self) {
+    /// Each optimiser's step count and bias corrections for the next update; the names of
+    /// the corrections not written into their own buffer ([`crate::params::overwrite`]).
+    pub(super) fn schedule(&mut self) -> Vec<&'static str> {
         let (lr, dev) = (self.config.learning_rate, self.device.clone());
-        self.critic_opt.schedule(lr, &dev);
-        self.actor_opt.schedule(lr, &dev);
-        self.temperature_opt.schedule(lr, &dev);
+        [
+            ("critic_corrections", self.critic_opt.schedule(lr, &dev)),
+            ("actor_corrections", self.actor_opt.schedule(lr, &dev)),
+            (
+                "temperature_corrections",
+                self.temperature_opt.schedule(lr, &dev),
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(name, in_place)| (!in_place).then_some(name))
+        .collect()
     }
 
     /// The update itself, on the device only (no read, no host copy: it can be recorded).
